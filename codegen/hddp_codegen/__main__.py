@@ -1,0 +1,102 @@
+"""Command line of the codegen stage: ``scripts/codegen <command> --help``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import pinocchio as pin
+
+from . import CODEGEN_VERSION, fixtures
+from .io import write_atomic
+from .robots import CATALOG, ROOT, DerivedModel, RobotError, catalog_source, load_reduced, resolve_urdf, sha256_file
+from .urdf_writer import write_urdf
+
+
+def derived_model_text(model: DerivedModel, source: Path, command: str) -> str:
+    """The URDF text of a derived model, with the header that says how it was made."""
+    reduced = load_reduced(source, model.keep, model.lock)
+    kept = ", ".join(list(reduced.names)[1:])
+    header = [
+        f"{model.name}: made by hddp codegen (format {CODEGEN_VERSION}); do not edit.",
+        f"Command: {command}",
+        f"Source: {model.source} (sha256 {sha256_file(source)}), read with Pinocchio {pin.__version__}.",
+        f"Degrees of freedom ({reduced.nv}): {kept}.",
+        "Every other joint is locked"
+        + (" at " + ", ".join(f"{k}={v}" for k, v in model.lock.items()) + ", the rest" if model.lock else "")
+        + " at its neutral position; fixed and locked joints are lumped into their parent body;",
+        "each remaining link is kept as a massless frame on a fixed joint. Fixed base.",
+    ]
+    if model.note:
+        header.append(f"Model: {model.note}.")
+    return write_urdf(reduced, model.name, header)
+
+
+def cmd_derive_model(args: argparse.Namespace) -> int:
+    if args.urdf:
+        if not args.name or not args.out:
+            raise RobotError("--urdf needs --name and --out")
+        lock = dict(_parse_lock(s) for s in args.lock)
+        model = DerivedModel(name=args.name, source=args.urdf, keep=args.keep or None, lock=lock)
+        text = derived_model_text(model, resolve_urdf(args.urdf), "scripts/codegen derive-model " + " ".join(sys.argv[2:]))
+        write_atomic(Path(args.out), text)
+        print(f"wrote {args.out}")
+        return 0
+    names = args.names or list(CATALOG)
+    for name in names:
+        if name not in CATALOG:
+            raise RobotError(f"unknown model '{name}'; the catalog has: {', '.join(CATALOG)} (or use --urdf)")
+        model = CATALOG[name]
+        if not model.source_available():
+            print(f"skipped {name}: its reference {model.source} is not here", file=sys.stderr)
+            continue
+        text = derived_model_text(model, catalog_source(model), f"scripts/codegen derive-model {name}")
+        write_atomic(model.output, text)
+        print(f"wrote {model.output.relative_to(ROOT)}")
+    return 0
+
+
+def _parse_lock(spec: str) -> tuple[str, float]:
+    name, sep, value = spec.partition("=")
+    if not sep:
+        raise RobotError(f"--lock {spec}: write JOINT=VALUE, e.g. --lock panda_finger_joint1=0.02")
+    try:
+        return name, float(value)
+    except ValueError:
+        raise RobotError(f"--lock {spec}: '{value}' is not a number") from None
+
+
+def cmd_fixtures(args: argparse.Namespace) -> int:
+    for robot in fixtures.FIXTURE_ROBOTS:
+        write_atomic(robot.output, fixtures.render(fixtures.compute(robot)))
+        print(f"wrote {robot.output.relative_to(ROOT)}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="scripts/codegen", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("derive-model", help="reduce and lump a URDF into the project's own URDF")
+    p.add_argument("names", nargs="*", help=f"catalog models to derive into models/ (default: all of {', '.join(CATALOG)})")
+    p.add_argument("--urdf", help="derive from this URDF (or example-robot-data:<path>) instead of the catalog")
+    p.add_argument("--name", help="robot name (with --urdf)")
+    p.add_argument("--keep", nargs="+", default=[], metavar="JOINT", help="joints to keep; all others are locked at neutral")
+    p.add_argument("--lock", nargs="+", default=[], metavar="JOINT=VALUE", help="joints to lock at a value")
+    p.add_argument("--out", help="output URDF path (with --urdf)")
+    p.set_defaults(run=cmd_derive_model)
+
+    p = sub.add_parser("fixtures", help="write Pinocchio reference values for the Rust tests")
+    p.set_defaults(run=cmd_fixtures)
+
+    args = parser.parse_args(argv)
+    try:
+        return args.run(args)
+    except RobotError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,154 @@
+//! Discrete-time dynamics `x' = f(x, u)`: the interface the solvers consume, and its native
+//! implementation on a [`Model`].
+//!
+//! Convention (stated once): the state is `x = (q, v)` (length `2 nv`), the control is the
+//! joint torque `u = tau` (length `nv`), and one step of length `dt` is **semi-implicit Euler**:
+//! `v' = v + dt * a(q, v, u)`, then `q' = q + dt * v'`, with `a` from ABA.
+
+use crate::error::{check_vector, Error, Result};
+use crate::model::{Data, Model};
+use nalgebra::DMatrix;
+
+/// A discrete-time system `x' = f(x, u)` with first derivatives.
+///
+/// Implementations keep their scratch memory in a [`DiscreteDynamics::Workspace`], so that
+/// one immutable system can serve several threads, each with its own workspace.
+pub trait DiscreteDynamics {
+    /// Scratch memory for one caller.
+    type Workspace;
+
+    /// State dimension.
+    fn nx(&self) -> usize;
+
+    /// Control dimension.
+    fn nu(&self) -> usize;
+
+    /// A fresh workspace.
+    fn workspace(&self) -> Self::Workspace;
+
+    /// Writes `f(x, u)` into `x_next`.
+    fn step(&self, ws: &mut Self::Workspace, x: &[f64], u: &[f64], x_next: &mut [f64]) -> Result<()>;
+
+    /// Writes `f(x, u)` into `x_next`, `df/dx` (nx x nx) into `fx` and `df/du` (nx x nu) into `fu`.
+    fn derivatives(
+        &self,
+        ws: &mut Self::Workspace,
+        x: &[f64],
+        u: &[f64],
+        x_next: &mut [f64],
+        fx: &mut DMatrix<f64>,
+        fu: &mut DMatrix<f64>,
+    ) -> Result<()>;
+}
+
+/// Relative step of the central finite differences of [`SemiImplicitEuler::derivatives`]:
+/// `h = FD_STEP * max(1, |z|)`, near the optimum `eps^(1/3)` for central differences.
+pub const FD_STEP: f64 = 6e-6;
+
+/// The native rigid-body model integrated by semi-implicit Euler with step `dt`.
+#[derive(Clone, Debug)]
+pub struct SemiImplicitEuler {
+    model: Model,
+    dt: f64,
+}
+
+/// Workspace of [`SemiImplicitEuler`].
+#[derive(Clone, Debug)]
+pub struct EulerWorkspace {
+    data: Data,
+    z: Vec<f64>,
+    plus: Vec<f64>,
+    minus: Vec<f64>,
+}
+
+impl SemiImplicitEuler {
+    /// Wraps `model` with time step `dt` (seconds, finite and positive).
+    pub fn new(model: Model, dt: f64) -> Result<Self> {
+        if !(dt > 0.0 && dt.is_finite()) {
+            return Err(Error::invalid("dt", format!("{dt} s; the time step must be finite and > 0")));
+        }
+        Ok(Self { model, dt })
+    }
+
+    /// The rigid-body model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The time step in seconds.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    fn step_data(&self, data: &mut Data, x: &[f64], u: &[f64], x_next: &mut [f64]) -> Result<()> {
+        let n = self.model.nv();
+        check_vector("x", x, 2 * n)?;
+        check_vector("u", u, n)?;
+        if x_next.len() != 2 * n {
+            return Err(Error::Dimension { what: "x_next".into(), expected: 2 * n, got: x_next.len() });
+        }
+        let (q, v) = x.split_at(n);
+        let a = super::aba(&self.model, data, q, v, u)?;
+        for i in 0..n {
+            let v_next = v[i] + self.dt * a[i];
+            x_next[n + i] = v_next;
+            x_next[i] = q[i] + self.dt * v_next;
+        }
+        Ok(())
+    }
+}
+
+impl DiscreteDynamics for SemiImplicitEuler {
+    type Workspace = EulerWorkspace;
+
+    fn nx(&self) -> usize {
+        2 * self.model.nv()
+    }
+
+    fn nu(&self) -> usize {
+        self.model.nv()
+    }
+
+    fn workspace(&self) -> EulerWorkspace {
+        let n = self.model.nv();
+        EulerWorkspace { data: self.model.create_data(), z: vec![0.0; 3 * n], plus: vec![0.0; 2 * n], minus: vec![0.0; 2 * n] }
+    }
+
+    fn step(&self, ws: &mut EulerWorkspace, x: &[f64], u: &[f64], x_next: &mut [f64]) -> Result<()> {
+        self.step_data(&mut ws.data, x, u, x_next)
+    }
+
+    /// Central finite differences of [`DiscreteDynamics::step`] with step [`FD_STEP`].
+    fn derivatives(
+        &self,
+        ws: &mut EulerWorkspace,
+        x: &[f64],
+        u: &[f64],
+        x_next: &mut [f64],
+        fx: &mut DMatrix<f64>,
+        fu: &mut DMatrix<f64>,
+    ) -> Result<()> {
+        let (nx, nu) = (self.nx(), self.nu());
+        if fx.shape() != (nx, nx) || fu.shape() != (nx, nu) {
+            return Err(Error::invalid("jacobian buffers", format!("fx must be {nx}x{nx} and fu {nx}x{nu}")));
+        }
+        self.step_data(&mut ws.data, x, u, x_next)?;
+        ws.z[..nx].copy_from_slice(x);
+        ws.z[nx..].copy_from_slice(u);
+        for k in 0..nx + nu {
+            let z0 = ws.z[k];
+            let h = FD_STEP * z0.abs().max(1.0);
+            for (sign, out) in [(1.0, &mut ws.plus), (-1.0, &mut ws.minus)] {
+                ws.z[k] = z0 + sign * h;
+                let (xs, us) = ws.z.split_at(nx);
+                self.step_data(&mut ws.data, xs, us, out)?;
+            }
+            ws.z[k] = z0;
+            let mut col = if k < nx { fx.column_mut(k) } else { fu.column_mut(k - nx) };
+            for r in 0..nx {
+                col[r] = (ws.plus[r] - ws.minus[r]) / (2.0 * h);
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,3 @@
+//! The `hddp` command line.
+
+fn main() {}
