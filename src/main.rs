@@ -1,3 +1,0 @@
-//! The `hddp` command line.
-
-fn main() {}
