@@ -15,6 +15,7 @@
 
 pub mod dynamics;
 pub mod error;
+pub mod generated;
 pub mod model;
 pub mod spatial;
 

@@ -74,6 +74,29 @@ def cmd_fixtures(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_generate(args: argparse.Namespace) -> int:
+    from .generate import GENERATED, RobotSpec, generate
+
+    out_dir = Path(args.out_dir) if args.out_dir else ROOT / "generated"
+    if args.urdf:
+        if not (args.name and args.frames and args.dt):
+            raise RobotError("--urdf needs --name, --frames and --dt")
+        specs = [RobotSpec(args.name, args.urdf, tuple(args.frames), args.dt, tuple(args.keep) or None, dict(_parse_lock(s) for s in args.lock))]
+    else:
+        names = args.names or list(GENERATED)
+        unknown = [n for n in names if n not in GENERATED]
+        if unknown:
+            raise RobotError(f"unknown robot {unknown[0]}; the catalog has: {', '.join(GENERATED)} (or use --urdf)")
+        specs = [GENERATED[n] for n in names]
+    for spec in specs:
+        print(f"generating {spec.name} ...", flush=True)
+        target = generate(spec, out_dir)
+        size = sum(f.stat().st_size for f in target.iterdir())
+        print(f"wrote {target} ({size / 1e3:.0f} kB)")
+    print("now rebuild (cargo build --release) and check: cargo run --release -- check-derivatives --robot NAME")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="scripts/codegen", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -89,6 +112,17 @@ def main(argv: list[str] | None = None) -> int:
 
     p = sub.add_parser("fixtures", help="write Pinocchio reference values for the Rust tests")
     p.set_defaults(run=cmd_fixtures)
+
+    p = sub.add_parser("generate", help="emit C for a robot's dynamics and task derivatives into generated/<name>/")
+    p.add_argument("names", nargs="*", help="catalog robots to generate (default: all)")
+    p.add_argument("--urdf", help="generate from this URDF instead of the catalog")
+    p.add_argument("--name", help="robot name, a C identifier (with --urdf)")
+    p.add_argument("--frames", nargs="+", default=[], metavar="FRAME", help="task frames (links) with reaching costs")
+    p.add_argument("--dt", type=float, help="time step of the discrete dynamics, s")
+    p.add_argument("--keep", nargs="+", default=[], metavar="JOINT", help="joints to keep; all others are locked at neutral")
+    p.add_argument("--lock", nargs="+", default=[], metavar="JOINT=VALUE", help="joints to lock at a value")
+    p.add_argument("--out-dir", help="parent folder of the output (default: generated/)")
+    p.set_defaults(run=cmd_generate)
 
     args = parser.parse_args(argv)
     try:

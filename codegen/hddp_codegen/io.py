@@ -29,6 +29,7 @@ def replace_dir_atomic(target: Path, files: dict[str, str]) -> None:
     run leaves either the old folder or the new one, never a mix."""
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.new.", dir=target.parent))
+    staging.chmod(0o755)
     try:
         for name, text in files.items():
             (staging / name).write_text(text, newline="\n")

@@ -24,7 +24,7 @@ pub trait DiscreteDynamics {
     fn nu(&self) -> usize;
 
     /// A fresh workspace.
-    fn workspace(&self) -> Self::Workspace;
+    fn workspace(&self) -> Result<Self::Workspace>;
 
     /// Writes `f(x, u)` into `x_next`.
     fn step(&self, ws: &mut Self::Workspace, x: &[f64], u: &[f64], x_next: &mut [f64]) -> Result<()>;
@@ -39,6 +39,17 @@ pub trait DiscreteDynamics {
         fx: &mut DMatrix<f64>,
         fu: &mut DMatrix<f64>,
     ) -> Result<()>;
+}
+
+/// Checks that `fx` is `nx x nx` and `fu` is `nx x nu`.
+pub(crate) fn check_jacobian_shapes(fx: &DMatrix<f64>, fu: &DMatrix<f64>, nx: usize, nu: usize) -> Result<()> {
+    if fx.shape() != (nx, nx) || fu.shape() != (nx, nu) {
+        return Err(Error::invalid(
+            "jacobian buffers",
+            format!("fx is {:?} and fu {:?}; they must be {nx}x{nx} and {nx}x{nu}", fx.shape(), fu.shape()),
+        ));
+    }
+    Ok(())
 }
 
 /// Relative step of the central finite differences of [`SemiImplicitEuler::derivatives`]:
@@ -109,9 +120,9 @@ impl DiscreteDynamics for SemiImplicitEuler {
         self.model.nv()
     }
 
-    fn workspace(&self) -> EulerWorkspace {
+    fn workspace(&self) -> Result<EulerWorkspace> {
         let n = self.model.nv();
-        EulerWorkspace { data: self.model.create_data(), z: vec![0.0; 3 * n], plus: vec![0.0; 2 * n], minus: vec![0.0; 2 * n] }
+        Ok(EulerWorkspace { data: self.model.create_data(), z: vec![0.0; 3 * n], plus: vec![0.0; 2 * n], minus: vec![0.0; 2 * n] })
     }
 
     fn step(&self, ws: &mut EulerWorkspace, x: &[f64], u: &[f64], x_next: &mut [f64]) -> Result<()> {
@@ -129,9 +140,7 @@ impl DiscreteDynamics for SemiImplicitEuler {
         fu: &mut DMatrix<f64>,
     ) -> Result<()> {
         let (nx, nu) = (self.nx(), self.nu());
-        if fx.shape() != (nx, nx) || fu.shape() != (nx, nu) {
-            return Err(Error::invalid("jacobian buffers", format!("fx must be {nx}x{nx} and fu {nx}x{nu}")));
-        }
+        check_jacobian_shapes(fx, fu, nx, nu)?;
         self.step_data(&mut ws.data, x, u, x_next)?;
         ws.z[..nx].copy_from_slice(x);
         ws.z[nx..].copy_from_slice(u);
