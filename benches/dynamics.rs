@@ -31,7 +31,7 @@ fn bench(c: &mut Criterion) {
         b.iter(|| dynamics::frame_jacobian(&model, &mut data, black_box(&q), wrist).map(|j| j[(0, 0)]))
     });
     let euler = SemiImplicitEuler::new(model.clone(), 0.005).unwrap();
-    let mut ws = euler.workspace();
+    let mut ws = euler.workspace().unwrap();
     let x: Vec<f64> = q.iter().chain(&v).copied().collect();
     let mut x_next = vec![0.0; x.len()];
     let (mut fx, mut fu) = (DMatrix::zeros(22, 22), DMatrix::zeros(22, 11));

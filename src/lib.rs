@@ -17,7 +17,10 @@ pub mod dynamics;
 pub mod error;
 pub mod generated;
 pub mod model;
+pub mod problem;
+pub mod solver;
 pub mod spatial;
+pub mod tasks;
 
 pub use error::{Error, Result};
 pub use model::{LoadOptions, Model};

@@ -74,7 +74,7 @@ fn check_robot(name: &str) {
     assert_close("gravity vector", model.gravity().iter().copied(), fixture.gravity.iter().copied());
     let mut data = model.create_data();
     let euler = SemiImplicitEuler::new(model.clone(), fixture.dt).unwrap();
-    let mut ws = euler.workspace();
+    let mut ws = euler.workspace().unwrap();
     for (k, s) in fixture.samples.iter().enumerate() {
         let tag = |q: &str| format!("{name} sample {k}: {q}");
         let tau = dynamics::rnea(&model, &mut data, &s.q, &s.v, &s.a).unwrap();

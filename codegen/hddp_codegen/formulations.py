@@ -1,4 +1,4 @@
-"""Benchmark symbolic formulations of CoMan's discrete-step Jacobians in generated C.
+"""Benchmark symbolic formulations of the discrete-step Jacobians in generated C.
 
 For the 11-DoF CoMan upper body and the semi-implicit Euler step of
 :meth:`SymbolicModel.step` (dt = 0.005), every candidate builds one CasADi
@@ -6,11 +6,11 @@ Function ``f(x, u) -> (x_next, fx, fu)`` with dense outputs, ``x = (q, v)``,
 ``fx = dx'/dx`` (2nv x 2nv) and ``fu = dx'/du`` (2nv x nv). Each is emitted as
 C, compiled with ``gcc -O3 -fPIC`` (timed) and timed in a generated C harness;
 the outputs of the compiled code are checked against each other and against
-Pinocchio's ``computeABADerivatives``.
+Pinocchio's ``computeABADerivatives``, which is timed too (from Python).
 
 Run from ``codegen/``::
 
-    .venv/bin/python -m hddp_codegen.formulations [--out DIR]
+    .venv/bin/python -m hddp_codegen.formulations [--out DIR] [--rounds N]
 """
 
 import argparse
@@ -18,13 +18,16 @@ import subprocess
 import tempfile
 import time
 import timeit
+from functools import partial
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from hddp_codegen.symbolic import SymbolicModel, symmetric_from_upper
+from hddp_codegen.derivatives import step_derivatives
+from hddp_codegen.derivatives import euler_jacobians
+from hddp_codegen.symbolic import SymbolicModel
 
 COMAN_URDF = Path(__file__).resolve().parents[3] / "shared/models/coman/coman.urdf"
 COMAN_UPPER_BODY = "WaistLat WaistSag WaistYaw LShSag LShLat LShYaw LElbj RShSag RShLat RShYaw RElbj".split()
@@ -39,97 +42,68 @@ def coman_upper_body(urdf=COMAN_URDF):
     return pin.buildReducedModel(full, locked, pin.neutral(full))
 
 
-# --- Linear algebra on the kinematic tree -----------------------------------
+# --- Candidate formulations ------------------------------------------------
 
 
-def ltdl(M, parents):
-    """Featherstone's sparse ``M = L^T D L`` factorization (no fill-in on a tree).
-
-    Returns ``H`` as a list of rows of scalars: ``H[k][k]`` is ``D``'s entry
-    and ``H[k][i]``, for ``i`` an ancestor of ``k``, is ``L``'s.
-    """
-    n = len(parents)
-    H = [[M[k, i] for i in range(n)] for k in range(n)]
-    for k in reversed(range(n)):
-        inv_d = 1 / H[k][k]
-        i = parents[k]
-        while i >= 0:
-            a = H[k][i] * inv_d
-            j = i
-            while j >= 0:
-                H[i][j] = H[i][j] - a * H[k][j]
-                j = parents[j]
-            H[k][i] = a
-            i = parents[i]
-    return H
-
-
-def ltdl_solve(H, parents, B):
-    """``M^-1 B`` column by column, from the factor ``H`` of :func:`ltdl`."""
-    n = len(parents)
-    inv_d = [1 / H[k][k] for k in range(n)]
-    columns = []
-    for c in range(B.shape[1]):
-        b = [B[k, c] for k in range(n)]
-        for k in reversed(range(n)):  # L^T y = b
-            i = parents[k]
-            while i >= 0:
-                b[i] = b[i] - H[k][i] * b[k]
-                i = parents[i]
-        b = [b[k] * inv_d[k] for k in range(n)]  # D z = y
-        for k in range(n):  # L x = z
-            i = parents[k]
-            while i >= 0:
-                b[k] = b[k] - H[k][i] * b[i]
-                i = parents[i]
-        columns.append(ca.vertcat(*b))
-    return ca.horzcat(*columns)
-
-
-# --- Candidate formulations --------------------------------------------------
-
-
-def euler_jacobians(a, da_dq, da_dv, Minv, q, v):
-    """``(x_next, fx, fu)`` of the semi-implicit Euler step from the acceleration partials."""
-    n = q.shape[0]
-    eye = ca.DM.eye(n)
-    v_next = v + DT * a
-    dv_dx = ca.horzcat(DT * da_dq, eye + DT * da_dv)
-    fx = ca.vertcat(ca.horzcat(eye, ca.DM(n, n)) + DT * dv_dx, dv_dx)
-    fu = ca.vertcat(DT**2 * Minv, DT * Minv)
-    return ca.vertcat(q + DT * v_next, v_next), fx, fu
-
-
-def ad_of_step(sym, x, u):
-    """(A) CasADi AD of the whole step, i.e. of ABA."""
+def ad_of_step(sym, x, u, dt):
+    """(A) ``casadi.jacobian`` of the whole step, i.e. AD of ABA."""
     n = sym.nv
-    x_next = sym.step(x[:n], x[n:], u, DT)
+    x_next = sym.step(x[:n], x[n:], u, dt)
     return x_next, ca.jacobian(x_next, x), ca.jacobian(x_next, u)
 
 
-def rnea_partials(sym, x, u):
-    """(B) ``da/dq, da/dv = -M^-1 dtau/dq, dtau/dv`` with RNEA partials by AD at ``a = aba``.
+def ad_rnea_partials(sym, q, v, a, jacobian_options=None):
+    """(B) ``(dtau/dq, dtau/dv, M)``: RNEA partials by ``casadi.jacobian`` at ``a``, ``M`` by CRBA.
 
-    ``M = crba`` is factorized by :func:`ltdl`; ``M^-1`` is also ``da/du``.
+    (C) uses :meth:`SymbolicModel.rnea_derivatives` instead.
     """
+    a_sym = ca.SX.sym("a", sym.nv)
+    dtau = ca.jacobian(sym.rnea(q, v, a_sym), ca.vertcat(q, v), jacobian_options or {})
+    dtau = ca.substitute(dtau, a_sym, a)
+    return dtau[:, : sym.nv], dtau[:, sym.nv :], sym.crba(q)
+
+
+def via_rnea_partials(rnea_partials):
+    """Builder of the step Jacobians from ``rnea_partials(sym, q, v, a) -> (dtau/dq, dtau/dv, M)``."""
+
+    def build(sym, x, u, dt):
+        n = sym.nv
+        return step_derivatives(sym, x[:n], x[n:], u, dt, rnea_partials)
+
+    return build
+
+
+def _production(sym, x, u, dt):
+    """(C) what the generator emits: :func:`hddp_codegen.derivatives.step_derivatives`."""
     n = sym.nv
-    q, v = x[:n], x[n:]
-    a = sym.aba(q, v, u)
-    a_sym = ca.SX.sym("a", n)
-    dtau_dx = ca.substitute(ca.jacobian(sym.rnea(q, v, a_sym), x), a_sym, a)
-    parents = [j.parent for j in sym.joints]
-    H = ltdl(sym.crba(q), parents)
-    da = ltdl_solve(H, parents, ca.horzcat(-dtau_dx, ca.DM.eye(n)))
-    return euler_jacobians(a, da[:, :n], da[:, n : 2 * n], symmetric_from_upper(da[:, 2 * n :]), q, v)
+    return step_derivatives(sym, x[:n], x[n:], u, dt)
 
 
+ad_rnea_reverse_partials = partial(ad_rnea_partials, jacobian_options={"allow_forward": False})
+
+# name: (builder(sym, x, u, dt) -> (x_next, fx, fu), casadi.Function options)
 CANDIDATES = {
-    "A_ad_of_aba": (ad_of_step, {}, {}),
-    "B_rnea_partials_ltdl": (rnea_partials, {}, {}),
+    "A_ad_of_aba": (ad_of_step, {}),
+    "B_ad_rnea": (via_rnea_partials(ad_rnea_partials), {}),
+    "B_ad_rnea_reverse": (via_rnea_partials(ad_rnea_reverse_partials), {}),
+    "B_ad_rnea_reverse_cse": (via_rnea_partials(ad_rnea_reverse_partials), {"cse": True}),
+    "C_analytic_rnea": (_production, {}),
+    "C_analytic_rnea_cse": (_production, {"cse": True}),
+    "C_analytic_rnea_no_live": (_production, {"live_variables": False}),
 }
+RECOMMENDED = "C_analytic_rnea_cse"
 
 
-# --- Emitting, compiling and timing --------------------------------------------
+def step_function(sym, dt, candidate=RECOMMENDED):
+    """CasADi Function ``f(x, u) -> (x_next, fx, fu)``, dense outputs, of one candidate."""
+    build, function_options = CANDIDATES[candidate]  # RECOMMENDED is derivatives.step_derivatives
+    x, u = ca.SX.sym("x", 2 * sym.nv), ca.SX.sym("u", sym.nv)
+    x_next, fx, fu = build(sym, x, u, dt)
+    outputs = [x_next, ca.densify(fx), ca.densify(fu)]
+    return ca.Function(candidate, [x, u], outputs, ["x", "u"], ["x_next", "fx", "fu"], function_options)
+
+
+# --- Emitting, compiling and timing ----------------------------------------
 
 HARNESS = r"""
 #include <stdio.h>
@@ -143,7 +117,7 @@ static double now_ns(void) {{
   return 1e9 * t.tv_sec + t.tv_nsec;
 }}
 
-static int cmp(const void* a, const void* b) {{
+static int compare(const void* a, const void* b) {{
   double d = *(const double*)a - *(const double*)b;
   return (d > 0) - (d < 0);
 }}
@@ -158,8 +132,11 @@ int main(void) {{
   static casadi_real x[{nx}], u[{nu}], out[{nout}];
   for (int i = 0; i < {nx}; ++i) if (scanf("%lf", &x[i]) != 1) return 1;
   for (int i = 0; i < {nu}; ++i) if (scanf("%lf", &u[i]) != 1) return 1;
-  arg[0] = x; arg[1] = u;
-  res[0] = out; res[1] = out + {nx}; res[2] = out + {nx} + {nx} * {nx};
+  arg[0] = x;
+  arg[1] = u;
+  res[0] = out;
+  res[1] = out + {nx};
+  res[2] = out + {nx} + {nx} * {nx};
   {name}(arg, res, iw, w, 0);
   for (int i = 0; i < {nout}; ++i) printf("%.17g\n", out[i]);
   enum {{ REPEATS = {repeats}, CALLS = {calls} }};
@@ -169,55 +146,56 @@ int main(void) {{
     for (int c = 0; c < CALLS; ++c) {name}(arg, res, iw, w, 0);
     per_call[r] = (now_ns() - t0) / CALLS;
   }}
-  qsort(per_call, REPEATS, sizeof(double), cmp);
+  qsort(per_call, REPEATS, sizeof(double), compare);
   printf("%.1f\n", per_call[REPEATS / 2]);
   return 0;
 }}
 """
 
 
-def emit_c(f, out_dir, codegen_options):
+def emit_c(f, out_dir):
     """Write ``f`` as ``<name>.c`` and ``<name>.h`` in ``out_dir``; returns the C path."""
-    cg = ca.CodeGenerator(f.name() + ".c", {"with_header": True, **codegen_options})
+    cg = ca.CodeGenerator(f.name() + ".c", {"with_header": True})
     cg.add(f)
     cg.generate(str(out_dir) + "/")
     return out_dir / (f.name() + ".c")
 
 
-def compile_and_time(c_file, x, u, repeats=31, calls=2000):
-    """Compile ``c_file`` and its harness; returns (compile s, outputs at (x, u), median ns/call)."""
+def compile_c(c_file, nx, nu, repeats=31, calls=2000):
+    """Compile ``c_file`` (timed) and link it with its harness; returns (compile s, executable)."""
     name, out_dir = c_file.stem, c_file.parent
-    nx, nu = x.size, u.size
-    (out_dir / f"{name}_bench.c").write_text(
-        HARNESS.format(name=name, nx=nx, nu=nu, nout=nx * (1 + nx + nu), repeats=repeats, calls=calls)
-    )
+    harness = out_dir / f"{name}_bench.c"
+    nout = nx * (1 + nx + nu)
+    harness.write_text(HARNESS.format(name=name, nx=nx, nu=nu, nout=nout, repeats=repeats, calls=calls))
+    obj, exe = out_dir / f"{name}.o", out_dir / f"{name}_bench"
     start = time.perf_counter()
-    subprocess.run(["gcc", *CFLAGS, "-c", str(c_file), "-o", str(out_dir / f"{name}.o")], check=True)
+    subprocess.run(["gcc", *CFLAGS, "-c", str(c_file), "-o", str(obj)], check=True)
     compile_s = time.perf_counter() - start
-    exe = out_dir / f"{name}_bench"
-    subprocess.run(
-        ["gcc", "-O2", f"-I{out_dir}", str(out_dir / f"{name}_bench.c"), str(out_dir / f"{name}.o"), "-lm", "-o", str(exe)],
-        check=True,
-    )
-    run = subprocess.run(
-        [str(exe)], input=" ".join(f"{z:.17g}" for z in np.concatenate([x, u])), capture_output=True, text=True, check=True
-    )
-    values = np.array(run.stdout.split(), dtype=float)
-    return compile_s, values[:-1], values[-1]
+    subprocess.run(["gcc", "-O2", f"-I{out_dir}", str(harness), str(obj), "-lm", "-o", str(exe)], check=True)
+    return compile_s, exe
 
 
-def pinocchio_reference(model, x, u):
-    """(x_next, fx, fu) flattened column-major like CasADi, from computeABADerivatives."""
+def run_harness(exe, x, u):
+    """Outputs (flattened column-major) of the compiled function at (x, u), and its median ns/call."""
+    stdin = " ".join(f"{z:.17g}" for z in np.concatenate([x, u]))
+    stdout = subprocess.run([str(exe)], input=stdin, capture_output=True, text=True, check=True).stdout
+    values = np.array(stdout.split(), dtype=float)
+    return values[:-1], values[-1]
+
+
+def pinocchio_reference(model, x, u, dt):
+    """``(x_next, fx, fu)``, flattened like the harness output, from computeABADerivatives."""
     n = model.nv
     q, v = x[:n], x[n:]
     data = model.createData()
     da_dq, da_dv, Minv = (np.array(m) for m in pin.computeABADerivatives(model, data, q, v, u))
-    x_next, fx, fu = euler_jacobians(pin.aba(model, data, q, v, u), da_dq, da_dv, np.triu(Minv) + np.triu(Minv, 1).T, ca.DM(q), ca.DM(v))
-    return np.concatenate([np.asarray(ca.DM(m)).ravel(order="F") for m in (x_next, fx, fu)])
+    Minv = np.triu(Minv) + np.triu(Minv, 1).T
+    outputs = euler_jacobians(pin.aba(model, data, q, v, u), da_dq, da_dv, Minv, ca.DM(q), ca.DM(v), dt)
+    return np.concatenate([np.asarray(m).ravel(order="F") for m in outputs])
 
 
 def time_pinocchio(model, x, u, number=20000):
-    """Median seconds per call, from Python, of computeABADerivatives and of pin.neutral."""
+    """Median seconds per call, from Python, of computeABADerivatives and of the trivial pin.neutral."""
     n = model.nv
     data = model.createData()
     q, v = x[:n].copy(), x[n:].copy()
@@ -231,39 +209,50 @@ def time_pinocchio(model, x, u, number=20000):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, help="directory for generated files (default: a new temp dir)")
-    out_dir = parser.parse_args().out or Path(tempfile.mkdtemp(prefix="hddp_formulations_"))
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved timing rounds (the best is reported)")
+    args = parser.parse_args()
+    out_dir = args.out or Path(tempfile.mkdtemp(prefix="hddp_formulations_"))
     out_dir.mkdir(parents=True, exist_ok=True)
+    print(f"generated files in {out_dir}")
 
     model = coman_upper_body()
     sym = SymbolicModel(model)
     n = sym.nv
     rng = np.random.default_rng(0)
-    x = np.concatenate([rng.uniform(model.lowerPositionLimit, model.upperPositionLimit), rng.uniform(-2, 2, n)])
+    q = rng.uniform(model.lowerPositionLimit, model.upperPositionLimit)
+    x = np.concatenate([q, rng.uniform(-2, 2, n)])
     u = rng.uniform(-5, 5, n)
-    reference = pinocchio_reference(model, x, u)
-    print(f"generated files in {out_dir}")
-    print(f"{'candidate':28s} {'ns/call':>8s} {'C bytes':>9s} {'compile s':>9s} {'instr':>7s} {'dev vs pin':>10s}")
+    reference = pinocchio_reference(model, x, u, DT)
 
-    x_sym, u_sym = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n)
-    results = {}
-    for name, (build, function_options, codegen_options) in CANDIDATES.items():
-        x_next, fx, fu = build(sym, x_sym, u_sym)
-        f = ca.Function(name, [x_sym, u_sym], [x_next, ca.densify(fx), ca.densify(fu)], function_options)
-        c_file = emit_c(f, out_dir, codegen_options)
-        compile_s, values, ns = compile_and_time(c_file, x, u)
-        results[name] = values
-        deviation = np.max(np.abs(values - reference))
-        print(
-            f"{name:28s} {ns:8.0f} {c_file.stat().st_size:9d} {compile_s:9.1f} {f.n_instructions():7d} {deviation:10.1e}"
-        )
+    built = {}
+    for name in CANDIDATES:
+        f = step_function(sym, DT, name)
+        c_file = emit_c(f, out_dir)
+        compile_s, exe = compile_c(c_file, 2 * n, n)
+        built[name] = (f.n_instructions(), c_file.stat().st_size, compile_s, exe)
 
-    names = list(results)
-    spread = max(np.max(np.abs(results[a] - results[b])) for a in names for b in names)
-    print(f"max deviation between candidates: {spread:.1e} (max |value| {np.max(np.abs(reference)):.1f})")
-    t_aba_derivatives, t_neutral = time_pinocchio(model, x, u)
+    # Interleaved rounds, so that background load hits every candidate alike.
+    ns, outputs, pin_s = {name: [] for name in built}, {}, []
+    for _ in range(args.rounds):
+        for name, (*_, exe) in built.items():
+            outputs[name], t = run_harness(exe, x, u)
+            ns[name].append(t)
+        pin_s.append(time_pinocchio(model, x, u))
+    aba_derivatives_s, neutral_s = (min(t[i] for t in pin_s) for i in (0, 1))
+    pin_ns = 1e9 * (aba_derivatives_s - neutral_s)
+
+    columns = ("ns/call", "x pin", "C bytes", "compile s", "instr", "dev pin")
+    print(f"{'candidate':24s} " + " ".join(f"{c:>9s}" for c in columns))
+    for name, (instructions, size, compile_s, _) in built.items():
+        best = min(ns[name])
+        deviation = np.max(np.abs(outputs[name] - reference))
+        row = (f"{best:9.0f}", f"{best / pin_ns:9.2f}", f"{size:9d}", f"{compile_s:9.1f}", f"{instructions:9d}")
+        print(f"{name:24s} " + " ".join(row) + f" {deviation:9.1e}")
+    spread = max(np.max(np.abs(outputs[a] - outputs[b])) for a in outputs for b in outputs)
+    print(f"max deviation between candidates: {spread:.1e} (max |output| {np.max(np.abs(reference)):.1f})")
     print(
-        f"pinocchio computeABADerivatives from Python: {1e9 * t_aba_derivatives:.0f} ns/call; "
-        f"pin.neutral: {1e9 * t_neutral:.0f} ns/call; C++-side estimate {1e9 * (t_aba_derivatives - t_neutral):.0f} ns"
+        f"pinocchio computeABADerivatives from Python: {1e9 * aba_derivatives_s:.0f} ns/call, "
+        f"pin.neutral {1e9 * neutral_s:.0f} ns/call, so about {pin_ns:.0f} ns/call on the C++ side"
     )
 
 

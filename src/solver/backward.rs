@@ -1,0 +1,346 @@
+//! The hierarchical backward pass (Algorithm 1, eqs. 6-12): for every step, a sweep over the
+//! tasks from the highest priority that builds each task's feed-forward term, its feedback and
+//! the remaining null space, then the value-function update of every task under the policy of
+//! the whole hierarchy. The derivation, with the corrected indices of eqs. (11)-(12), is in
+//! `docs/hddp-derivation.md`.
+//!
+//! Parametrisation: after tasks `1..k-1` the control variation is `du = a + B dx + Z w` with
+//! `Z` an orthonormal basis of what the higher tasks left free. Task `k` minimises its
+//! quadratic model (6) over `w`; the range of its projected curvature `Z^T Quu Z` (rank from
+//! the *undamped* curvature, relative threshold `rank_tol * tr(Quu)`) gives the directions it
+//! uses, and the others stay free for the tasks below. The step uses the Levenberg-regularised
+//! curvature (lambda, section IV.A) and the damped pseudoinverse (mu).
+
+use super::linalg::{cholesky_in_place, cholesky_solve, range_basis, RangeWorkspace};
+use super::linearize::Linearization;
+use super::trajectory::Policy;
+use crate::error::{Error, Result};
+use nalgebra::{DMatrix, DVector};
+
+/// The quadratic model (7) of one task at one step.
+#[derive(Clone, Debug)]
+pub(crate) struct QTerms {
+    pub qx: DVector<f64>,
+    pub qu: DVector<f64>,
+    pub qxx: DMatrix<f64>,
+    pub quu: DMatrix<f64>,
+    pub qux: DMatrix<f64>,
+}
+
+impl QTerms {
+    fn zeros(nx: usize, nu: usize) -> Self {
+        QTerms {
+            qx: DVector::zeros(nx),
+            qu: DVector::zeros(nu),
+            qxx: DMatrix::zeros(nx, nx),
+            quu: DMatrix::zeros(nu, nu),
+            qux: DMatrix::zeros(nu, nx),
+        }
+    }
+}
+
+/// Per-task outcome of one backward pass.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub(crate) struct TaskStats {
+    /// Predicted change of the task's cost along its own full step: linear part.
+    pub dv_linear: f64,
+    /// ... and quadratic part (the change for step size `nu` is `nu dv_linear + nu^2 dv_quadratic / 2`).
+    pub dv_quadratic: f64,
+    /// Largest rank the task used over the horizon.
+    pub max_rank: usize,
+}
+
+/// A deliberately wrong variant, to prove that the tests can tell.
+#[cfg(test)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Fault {
+    None,
+    /// Lower tasks are not restricted to the null space of the higher ones.
+    NoProjection,
+    /// Each task's value function follows the policy up to that task only.
+    OwnPolicyValue,
+}
+
+/// Preallocated buffers of the backward pass.
+pub(crate) struct Backward {
+    nx: usize,
+    nu: usize,
+    vx: Vec<DVector<f64>>,
+    vxx: Vec<DMatrix<f64>>,
+    q: Vec<QTerms>,
+    vxx_fx: DMatrix<f64>,
+    vxx_fu: DMatrix<f64>,
+    fut_fu: DMatrix<f64>,
+    fut_fx: DMatrix<f64>,
+    a: DVector<f64>,
+    b: DMatrix<f64>,
+    z: DMatrix<f64>,
+    z_next: DMatrix<f64>,
+    quu_z: DMatrix<f64>,
+    h_proj: DMatrix<f64>,
+    basis: DMatrix<f64>,
+    range: RangeWorkspace,
+    p: DMatrix<f64>,
+    quu_reg: DMatrix<f64>,
+    qux_reg: DMatrix<f64>,
+    quu_reg_p: DMatrix<f64>,
+    hr: DMatrix<f64>,
+    grad: DVector<f64>,
+    gx: DMatrix<f64>,
+    rhs: DMatrix<f64>,
+    d: DVector<f64>,
+    tmp_u: DVector<f64>,
+    quu_b: DMatrix<f64>,
+    tmp_xx: DMatrix<f64>,
+    lambda_eff: Vec<f64>,
+    pub stats: Vec<TaskStats>,
+    #[cfg(test)]
+    pub fault: Fault,
+    #[cfg(test)]
+    snapshots: Vec<(DVector<f64>, DMatrix<f64>)>,
+}
+
+/// Regularisation of one task for one pass: Levenberg `lambda` and damping `mu`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct TaskRegularization {
+    pub lambda: f64,
+    pub mu: f64,
+}
+
+impl Backward {
+    pub(crate) fn new(tasks: usize, nx: usize, nu: usize) -> Self {
+        Backward {
+            nx,
+            nu,
+            vx: vec![DVector::zeros(nx); tasks],
+            vxx: vec![DMatrix::zeros(nx, nx); tasks],
+            q: vec![QTerms::zeros(nx, nu); tasks],
+            vxx_fx: DMatrix::zeros(nx, nx),
+            vxx_fu: DMatrix::zeros(nx, nu),
+            fut_fu: DMatrix::zeros(nu, nu),
+            fut_fx: DMatrix::zeros(nu, nx),
+            a: DVector::zeros(nu),
+            b: DMatrix::zeros(nu, nx),
+            z: DMatrix::zeros(nu, nu),
+            z_next: DMatrix::zeros(nu, nu),
+            quu_z: DMatrix::zeros(nu, nu),
+            h_proj: DMatrix::zeros(nu, nu),
+            basis: DMatrix::zeros(nu, nu),
+            range: RangeWorkspace::new(nu),
+            p: DMatrix::zeros(nu, nu),
+            quu_reg: DMatrix::zeros(nu, nu),
+            qux_reg: DMatrix::zeros(nu, nx),
+            quu_reg_p: DMatrix::zeros(nu, nu),
+            hr: DMatrix::zeros(nu, nu),
+            grad: DVector::zeros(nu),
+            gx: DMatrix::zeros(nu, nx),
+            rhs: DMatrix::zeros(nu, nx + 1),
+            d: DVector::zeros(nu),
+            tmp_u: DVector::zeros(nu),
+            quu_b: DMatrix::zeros(nu, nx),
+            tmp_xx: DMatrix::zeros(nx, nx),
+            lambda_eff: vec![0.0; tasks],
+            stats: vec![TaskStats::default(); tasks],
+            #[cfg(test)]
+            fault: Fault::None,
+            #[cfg(test)]
+            snapshots: vec![(DVector::zeros(nu), DMatrix::zeros(nu, nx)); tasks],
+        }
+    }
+
+    /// Runs the pass over the whole horizon, writing the policy. `rank_tol` is the relative
+    /// rank threshold; `reg[k]` the regularisation of task `k`.
+    pub(crate) fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], rank_tol: f64, policy: &mut Policy) -> Result<()> {
+        let tasks = self.vx.len();
+        for k in 0..tasks {
+            self.vx[k].copy_from(&lin.final_[k].lx);
+            self.vxx[k].copy_from(&lin.final_[k].lxx);
+            self.stats[k] = TaskStats::default();
+        }
+        for i in (0..lin.fx.len()).rev() {
+            self.step(lin, i, reg, rank_tol, policy)?;
+        }
+        Ok(())
+    }
+
+    fn step(&mut self, lin: &Linearization, i: usize, reg: &[TaskRegularization], rank_tol: f64, policy: &mut Policy) -> Result<()> {
+        let (nx, nu) = (self.nx, self.nu);
+        let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
+        let tasks = self.vx.len();
+        // Eq. (7): the quadratic model of every task, from its value function at i + 1.
+        for k in 0..tasks {
+            let q = &mut self.q[k];
+            self.vxx_fx.gemm(1.0, &self.vxx[k], fx, 0.0);
+            self.vxx_fu.gemm(1.0, &self.vxx[k], fu, 0.0);
+            q.qx.gemv_tr(1.0, fx, &self.vx[k], 0.0);
+            q.qu.gemv_tr(1.0, fu, &self.vx[k], 0.0);
+            q.qxx.gemm_tr(1.0, fx, &self.vxx_fx, 0.0);
+            q.quu.gemm_tr(1.0, fu, &self.vxx_fu, 0.0);
+            q.qux.gemm_tr(1.0, fu, &self.vxx_fx, 0.0);
+            if let Some(running) = &lin.running[k] {
+                let l = &running[i];
+                q.qx += &l.lx;
+                q.qu += &l.lu;
+                q.qxx += &l.lxx;
+                q.quu += &l.luu;
+                q.qux += &l.lux;
+            }
+            self.lambda_eff[k] = reg[k].lambda * self.vxx[k].trace().max(0.0) / nx as f64;
+        }
+        if self.lambda_eff.iter().any(|&l| l > 0.0) {
+            self.fut_fu.gemm_tr(1.0, fu, fu, 0.0);
+            self.fut_fx.gemm_tr(1.0, fu, fx, 0.0);
+        }
+
+        // The sweep over the hierarchy, highest priority first.
+        self.a.fill(0.0);
+        self.b.fill(0.0);
+        self.z.fill_with_identity();
+        let mut free = nu;
+        for k in 0..tasks {
+            policy.feedforward[k][i].fill(0.0);
+            if free > 0 {
+                let rank = self.task_step(k, free, self.lambda_eff[k], reg[k].mu, rank_tol)?;
+                self.stats[k].max_rank = self.stats[k].max_rank.max(rank);
+                policy.feedforward[k][i].copy_from(&self.d);
+                if self.projects() {
+                    free -= rank;
+                }
+            }
+            #[cfg(test)]
+            {
+                self.snapshots[k].0.copy_from(&self.a);
+                self.snapshots[k].1.copy_from(&self.b);
+            }
+        }
+        policy.gains[i].copy_from(&self.b);
+        policy.gains[i].neg_mut();
+
+        // Value functions of every task under the policy of the whole hierarchy.
+        for k in 0..tasks {
+            let (a, b) = (&self.a, &self.b);
+            #[cfg(test)]
+            let (a, b) = if self.fault == Fault::OwnPolicyValue { (&self.snapshots[k].0, &self.snapshots[k].1) } else { (a, b) };
+            value_update(&self.q[k], a, b, &mut self.vx[k], &mut self.vxx[k], &mut self.tmp_u, &mut self.quu_b, &mut self.tmp_xx);
+        }
+        Ok(())
+    }
+
+    /// Whether lower tasks are restricted to the null space of the higher ones (always, except
+    /// under an injected fault in tests).
+    fn projects(&self) -> bool {
+        #[cfg(test)]
+        if self.fault == Fault::NoProjection {
+            return false;
+        }
+        true
+    }
+
+    /// Task `k`'s step within the `free` directions left by the tasks above; updates `a`, `B`,
+    /// `Z`, writes the task's feed-forward term into `d` and returns the rank it used.
+    fn task_step(&mut self, k: usize, free: usize, lambda: f64, mu: f64, rank_tol: f64) -> Result<usize> {
+        let (nx, nu) = (self.nx, self.nu);
+        let q = &self.q[k];
+        self.d.fill(0.0);
+        // Projected undamped curvature Z^T Quu Z: its range is what task k can use.
+        let z = self.z.columns(0, free);
+        let mut quu_z = self.quu_z.columns_mut(0, free);
+        quu_z.gemm(1.0, &q.quu, &z, 0.0);
+        let mut h = self.h_proj.view_mut((0, 0), (free, free));
+        h.gemm_tr(1.0, &z, &quu_z, 0.0);
+        let threshold = rank_tol * q.quu.trace().max(0.0);
+        let rank = if threshold > 0.0 { range_basis(&self.h_proj, free, threshold, &mut self.range, &mut self.basis) } else { 0 };
+        if rank == 0 {
+            return Ok(0);
+        }
+        // Directions used by task k (P) and those left below (the new Z).
+        let z = self.z.columns(0, free);
+        self.p.columns_mut(0, rank).gemm(1.0, &z, &self.basis.view((0, 0), (free, rank)), 0.0);
+        if rank < free {
+            self.z_next.columns_mut(0, free - rank).gemm(1.0, &z, &self.basis.view((0, rank), (free, free - rank)), 0.0);
+        }
+        // Regularised model: Quu + lambda fu^T fu, Qux + lambda fu^T fx (Levenberg on x_{i+1}).
+        self.quu_reg.copy_from(&q.quu);
+        self.qux_reg.copy_from(&q.qux);
+        if lambda > 0.0 {
+            self.quu_reg.zip_apply(&self.fut_fu, |a, b| *a += lambda * b);
+            self.qux_reg.zip_apply(&self.fut_fx, |a, b| *a += lambda * b);
+        }
+        let p = self.p.columns(0, rank);
+        let mut quu_reg_p = self.quu_reg_p.columns_mut(0, rank);
+        quu_reg_p.gemm(1.0, &self.quu_reg, &p, 0.0);
+        let mut hr = self.hr.view_mut((0, 0), (rank, rank));
+        hr.gemm_tr(1.0, &p, &quu_reg_p, 0.0);
+        if mu > 0.0 {
+            let scale = (0..rank).map(|j| hr[(j, j)]).sum::<f64>() / rank as f64;
+            for j in 0..rank {
+                hr[(j, j)] += mu * scale;
+            }
+        }
+        // Gradient at the higher tasks' step, and the feedback coupling, in P coordinates.
+        self.grad.copy_from(&q.qu);
+        self.grad.gemv(1.0, &self.quu_reg, &self.a, 1.0);
+        self.gx.copy_from(&self.qux_reg);
+        self.gx.gemm(1.0, &self.quu_reg, &self.b, 1.0);
+        self.rhs.column_mut(0).rows_mut(0, rank).gemv_tr(1.0, &p, &self.grad, 0.0);
+        self.rhs.view_mut((0, 1), (rank, nx)).gemm_tr(1.0, &p, &self.gx, 0.0);
+        if !cholesky_in_place(&mut self.hr, rank) {
+            return Err(Error::Numerical {
+                what: "hierarchical backward pass".into(),
+                message: format!("the curvature of task {} is not positive on its range; is its cost convex (Gauss-Newton)?", k + 1),
+            });
+        }
+        cholesky_solve(&self.hr, rank, &mut self.rhs, nx + 1);
+        // d = -P y (eq. 8, feed-forward), B -= P Y (feedback), a += d.
+        self.d.gemv(-1.0, &p, &self.rhs.view((0, 0), (rank, 1)).column(0), 0.0);
+        self.b.gemm(-1.0, &p, &self.rhs.view((0, 1), (rank, nx)), 1.0);
+        // Predicted change of task k along its own step (undamped model).
+        self.tmp_u.copy_from(&q.qu);
+        self.tmp_u.gemv(1.0, &q.quu, &self.a, 1.0);
+        self.stats[k].dv_linear += self.tmp_u.dot(&self.d);
+        self.tmp_u.gemv(1.0, &q.quu, &self.d, 0.0);
+        self.stats[k].dv_quadratic += self.d.dot(&self.tmp_u);
+        self.a += &self.d;
+        if rank < free && self.projects() {
+            let (z, z_next) = (&mut self.z, &mut self.z_next);
+            z.columns_mut(0, free - rank).copy_from(&z_next.columns(0, free - rank));
+        }
+        debug_assert!(nu >= free);
+        Ok(rank)
+    }
+}
+
+/// `V_x`, `V_xx` of one task for the policy `du = a + B dx` (eqs. 9-10, with the Q of eq. 12).
+#[allow(clippy::too_many_arguments)]
+fn value_update(
+    q: &QTerms,
+    a: &DVector<f64>,
+    b: &DMatrix<f64>,
+    vx: &mut DVector<f64>,
+    vxx: &mut DMatrix<f64>,
+    tmp_u: &mut DVector<f64>,
+    quu_b: &mut DMatrix<f64>,
+    tmp_xx: &mut DMatrix<f64>,
+) {
+    // V_x = Q_x + Q_ux^T a + B^T (Q_u + Q_uu a)
+    vx.copy_from(&q.qx);
+    vx.gemv_tr(1.0, &q.qux, a, 1.0);
+    tmp_u.copy_from(&q.qu);
+    tmp_u.gemv(1.0, &q.quu, a, 1.0);
+    vx.gemv_tr(1.0, b, tmp_u, 1.0);
+    // V_xx = Q_xx + B^T Q_uu B + Q_ux^T B + B^T Q_ux
+    vxx.copy_from(&q.qxx);
+    quu_b.gemm(1.0, &q.quu, b, 0.0);
+    vxx.gemm_tr(1.0, b, quu_b, 1.0);
+    tmp_xx.gemm_tr(1.0, &q.qux, b, 0.0);
+    *vxx += &*tmp_xx;
+    vxx.gemm_tr(1.0, b, &q.qux, 1.0);
+    let n = vxx.nrows();
+    for c in 0..n {
+        for r in c + 1..n {
+            let m = 0.5 * (vxx[(r, c)] + vxx[(c, r)]);
+            vxx[(r, c)] = m;
+            vxx[(c, r)] = m;
+        }
+    }
+}

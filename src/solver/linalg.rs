@@ -1,0 +1,245 @@
+//! Small dense kernels of the backward passes, in place on preallocated buffers (nalgebra's
+//! decompositions allocate their results, which the hot loop must not).
+//!
+//! The null-space projector and pseudoinverse of a positive-semidefinite curvature `H` are
+//! those of its SVD; they do not depend on the basis chosen for the range of `H`, so we obtain
+//! the basis with a rank-revealing *pivoted Cholesky* factorisation followed by a Householder
+//! QR (LAPACK's `dpstrf` route): `O(m^2 r)` for rank `r` instead of the SVD's `O(m^3)`.
+
+use nalgebra::{DMatrix, DVector};
+
+/// Scratch for [`range_basis`] on matrices up to `m x m`.
+#[derive(Clone, Debug)]
+pub(crate) struct RangeWorkspace {
+    work: DMatrix<f64>,
+    factor: DMatrix<f64>,
+    perm: Vec<usize>,
+    tau: DVector<f64>,
+}
+
+impl RangeWorkspace {
+    pub(crate) fn new(m: usize) -> Self {
+        RangeWorkspace { work: DMatrix::zeros(m, m), factor: DMatrix::zeros(m, m), perm: vec![0; m], tau: DVector::zeros(m) }
+    }
+}
+
+/// Orthonormal basis of the range and null space of the symmetric positive-semidefinite
+/// `h[..n, ..n]`: writes an orthogonal `basis[..n, ..n]` whose first `r` columns span the
+/// range, the others the null space, and returns `r`. Directions of curvature at or below
+/// `threshold` count as null.
+pub(crate) fn range_basis(h: &DMatrix<f64>, n: usize, threshold: f64, ws: &mut RangeWorkspace, basis: &mut DMatrix<f64>) -> usize {
+    let w = &mut ws.work;
+    for c in 0..n {
+        for r in 0..n {
+            w[(r, c)] = h[(r, c)];
+        }
+        ws.perm[c] = c;
+    }
+    // Pivoted Cholesky, outer-product form, on the lower triangle.
+    let mut rank = n;
+    for j in 0..n {
+        let p = (j..n).max_by(|&a, &b| w[(a, a)].total_cmp(&w[(b, b)])).unwrap_or(j);
+        if !(w[(p, p)] > threshold) {
+            rank = j;
+            break;
+        }
+        if p != j {
+            symmetric_swap(w, n, j, p);
+            ws.perm.swap(j, p);
+        }
+        let d = w[(j, j)].sqrt();
+        w[(j, j)] = d;
+        for i in j + 1..n {
+            w[(i, j)] /= d;
+        }
+        for k in j + 1..n {
+            let wkj = w[(k, j)];
+            for i in k..n {
+                w[(i, k)] -= w[(i, j)] * wkj;
+            }
+        }
+    }
+    // The factor's columns (rows unpermuted) span the range: orthonormalise them.
+    let f = &mut ws.factor;
+    for c in 0..rank {
+        for i in 0..n {
+            f[(ws.perm[i], c)] = if i >= c { w[(i, c)] } else { 0.0 };
+        }
+    }
+    householder_qr(f, n, rank, &mut ws.tau);
+    form_q(f, n, rank, &ws.tau, basis);
+    rank
+}
+
+fn symmetric_swap(w: &mut DMatrix<f64>, n: usize, a: usize, b: usize) {
+    // Only the lower triangle is meaningful: swap rows and columns a < b of a symmetric matrix.
+    let (a, b) = (a.min(b), a.max(b));
+    let get = |w: &DMatrix<f64>, i: usize, j: usize| if i >= j { w[(i, j)] } else { w[(j, i)] };
+    for k in 0..n {
+        if k == a || k == b {
+            continue;
+        }
+        let (x, y) = (get(w, a, k), get(w, b, k));
+        let set = |w: &mut DMatrix<f64>, i: usize, j: usize, v: f64| if i >= j { w[(i, j)] = v } else { w[(j, i)] = v };
+        set(w, a, k, y);
+        set(w, b, k, x);
+    }
+    let t = w[(a, a)];
+    w[(a, a)] = w[(b, b)];
+    w[(b, b)] = t;
+}
+
+/// Householder QR of `a[..n, ..r]` in place (reflectors below the diagonal, `tau` their scales).
+fn householder_qr(a: &mut DMatrix<f64>, n: usize, r: usize, tau: &mut DVector<f64>) {
+    for j in 0..r {
+        let norm = (j..n).map(|i| a[(i, j)] * a[(i, j)]).sum::<f64>().sqrt();
+        if norm == 0.0 {
+            tau[j] = 0.0;
+            continue;
+        }
+        let alpha = if a[(j, j)] > 0.0 { -norm } else { norm };
+        let v0 = a[(j, j)] - alpha;
+        // v = (1, a[j+1..n, j] / v0), tau = (alpha - a_jj) / alpha ... LAPACK dlarfg convention.
+        for i in j + 1..n {
+            a[(i, j)] /= v0;
+        }
+        tau[j] = -v0 / alpha;
+        a[(j, j)] = alpha;
+        for c in j + 1..r {
+            let mut dot = a[(j, c)];
+            for i in j + 1..n {
+                dot += a[(i, j)] * a[(i, c)];
+            }
+            let s = tau[j] * dot;
+            a[(j, c)] -= s;
+            for i in j + 1..n {
+                a[(i, c)] -= s * a[(i, j)];
+            }
+        }
+    }
+}
+
+/// `Q = H_0 H_1 ... H_{r-1}` (n x n) from the reflectors of [`householder_qr`].
+fn form_q(a: &DMatrix<f64>, n: usize, r: usize, tau: &DVector<f64>, q: &mut DMatrix<f64>) {
+    for c in 0..n {
+        for i in 0..n {
+            q[(i, c)] = if i == c { 1.0 } else { 0.0 };
+        }
+    }
+    for j in (0..r).rev() {
+        if tau[j] == 0.0 {
+            continue;
+        }
+        for c in 0..n {
+            let mut dot = q[(j, c)];
+            for i in j + 1..n {
+                dot += a[(i, j)] * q[(i, c)];
+            }
+            let s = tau[j] * dot;
+            q[(j, c)] -= s;
+            for i in j + 1..n {
+                q[(i, c)] -= s * a[(i, j)];
+            }
+        }
+    }
+}
+
+/// Cholesky factorisation of the symmetric positive-definite `a[..n, ..n]` in place (lower
+/// triangle); `false` if it is not positive definite.
+pub(crate) fn cholesky_in_place(a: &mut DMatrix<f64>, n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[(j, j)];
+        for k in 0..j {
+            d -= a[(j, k)] * a[(j, k)];
+        }
+        if !(d > 0.0) || !d.is_finite() {
+            return false;
+        }
+        let d = d.sqrt();
+        a[(j, j)] = d;
+        for i in j + 1..n {
+            let mut s = a[(i, j)];
+            for k in 0..j {
+                s -= a[(i, k)] * a[(j, k)];
+            }
+            a[(i, j)] = s / d;
+        }
+    }
+    true
+}
+
+/// Solves `L L^T x = b` for every column of `b[..n, ..cols]` in place, `L` from [`cholesky_in_place`].
+pub(crate) fn cholesky_solve(l: &DMatrix<f64>, n: usize, b: &mut DMatrix<f64>, cols: usize) {
+    for c in 0..cols {
+        for i in 0..n {
+            let mut s = b[(i, c)];
+            for k in 0..i {
+                s -= l[(i, k)] * b[(k, c)];
+            }
+            b[(i, c)] = s / l[(i, i)];
+        }
+        for i in (0..n).rev() {
+            let mut s = b[(i, c)];
+            for k in i + 1..n {
+                s -= l[(k, i)] * b[(k, c)];
+            }
+            b[(i, c)] = s / l[(i, i)];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn psd_of_rank(n: usize, r: usize, seed: u64) -> DMatrix<f64> {
+        let mut s = seed;
+        let mut next = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let g = DMatrix::from_fn(n, r, |_, _| next());
+        &g * g.transpose()
+    }
+
+    #[test]
+    fn range_basis_spans_the_range_and_null_space() {
+        for (n, r) in [(6, 0), (6, 2), (11, 3), (11, 11), (5, 5)] {
+            let h = psd_of_rank(n, r, 3 + n as u64 * 7 + r as u64);
+            let mut ws = RangeWorkspace::new(n);
+            let mut q = DMatrix::zeros(n, n);
+            let rank = range_basis(&h, n, 1e-12 * h.trace().max(1e-300), &mut ws, &mut q);
+            assert_eq!(rank, r, "n {n} r {r}");
+            // Orthogonal, and H vanishes on the null columns while the range columns reproduce H.
+            assert!((q.transpose() * &q - DMatrix::identity(n, n)).amax() < 1e-13);
+            let null = q.columns(rank, n - rank);
+            assert!((&h * null).amax() < 1e-13 * h.amax().max(1.0));
+            let range = q.columns(0, rank);
+            let projected = &range * (range.transpose() * &h * &range) * range.transpose();
+            assert!((projected - &h).amax() < 1e-13 * h.amax().max(1.0));
+        }
+    }
+
+    #[test]
+    fn rank_survives_tiny_scale() {
+        // The same rank-3 matrix scaled by 1e-12 (a dt^4-scaled curvature) keeps its rank under
+        // a relative threshold.
+        let h = psd_of_rank(11, 3, 9) * 1e-12;
+        let mut ws = RangeWorkspace::new(11);
+        let mut q = DMatrix::zeros(11, 11);
+        assert_eq!(range_basis(&h, 11, 1e-9 * h.trace(), &mut ws, &mut q), 3);
+    }
+
+    #[test]
+    fn cholesky_solves() {
+        let a = psd_of_rank(5, 5, 1) + DMatrix::identity(5, 5) * 0.1;
+        let mut l = a.clone();
+        assert!(cholesky_in_place(&mut l, 5));
+        let b = DMatrix::from_fn(5, 2, |i, j| (i + 2 * j) as f64);
+        let mut x = b.clone();
+        cholesky_solve(&l, 5, &mut x, 2);
+        assert!((&a * &x - &b).amax() < 1e-10);
+        let mut not_pd = -a;
+        assert!(!cholesky_in_place(&mut not_pd, 5));
+    }
+}

@@ -1,0 +1,169 @@
+//! Solver settings, built with [`SettingsBuilder`] and validated once.
+
+use crate::error::{Error, Result};
+
+/// Settings shared by HDDP, weighted iLQR and dense POC.
+///
+/// Regularization is dimensionless: `lambda` scales the task's own curvature
+/// (`V_xx + lambda * s I` with `s = tr(V_xx) / n`, section IV.A) and `mu` the largest retained
+/// curvature of the damped pseudoinverse, so one schedule fits tasks of any unit or scale.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settings {
+    /// Iteration limit.
+    pub max_iterations: usize,
+    /// Absolute cost tolerance per task (the paper: 1e-8 m^2).
+    pub tol_abs: f64,
+    /// Relative improvement tolerance per task (the paper: 1e-4).
+    pub tol_rel: f64,
+    /// Rank threshold: a curvature direction counts if its eigenvalue exceeds
+    /// `rank_tol * tr(Q_uu)` of the task (relative, so tiny `dt^2`-scaled curvatures survive).
+    pub rank_tol: f64,
+    /// Initial Levenberg parameter lambda (state regularization).
+    pub lambda_init: f64,
+    /// Initial pseudoinverse damping mu.
+    pub mu_init: f64,
+    /// Smallest non-zero regularization; below it, it is switched off.
+    pub reg_min: f64,
+    /// Largest regularization; reaching it ends the solve with [`super::Status::NoProgress`].
+    pub reg_max: f64,
+    /// Base factor of the regularization schedule (Tassa et al. 2012).
+    pub reg_factor: f64,
+    /// Step sizes tried by the line search: `1, beta, beta^2, ...` down to `step_min`.
+    pub step_beta: f64,
+    /// Smallest step size tried.
+    pub step_min: f64,
+    /// Armijo fraction: accept when the actual decrease is at least this share of the predicted one.
+    pub armijo: f64,
+    /// A rollout whose state exceeds this magnitude counts as divergent and is rejected.
+    pub state_bound: f64,
+    /// Print one line per iteration to standard error.
+    pub verbose: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            max_iterations: 500,
+            tol_abs: 1e-8,
+            tol_rel: 1e-4,
+            rank_tol: 1e-9,
+            lambda_init: 0.0,
+            mu_init: 0.0,
+            reg_min: 1e-8,
+            reg_max: 1e10,
+            reg_factor: 2.0,
+            step_beta: 0.5,
+            step_min: 1.0 / 1024.0,
+            armijo: 1e-4,
+            state_bound: 1e8,
+            verbose: false,
+        }
+    }
+}
+
+impl Settings {
+    /// A builder starting from the defaults.
+    pub fn builder() -> SettingsBuilder {
+        SettingsBuilder { settings: Settings::default() }
+    }
+
+    /// Checks every field; the error names the field and its valid range.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |what: &str, v: f64| {
+            if v > 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(Error::invalid(what, format!("{v}; must be finite and > 0")))
+            }
+        };
+        let nonneg = |what: &str, v: f64| {
+            if v >= 0.0 && v.is_finite() {
+                Ok(())
+            } else {
+                Err(Error::invalid(what, format!("{v}; must be finite and >= 0")))
+            }
+        };
+        if self.max_iterations == 0 {
+            return Err(Error::invalid("max_iterations", "0; allow at least one iteration"));
+        }
+        nonneg("tol_abs", self.tol_abs)?;
+        nonneg("tol_rel", self.tol_rel)?;
+        positive("rank_tol", self.rank_tol)?;
+        if self.rank_tol >= 1.0 {
+            return Err(Error::invalid("rank_tol", format!("{}; must be < 1", self.rank_tol)));
+        }
+        nonneg("lambda_init", self.lambda_init)?;
+        nonneg("mu_init", self.mu_init)?;
+        positive("reg_min", self.reg_min)?;
+        positive("reg_max", self.reg_max)?;
+        if self.reg_factor <= 1.0 || !self.reg_factor.is_finite() {
+            return Err(Error::invalid("reg_factor", format!("{}; must be finite and > 1", self.reg_factor)));
+        }
+        if !(self.step_beta > 0.0 && self.step_beta < 1.0) {
+            return Err(Error::invalid("step_beta", format!("{}; must be in (0, 1)", self.step_beta)));
+        }
+        if !(self.step_min > 0.0 && self.step_min <= 1.0) {
+            return Err(Error::invalid("step_min", format!("{}; must be in (0, 1]", self.step_min)));
+        }
+        if !(self.armijo >= 0.0 && self.armijo < 1.0) {
+            return Err(Error::invalid("armijo", format!("{}; must be in [0, 1)", self.armijo)));
+        }
+        positive("state_bound", self.state_bound)
+    }
+}
+
+/// Builder of [`Settings`]: `Settings::builder().max_iterations(100).build()?`.
+#[derive(Clone, Debug)]
+pub struct SettingsBuilder {
+    settings: Settings,
+}
+
+macro_rules! setters {
+    ($($(#[$doc:meta])* $name:ident: $ty:ty),* $(,)?) => {
+        impl SettingsBuilder {
+            $($(#[$doc])* pub fn $name(mut self, value: $ty) -> Self {
+                self.settings.$name = value;
+                self
+            })*
+        }
+    };
+}
+
+setters! {
+    /// See [`Settings::max_iterations`].
+    max_iterations: usize,
+    /// See [`Settings::tol_abs`].
+    tol_abs: f64,
+    /// See [`Settings::tol_rel`].
+    tol_rel: f64,
+    /// See [`Settings::rank_tol`].
+    rank_tol: f64,
+    /// See [`Settings::lambda_init`].
+    lambda_init: f64,
+    /// See [`Settings::mu_init`].
+    mu_init: f64,
+    /// See [`Settings::reg_min`].
+    reg_min: f64,
+    /// See [`Settings::reg_max`].
+    reg_max: f64,
+    /// See [`Settings::reg_factor`].
+    reg_factor: f64,
+    /// See [`Settings::step_beta`].
+    step_beta: f64,
+    /// See [`Settings::step_min`].
+    step_min: f64,
+    /// See [`Settings::armijo`].
+    armijo: f64,
+    /// See [`Settings::state_bound`].
+    state_bound: f64,
+    /// See [`Settings::verbose`].
+    verbose: bool,
+}
+
+impl SettingsBuilder {
+    /// The validated settings.
+    pub fn build(self) -> Result<Settings> {
+        self.settings.validate()?;
+        Ok(self.settings)
+    }
+}

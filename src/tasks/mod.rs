@@ -1,0 +1,117 @@
+//! Tasks: the cost terms of a hierarchy, `G(X, U) = sum_i phi(x_i, u_i) + phi_N(x_N)` (eq. 2).
+//!
+//! A [`Task`] has a running cost `phi` (steps `0..N`) and/or a final cost `phi_N`, with
+//! gradients and Hessians in `x` and `u`. Derivatives are *added*, scaled, into a
+//! [`Quadratic`] that the solver preallocates and zeroes, so that a weighted sum of tasks costs
+//! nothing extra and no evaluation allocates.
+//!
+//! Provided: [`FrameReach`] (squared distance of a frame to a target), [`Effort`] (squared
+//! torques, optionally about a reference such as gravity compensation), [`StatePosture`]
+//! (squared joint-space error of `q` and/or `v`), and [`WeightedSum`] (the weighted baselines).
+//! Implement [`Task`] for anything else.
+
+mod effort;
+mod posture;
+mod reach;
+mod weighted;
+
+pub use effort::Effort;
+pub use posture::StatePosture;
+pub use reach::{FrameReach, ReachKinematics};
+pub use weighted::WeightedSum;
+
+use crate::error::Result;
+use nalgebra::{DMatrix, DVector};
+
+/// When a task's cost applies.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Timing {
+    /// Only at the final state `x_N` (`phi_N`).
+    Final,
+    /// At every step `0..N` (`phi`).
+    Running,
+    /// Both.
+    Both,
+}
+
+impl Timing {
+    /// Whether the running cost applies.
+    pub fn running(self) -> bool {
+        matches!(self, Timing::Running | Timing::Both)
+    }
+
+    /// Whether the final cost applies.
+    pub fn final_(self) -> bool {
+        matches!(self, Timing::Final | Timing::Both)
+    }
+}
+
+/// Second-order model of a cost at one point: gradient and Hessian in `x` and `u`
+/// (`lux = d2 phi / du dx`, nu x nx). For final costs the `u` parts stay zero.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Quadratic {
+    /// `d phi / dx`.
+    pub lx: DVector<f64>,
+    /// `d phi / du`.
+    pub lu: DVector<f64>,
+    /// `d2 phi / dx2`.
+    pub lxx: DMatrix<f64>,
+    /// `d2 phi / du2`.
+    pub luu: DMatrix<f64>,
+    /// `d2 phi / du dx`.
+    pub lux: DMatrix<f64>,
+}
+
+impl Quadratic {
+    /// Zeros for state dimension `nx` and control dimension `nu`.
+    pub fn zeros(nx: usize, nu: usize) -> Self {
+        Quadratic {
+            lx: DVector::zeros(nx),
+            lu: DVector::zeros(nu),
+            lxx: DMatrix::zeros(nx, nx),
+            luu: DMatrix::zeros(nu, nu),
+            lux: DMatrix::zeros(nu, nx),
+        }
+    }
+
+    /// Sets every entry to zero.
+    pub fn clear(&mut self) {
+        self.lx.fill(0.0);
+        self.lu.fill(0.0);
+        self.lxx.fill(0.0);
+        self.luu.fill(0.0);
+        self.lux.fill(0.0);
+    }
+}
+
+/// One task of a hierarchy (or one term of a weighted sum).
+///
+/// Methods take `&mut self` so that a task can keep preallocated scratch memory (a kinematics
+/// workspace, say); `i` is the time step, so costs may vary along the horizon.
+pub trait Task: Send {
+    /// A short name for logs and reports.
+    fn name(&self) -> &str;
+
+    /// Whether the task has a running and/or a final cost.
+    fn timing(&self) -> Timing;
+
+    /// `phi(x_i, u_i)`; called only when [`Timing::running`].
+    fn running_cost(&mut self, i: usize, x: &[f64], u: &[f64]) -> Result<f64>;
+
+    /// Adds `scale *` the derivatives of `phi(x_i, u_i)` into `out`.
+    fn add_running_derivatives(&mut self, i: usize, x: &[f64], u: &[f64], scale: f64, out: &mut Quadratic) -> Result<()>;
+
+    /// `phi_N(x_N)`; called only when [`Timing::final_`].
+    fn final_cost(&mut self, x: &[f64]) -> Result<f64>;
+
+    /// Adds `scale *` the derivatives of `phi_N(x_N)` into `out` (its `u` parts untouched).
+    fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()>;
+}
+
+/// Checks a task weight: finite and positive.
+pub(crate) fn check_weight(what: &str, w: f64) -> Result<()> {
+    if !(w > 0.0 && w.is_finite()) {
+        return Err(crate::Error::invalid(what, format!("{w}; a weight must be finite and > 0")));
+    }
+    Ok(())
+}

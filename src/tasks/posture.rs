@@ -1,0 +1,74 @@
+//! Joint-space posture: `phi(x) = sum_j w_j (x_j - x_ref_j)^2` over chosen state coordinates.
+
+use super::{Quadratic, Task, Timing};
+use crate::error::{check_vector, Error, Result};
+
+/// Squared joint-space error of the state `x = (q, v)` to a reference, with one weight per
+/// coordinate (zero to ignore one): a posture task on `q`, or, with weights on `v` only, a
+/// "come to rest" task at the end of the horizon.
+#[derive(Clone, Debug)]
+pub struct StatePosture {
+    name: String,
+    timing: Timing,
+    reference: Vec<f64>,
+    weights: Vec<f64>,
+}
+
+impl StatePosture {
+    /// A posture task; `reference` and `weights` have the state's length, weights `>= 0`.
+    pub fn new(name: impl Into<String>, timing: Timing, reference: Vec<f64>, weights: Vec<f64>) -> Result<Self> {
+        check_vector("posture reference", &reference, reference.len())?;
+        check_vector("posture weights", &weights, reference.len())?;
+        if weights.iter().any(|w| *w < 0.0) || weights.iter().all(|w| *w == 0.0) {
+            return Err(Error::invalid("posture weights", "weights must be >= 0 and not all zero"));
+        }
+        Ok(StatePosture { name: name.into(), timing, reference, weights })
+    }
+
+    /// Final velocity task: `w |v_N|^2` for a state of `nv` positions and `nv` velocities.
+    pub fn final_velocity(nv: usize, weight: f64) -> Result<Self> {
+        super::check_weight("final velocity weight", weight)?;
+        let weights = (0..2 * nv).map(|k| if k < nv { 0.0 } else { weight }).collect();
+        Self::new("final velocity", Timing::Final, vec![0.0; 2 * nv], weights)
+    }
+
+    fn cost(&self, x: &[f64]) -> Result<f64> {
+        check_vector("x", x, self.reference.len())?;
+        Ok(x.iter().zip(&self.reference).zip(&self.weights).map(|((a, b), w)| w * (a - b) * (a - b)).sum())
+    }
+
+    fn add(&self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+        check_vector("x", x, self.reference.len())?;
+        for (k, ((a, b), w)) in x.iter().zip(&self.reference).zip(&self.weights).enumerate() {
+            out.lx[k] += 2.0 * scale * w * (a - b);
+            out.lxx[(k, k)] += 2.0 * scale * w;
+        }
+        Ok(())
+    }
+}
+
+impl Task for StatePosture {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn timing(&self) -> Timing {
+        self.timing
+    }
+
+    fn running_cost(&mut self, _i: usize, x: &[f64], _u: &[f64]) -> Result<f64> {
+        self.cost(x)
+    }
+
+    fn add_running_derivatives(&mut self, _i: usize, x: &[f64], _u: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+        self.add(x, scale, out)
+    }
+
+    fn final_cost(&mut self, x: &[f64]) -> Result<f64> {
+        self.cost(x)
+    }
+
+    fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+        self.add(x, scale, out)
+    }
+}
