@@ -13,12 +13,14 @@ mod aba;
 mod crba;
 mod discrete;
 mod kinematics;
+mod linear;
 mod rnea;
 
 pub use aba::aba;
 pub use crba::crba;
 pub(crate) use discrete::check_jacobian_shapes;
 pub use discrete::{DiscreteDynamics, EulerWorkspace, SemiImplicitEuler, FD_STEP};
+pub use linear::LinearSystem;
 pub use kinematics::{forward_kinematics, frame_jacobian, frame_placement, update_frame_placements};
 pub use rnea::{gravity_torques, rnea};
 

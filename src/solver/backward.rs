@@ -7,7 +7,8 @@
 //! Parametrisation: after tasks `1..k-1` the control variation is `du = a + B dx + Z w` with
 //! `Z` an orthonormal basis of what the higher tasks left free. Task `k` minimises its
 //! quadratic model (6) over `w`; the range of its projected curvature `Z^T Quu Z` (rank from
-//! the *undamped* curvature, relative threshold `rank_tol * tr(Quu)`) gives the directions it
+//! the *undamped* curvature, threshold `rank_tol` times the largest `tr(Quu)` of the task at
+//! this or later steps) gives the directions it
 //! uses, and the others stay free for the tasks below. The step uses the Levenberg-regularised
 //! curvature (lambda, section IV.A) and the damped pseudoinverse (mu).
 
@@ -28,7 +29,7 @@ pub(crate) struct QTerms {
 }
 
 impl QTerms {
-    fn zeros(nx: usize, nu: usize) -> Self {
+    pub(crate) fn zeros(nx: usize, nu: usize) -> Self {
         QTerms {
             qx: DVector::zeros(nx),
             qu: DVector::zeros(nu),
@@ -57,8 +58,8 @@ pub(crate) enum Fault {
     None,
     /// Lower tasks are not restricted to the null space of the higher ones.
     NoProjection,
-    /// Each task's value function follows the policy up to that task only.
-    OwnPolicyValue,
+    /// The value functions ignore the feedback of the policy (eq. 10 without its K terms).
+    NoFeedbackInValue,
 }
 
 /// Preallocated buffers of the backward pass.
@@ -93,11 +94,12 @@ pub(crate) struct Backward {
     quu_b: DMatrix<f64>,
     tmp_xx: DMatrix<f64>,
     lambda_eff: Vec<f64>,
+    quu_scale: Vec<f64>,
     pub stats: Vec<TaskStats>,
     #[cfg(test)]
     pub fault: Fault,
     #[cfg(test)]
-    snapshots: Vec<(DVector<f64>, DMatrix<f64>)>,
+    zero_gain: DMatrix<f64>,
 }
 
 /// Regularisation of one task for one pass: Levenberg `lambda` and damping `mu`.
@@ -140,11 +142,12 @@ impl Backward {
             quu_b: DMatrix::zeros(nu, nx),
             tmp_xx: DMatrix::zeros(nx, nx),
             lambda_eff: vec![0.0; tasks],
+            quu_scale: vec![0.0; tasks],
             stats: vec![TaskStats::default(); tasks],
             #[cfg(test)]
             fault: Fault::None,
             #[cfg(test)]
-            snapshots: vec![(DVector::zeros(nu), DMatrix::zeros(nu, nx)); tasks],
+            zero_gain: DMatrix::zeros(nu, nx),
         }
     }
 
@@ -156,6 +159,7 @@ impl Backward {
             self.vx[k].copy_from(&lin.final_[k].lx);
             self.vxx[k].copy_from(&lin.final_[k].lxx);
             self.stats[k] = TaskStats::default();
+            self.quu_scale[k] = 0.0;
         }
         for i in (0..lin.fx.len()).rev() {
             self.step(lin, i, reg, rank_tol, policy)?;
@@ -164,28 +168,14 @@ impl Backward {
     }
 
     fn step(&mut self, lin: &Linearization, i: usize, reg: &[TaskRegularization], rank_tol: f64, policy: &mut Policy) -> Result<()> {
-        let (nx, nu) = (self.nx, self.nu);
+        let nu = self.nu;
         let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
         let tasks = self.vx.len();
         // Eq. (7): the quadratic model of every task, from its value function at i + 1.
         for k in 0..tasks {
-            let q = &mut self.q[k];
-            self.vxx_fx.gemm(1.0, &self.vxx[k], fx, 0.0);
-            self.vxx_fu.gemm(1.0, &self.vxx[k], fu, 0.0);
-            q.qx.gemv_tr(1.0, fx, &self.vx[k], 0.0);
-            q.qu.gemv_tr(1.0, fu, &self.vx[k], 0.0);
-            q.qxx.gemm_tr(1.0, fx, &self.vxx_fx, 0.0);
-            q.quu.gemm_tr(1.0, fu, &self.vxx_fu, 0.0);
-            q.qux.gemm_tr(1.0, fu, &self.vxx_fx, 0.0);
-            if let Some(running) = &lin.running[k] {
-                let l = &running[i];
-                q.qx += &l.lx;
-                q.qu += &l.lu;
-                q.qxx += &l.lxx;
-                q.quu += &l.luu;
-                q.qux += &l.lux;
-            }
-            self.lambda_eff[k] = reg[k].lambda * self.vxx[k].trace().max(0.0) / nx as f64;
+            let running = lin.running[k].as_ref().map(|r| &r[i]);
+            q_terms(&mut self.q[k], &self.vx[k], &self.vxx[k], fx, fu, running, &mut self.vxx_fx, &mut self.vxx_fu);
+            self.lambda_eff[k] = reg[k].lambda * levenberg_scale(&self.vxx[k]);
         }
         if self.lambda_eff.iter().any(|&l| l > 0.0) {
             self.fut_fu.gemm_tr(1.0, fu, fu, 0.0);
@@ -207,11 +197,6 @@ impl Backward {
                     free -= rank;
                 }
             }
-            #[cfg(test)]
-            {
-                self.snapshots[k].0.copy_from(&self.a);
-                self.snapshots[k].1.copy_from(&self.b);
-            }
         }
         policy.gains[i].copy_from(&self.b);
         policy.gains[i].neg_mut();
@@ -220,7 +205,7 @@ impl Backward {
         for k in 0..tasks {
             let (a, b) = (&self.a, &self.b);
             #[cfg(test)]
-            let (a, b) = if self.fault == Fault::OwnPolicyValue { (&self.snapshots[k].0, &self.snapshots[k].1) } else { (a, b) };
+            let b = if self.fault == Fault::NoFeedbackInValue { &self.zero_gain } else { b };
             value_update(&self.q[k], a, b, &mut self.vx[k], &mut self.vxx[k], &mut self.tmp_u, &mut self.quu_b, &mut self.tmp_xx);
         }
         Ok(())
@@ -248,7 +233,11 @@ impl Backward {
         quu_z.gemm(1.0, &q.quu, &z, 0.0);
         let mut h = self.h_proj.view_mut((0, 0), (free, free));
         h.gemm_tr(1.0, &z, &quu_z, 0.0);
-        let threshold = rank_tol * q.quu.trace().max(0.0);
+        // Relative to the largest curvature the task showed at this or any later step: where
+        // later steps can fully correct a task, its value function cancels to round-off, and a
+        // threshold relative to that round-off would read noise as rank.
+        self.quu_scale[k] = self.quu_scale[k].max(q.quu.trace());
+        let threshold = rank_tol * self.quu_scale[k];
         let rank = if threshold > 0.0 { range_basis(&self.h_proj, free, threshold, &mut self.range, &mut self.basis) } else { 0 };
         if rank == 0 {
             return Ok(0);
@@ -310,9 +299,43 @@ impl Backward {
     }
 }
 
+/// The quadratic model (7) of a task at one step, from its value function `(vx, vxx)` at the
+/// next step and its running cost model (second-order dynamics terms neglected, as iLQR).
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn q_terms(
+    q: &mut QTerms,
+    vx: &DVector<f64>,
+    vxx: &DMatrix<f64>,
+    fx: &DMatrix<f64>,
+    fu: &DMatrix<f64>,
+    running: Option<&crate::tasks::Quadratic>,
+    vxx_fx: &mut DMatrix<f64>,
+    vxx_fu: &mut DMatrix<f64>,
+) {
+    vxx_fx.gemm(1.0, vxx, fx, 0.0);
+    vxx_fu.gemm(1.0, vxx, fu, 0.0);
+    q.qx.gemv_tr(1.0, fx, vx, 0.0);
+    q.qu.gemv_tr(1.0, fu, vx, 0.0);
+    q.qxx.gemm_tr(1.0, fx, vxx_fx, 0.0);
+    q.quu.gemm_tr(1.0, fu, vxx_fu, 0.0);
+    q.qux.gemm_tr(1.0, fu, vxx_fx, 0.0);
+    if let Some(l) = running {
+        q.qx += &l.lx;
+        q.qu += &l.lu;
+        q.qxx += &l.lxx;
+        q.quu += &l.luu;
+        q.qux += &l.lux;
+    }
+}
+
+/// The scale `s = tr(V_xx) / n` that makes the Levenberg parameter dimensionless.
+pub(crate) fn levenberg_scale(vxx: &DMatrix<f64>) -> f64 {
+    vxx.trace().max(0.0) / vxx.nrows() as f64
+}
+
 /// `V_x`, `V_xx` of one task for the policy `du = a + B dx` (eqs. 9-10, with the Q of eq. 12).
 #[allow(clippy::too_many_arguments)]
-fn value_update(
+pub(crate) fn value_update(
     q: &QTerms,
     a: &DVector<f64>,
     b: &DMatrix<f64>,

@@ -15,8 +15,9 @@ pub struct Settings {
     pub tol_abs: f64,
     /// Relative improvement tolerance per task (the paper: 1e-4).
     pub tol_rel: f64,
-    /// Rank threshold: a curvature direction counts if its eigenvalue exceeds
-    /// `rank_tol * tr(Q_uu)` of the task (relative, so tiny `dt^2`-scaled curvatures survive).
+    /// Rank threshold: a curvature direction counts if it exceeds `rank_tol` times the task's
+    /// largest `tr(Q_uu)` at this or later steps (relative, so tiny `dt^2`-scaled curvatures
+    /// survive while round-off does not).
     pub rank_tol: f64,
     /// Initial Levenberg parameter lambda (state regularization).
     pub lambda_init: f64,

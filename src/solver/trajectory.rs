@@ -19,6 +19,16 @@ impl Trajectory {
     pub(crate) fn zeros(nx: usize, nu: usize, horizon: usize) -> Self {
         Trajectory { states: vec![DVector::zeros(nx); horizon + 1], controls: vec![DVector::zeros(nu); horizon] }
     }
+
+    /// Copies `other` (of the same dimensions) without allocating.
+    pub(crate) fn copy_from(&mut self, other: &Trajectory) {
+        for (a, b) in self.states.iter_mut().zip(&other.states) {
+            a.copy_from(b);
+        }
+        for (a, b) in self.controls.iter_mut().zip(&other.controls) {
+            a.copy_from(b);
+        }
+    }
 }
 
 /// The control law of one backward pass (eq. 8 and section IV.B): at step `i`,

@@ -7,17 +7,20 @@
 //!
 //! Provided: [`FrameReach`] (squared distance of a frame to a target), [`Effort`] (squared
 //! torques, optionally about a reference such as gravity compensation), [`StatePosture`]
-//! (squared joint-space error of `q` and/or `v`), and [`WeightedSum`] (the weighted baselines).
+//! (squared joint-space error of `q` and/or `v`), [`LinearResidual`] (linear least squares), and
+//! [`WeightedSum`] (the weighted baselines).
 //! Implement [`Task`] for anything else.
 
 mod effort;
 mod posture;
 mod reach;
+mod residual;
 mod weighted;
 
 pub use effort::Effort;
 pub use posture::StatePosture;
 pub use reach::{FrameReach, ReachKinematics};
+pub use residual::LinearResidual;
 pub use weighted::WeightedSum;
 
 use crate::error::Result;

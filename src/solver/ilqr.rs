@@ -1,0 +1,145 @@
+//! Weighted iLQR, the paper's baseline of Table II: one cost (a [`crate::tasks::WeightedSum`] of
+//! the hierarchy), solved by standard iLQR (Todorov and Li 2005) with the regularization and
+//! line search of Tassa et al. (2012). It shares the outer loop with HDDP, so that with one task
+//! the two differ only in the backward pass: Cholesky here, the hierarchical pseudoinverse there.
+
+use super::backward::{levenberg_scale, q_terms, value_update, QTerms, TaskRegularization, TaskStats};
+use super::driver::{self, BackwardPass};
+use super::linalg::{cholesky_in_place, cholesky_solve};
+use super::linearize::Linearization;
+use super::settings::Settings;
+use super::solution::Solution;
+use super::trajectory::Policy;
+use crate::dynamics::DiscreteDynamics;
+use crate::error::{Error, Result};
+use crate::problem::Problem;
+use nalgebra::{DMatrix, DVector};
+
+/// The backward pass of iLQR for a single task.
+struct Riccati {
+    vx: DVector<f64>,
+    vxx: DMatrix<f64>,
+    q: QTerms,
+    vxx_fx: DMatrix<f64>,
+    vxx_fu: DMatrix<f64>,
+    quu_reg: DMatrix<f64>,
+    qux_reg: DMatrix<f64>,
+    rhs: DMatrix<f64>,
+    a: DVector<f64>,
+    b: DMatrix<f64>,
+    tmp_u: DVector<f64>,
+    quu_b: DMatrix<f64>,
+    tmp_xx: DMatrix<f64>,
+    stats: Vec<TaskStats>,
+}
+
+impl Riccati {
+    fn new(nx: usize, nu: usize) -> Self {
+        Riccati {
+            vx: DVector::zeros(nx),
+            vxx: DMatrix::zeros(nx, nx),
+            q: QTerms::zeros(nx, nu),
+            vxx_fx: DMatrix::zeros(nx, nx),
+            vxx_fu: DMatrix::zeros(nx, nu),
+            quu_reg: DMatrix::zeros(nu, nu),
+            qux_reg: DMatrix::zeros(nu, nx),
+            rhs: DMatrix::zeros(nu, nx + 1),
+            a: DVector::zeros(nu),
+            b: DMatrix::zeros(nu, nx),
+            tmp_u: DVector::zeros(nu),
+            quu_b: DMatrix::zeros(nu, nx),
+            tmp_xx: DMatrix::zeros(nx, nx),
+            stats: vec![TaskStats::default()],
+        }
+    }
+}
+
+impl BackwardPass for Riccati {
+    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], _settings: &Settings, policy: &mut Policy) -> Result<bool> {
+        let (nx, nu) = (self.vx.len(), self.a.len());
+        self.vx.copy_from(&lin.final_[0].lx);
+        self.vxx.copy_from(&lin.final_[0].lxx);
+        let mut stats = TaskStats::default();
+        for i in (0..lin.fx.len()).rev() {
+            let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
+            let running = lin.running[0].as_ref().map(|r| &r[i]);
+            q_terms(&mut self.q, &self.vx, &self.vxx, fx, fu, running, &mut self.vxx_fx, &mut self.vxx_fu);
+            // Tassa's state regularization (V_xx + lambda s I), then the damping mu.
+            let lambda = reg[0].lambda * levenberg_scale(&self.vxx);
+            self.quu_reg.copy_from(&self.q.quu);
+            self.qux_reg.copy_from(&self.q.qux);
+            if lambda > 0.0 {
+                self.quu_reg.gemm_tr(lambda, fu, fu, 1.0);
+                self.qux_reg.gemm_tr(lambda, fu, fx, 1.0);
+            }
+            if reg[0].mu > 0.0 {
+                let shift = reg[0].mu * self.quu_reg.trace() / nu as f64;
+                for j in 0..nu {
+                    self.quu_reg[(j, j)] += shift;
+                }
+            }
+            self.rhs.column_mut(0).copy_from(&self.q.qu);
+            self.rhs.columns_mut(1, nx).copy_from(&self.qux_reg);
+            if !cholesky_in_place(&mut self.quu_reg, nu) {
+                return Ok(false);
+            }
+            cholesky_solve(&self.quu_reg, nu, &mut self.rhs, nx + 1);
+            self.a.copy_from(&self.rhs.column(0));
+            self.a.neg_mut();
+            self.b.copy_from(&self.rhs.columns(1, nx));
+            self.b.neg_mut();
+            self.tmp_u.gemv(1.0, &self.q.quu, &self.a, 0.0);
+            stats.dv_linear += self.q.qu.dot(&self.a);
+            stats.dv_quadratic += self.a.dot(&self.tmp_u);
+            stats.max_rank = nu;
+            policy.feedforward[0][i].copy_from(&self.a);
+            policy.gains[i].copy_from(&self.b);
+            policy.gains[i].neg_mut();
+            value_update(&self.q, &self.a, &self.b, &mut self.vx, &mut self.vxx, &mut self.tmp_u, &mut self.quu_b, &mut self.tmp_xx);
+        }
+        self.stats[0] = stats;
+        Ok(true)
+    }
+
+    fn stats(&self) -> &[TaskStats] {
+        &self.stats
+    }
+}
+
+/// iLQR on a problem with exactly one task (use [`crate::tasks::WeightedSum`] for a weighted
+/// hierarchy).
+pub struct Ilqr<D: DiscreteDynamics> {
+    problem: Problem<D>,
+    settings: Settings,
+    backward: Riccati,
+}
+
+impl<D: DiscreteDynamics> Ilqr<D> {
+    /// A solver for a one-task `problem`.
+    pub fn new(problem: Problem<D>, settings: Settings) -> Result<Self> {
+        settings.validate()?;
+        if problem.tasks.len() != 1 {
+            return Err(Error::invalid(
+                "iLQR problem",
+                format!("{} tasks; iLQR takes one cost: combine the hierarchy with tasks::WeightedSum", problem.tasks.len()),
+            ));
+        }
+        let backward = Riccati::new(problem.dynamics.nx(), problem.dynamics.nu());
+        Ok(Ilqr { problem, settings, backward })
+    }
+
+    /// Solves from the problem's initial controls.
+    pub fn solve(&mut self) -> Result<Solution> {
+        driver::solve(&mut self.problem, &self.settings, &mut self.backward)
+    }
+
+    /// The problem.
+    pub fn problem_mut(&mut self) -> &mut Problem<D> {
+        &mut self.problem
+    }
+
+    /// The problem back.
+    pub fn into_problem(self) -> Problem<D> {
+        self.problem
+    }
+}

@@ -1,0 +1,83 @@
+//! What a solve returns: the trajectory, the feedback gains, the per-task costs, why it stopped,
+//! and a per-iteration log.
+
+use super::trajectory::Trajectory;
+use nalgebra::DMatrix;
+use std::time::Duration;
+
+/// Why a solve stopped.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Status {
+    /// Every task met its absolute or relative tolerance.
+    Converged,
+    /// The iteration limit was reached first.
+    IterationLimit,
+    /// No task could be improved even at the largest regularization.
+    NoProgress,
+}
+
+impl std::fmt::Display for Status {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Status::Converged => "converged",
+            Status::IterationLimit => "iteration limit",
+            Status::NoProgress => "no progress",
+        })
+    }
+}
+
+/// One backward pass and its line search.
+#[derive(Clone, Debug, PartialEq)]
+pub struct IterationLog {
+    /// 1-based index of this backward pass.
+    pub iteration: usize,
+    /// Whether the new trajectory was accepted (some task improved).
+    pub accepted: bool,
+    /// Task costs at the start of the iteration.
+    pub costs_before: Vec<f64>,
+    /// Task costs after the line search (equal to `costs_before` when rejected).
+    pub costs: Vec<f64>,
+    /// `after_task[k]`: every task's cost once the step sizes of tasks `1..=k` were chosen.
+    pub after_task: Vec<Vec<f64>>,
+    /// Step size `nu^(k)` chosen for each task (0: its step was not taken).
+    pub steps: Vec<f64>,
+    /// Levenberg parameter of each task in this pass.
+    pub lambda: Vec<f64>,
+    /// Pseudoinverse damping of each task in this pass.
+    pub mu: Vec<f64>,
+    /// Predicted decrease of each task for its full step (from the quadratic model).
+    pub predicted: Vec<f64>,
+    /// Number of forward simulations of the line search.
+    pub rollouts: usize,
+    /// Wall time of the iteration (linearization, backward pass, line search).
+    pub time: Duration,
+}
+
+/// The result of a solve.
+#[derive(Clone, Debug)]
+pub struct Solution {
+    /// Why the solve stopped.
+    pub status: Status,
+    /// The optimised states and controls.
+    pub trajectory: Trajectory,
+    /// Feedback gains `K_i` of the last accepted backward pass: near the trajectory, apply
+    /// `u_i = u_bar_i - K_i (x_i - x_bar_i)`.
+    pub gains: Vec<DMatrix<f64>>,
+    /// Final cost of each task, in priority order.
+    pub costs: Vec<f64>,
+    /// Task names, in priority order.
+    pub task_names: Vec<String>,
+    /// Backward passes run (accepted or not).
+    pub iterations: usize,
+    /// One entry per backward pass.
+    pub log: Vec<IterationLog>,
+    /// Wall time of the whole solve.
+    pub solve_time: Duration,
+}
+
+impl Solution {
+    /// Mean wall time per backward pass.
+    pub fn time_per_iteration(&self) -> Duration {
+        self.solve_time / self.iterations.max(1) as u32
+    }
+}

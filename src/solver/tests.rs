@@ -1,0 +1,251 @@
+//! Strict priorities, proven on linear-quadratic problems: one HDDP iteration without
+//! regularization equals the lexicographic least-squares solution over the whole horizon,
+//! computed independently here by a cascade of SVDs on the stacked residuals. The same holds
+//! for the dense POC baseline. Injected faults (no null-space projection, value functions
+//! without feedback) must break the equality, which shows that the comparison can fail.
+
+use super::backward::Fault;
+use super::{DensePoc, Hddp, Settings, Solution};
+use crate::dynamics::{DiscreteDynamics, LinearSystem};
+use crate::problem::Problem;
+use crate::tasks::{LinearResidual, Task, Timing};
+use nalgebra::{DMatrix, DVector, SVD};
+
+/// A deterministic pseudo-random stream in [-1, 1].
+struct Stream(u64);
+
+impl Stream {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        2.0 * ((self.0 >> 11) as f64 / (1u64 << 53) as f64) - 1.0
+    }
+
+    fn matrix(&mut self, r: usize, c: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| self.next())
+    }
+}
+
+/// One least-squares task: `w |C x + D u - r|^2`, running or final.
+#[derive(Clone)]
+struct Spec {
+    timing: Timing,
+    c: DMatrix<f64>,
+    d: DMatrix<f64>,
+    r: DVector<f64>,
+    w: f64,
+}
+
+impl Spec {
+    fn task(&self, k: usize) -> Box<dyn Task> {
+        Box::new(LinearResidual::new(format!("task {}", k + 1), self.timing, self.c.clone(), self.d.clone(), self.r.clone(), self.w).unwrap())
+    }
+}
+
+struct Lq {
+    system: LinearSystem,
+    x0: DVector<f64>,
+    u0: Vec<Vec<f64>>,
+    horizon: usize,
+    specs: Vec<Spec>,
+}
+
+impl Lq {
+    fn problem(&self) -> Problem<LinearSystem> {
+        let tasks = self.specs.iter().enumerate().map(|(k, s)| s.task(k)).collect();
+        Problem::new(self.system.clone(), self.x0.as_slice().to_vec(), self.horizon, tasks, self.u0[0].clone())
+            .unwrap()
+            .with_initial_controls(self.u0.clone())
+            .unwrap()
+    }
+
+    /// The lexicographic optimum of the stacked controls, by SVD cascades on the residuals.
+    fn lexicographic_optimum(&self) -> DVector<f64> {
+        let (a, b) = (self.system.a(), self.system.b());
+        let (nx, nu, n) = (a.nrows(), b.ncols(), self.horizon);
+        let m = nu * n;
+        // x_i = phi_i + S_i dU, with phi the rollout of the initial controls u0 and U = u0 + dU.
+        let mut phi = vec![self.x0.clone()];
+        let mut s = vec![DMatrix::zeros(nx, m)];
+        for i in 0..n {
+            phi.push(a * &phi[i] + b * DVector::from_column_slice(&self.u0[i]) + self.system.c());
+            let mut next = a * &s[i];
+            next.view_mut((0, i * nu), (nx, nu)).copy_from(b);
+            s.push(next);
+        }
+        let mut z = DVector::zeros(m);
+        let mut basis = DMatrix::identity(m, m);
+        for spec in &self.specs {
+            let (rows_a, rows_b) = stacked_residual(spec, &phi, &s, &self.u0, n);
+            let free = basis.ncols();
+            if free == 0 {
+                break;
+            }
+            let reduced = &rows_a * &basis;
+            let rhs = &rows_b - &rows_a * &z;
+            // Square it up with zero rows so that V is complete.
+            let mut square = DMatrix::zeros(reduced.nrows().max(free), free);
+            square.view_mut((0, 0), (reduced.nrows(), free)).copy_from(&reduced);
+            let svd = SVD::new(square, true, true);
+            let (u, vt) = (svd.u.unwrap(), svd.v_t.unwrap());
+            let top = svd.singular_values.max();
+            let mut y = DVector::zeros(free);
+            let mut null = Vec::new();
+            for (j, &sigma) in svd.singular_values.iter().enumerate() {
+                let v = vt.row(j).transpose();
+                if sigma > 1e-9 * top {
+                    let uj = u.column(j).rows(0, reduced.nrows()).into_owned();
+                    y += v * (uj.dot(&rhs) / sigma);
+                } else {
+                    null.push(v);
+                }
+            }
+            z += &basis * y;
+            basis = if null.is_empty() { DMatrix::zeros(m, 0) } else { &basis * DMatrix::from_columns(&null) };
+        }
+        let mut u = z;
+        for i in 0..n {
+            let mut ui = u.rows_mut(i * nu, nu);
+            ui += DVector::from_column_slice(&self.u0[i]);
+        }
+        u
+    }
+}
+
+/// `A dU - b` stacking the task's weighted residuals, at `dU` around `u0`.
+fn stacked_residual(spec: &Spec, phi: &[DVector<f64>], s: &[DMatrix<f64>], u0: &[Vec<f64>], n: usize) -> (DMatrix<f64>, DVector<f64>) {
+    let sw = spec.w.sqrt();
+    let nu = spec.d.ncols();
+    let m = nu * n;
+    let mut blocks: Vec<(DMatrix<f64>, DVector<f64>)> = Vec::new();
+    if spec.timing.running() {
+        for i in 0..n {
+            let mut a = &spec.c * &s[i];
+            let mut av = a.view_mut((0, i * nu), (spec.r.len(), nu));
+            av += &spec.d;
+            a *= sw;
+            let b = (&spec.r - &spec.c * &phi[i] - &spec.d * DVector::from_column_slice(&u0[i])) * sw;
+            blocks.push((a, b));
+        }
+    }
+    if spec.timing.final_() {
+        blocks.push((&spec.c * &s[n] * sw, (&spec.r - &spec.c * &phi[n]) * sw));
+    }
+    let rows: usize = blocks.iter().map(|(a, _)| a.nrows()).sum();
+    let (mut a, mut b) = (DMatrix::zeros(rows, m), DVector::zeros(rows));
+    let mut r0 = 0;
+    for (ab, bb) in blocks {
+        a.view_mut((r0, 0), (ab.nrows(), m)).copy_from(&ab);
+        b.rows_mut(r0, bb.len()).copy_from(&bb);
+        r0 += ab.nrows();
+    }
+    (a, b)
+}
+
+/// A robot-like linear problem: `joints` joints, semi-implicit Euler with step `dt`, two
+/// final "reaching" tasks of 3 rows on q (conflicting when 6 > joints), an optional running
+/// posture task on q, and effort at the bottom.
+fn robot_like(joints: usize, horizon: usize, dt: f64, running: bool, seed: u64) -> Lq {
+    let mut rng = Stream(seed);
+    let g = rng.matrix(joints, joints);
+    let mass = &g * g.transpose() * 0.5 + DMatrix::identity(joints, joints) * 0.05;
+    let system = LinearSystem::double_integrator(&mass.try_inverse().unwrap(), dt).unwrap();
+    let nx = 2 * joints;
+    let reach = |rng: &mut Stream| {
+        let mut c = DMatrix::zeros(3, nx);
+        c.view_mut((0, 0), (3, joints)).copy_from(&(rng.matrix(3, joints) * 0.3));
+        Spec { timing: Timing::Final, c, d: DMatrix::zeros(3, joints), r: rng.matrix(3, 1).column(0) * 0.2, w: 1.0 }
+    };
+    let mut specs = vec![reach(&mut rng), reach(&mut rng)];
+    if running {
+        let mut c = DMatrix::zeros(2, nx);
+        c.view_mut((0, 0), (2, joints)).copy_from(&rng.matrix(2, joints));
+        specs.push(Spec { timing: Timing::Running, c, d: DMatrix::zeros(2, joints), r: rng.matrix(2, 1).column(0) * 0.1, w: 3.0 });
+    }
+    specs.push(Spec { timing: Timing::Running, c: DMatrix::zeros(joints, nx), d: DMatrix::identity(joints, joints), r: DVector::zeros(joints), w: 1e-4 });
+    let x0 = rng.matrix(nx, 1).column(0) * 0.1;
+    let u0 = vec![rng.matrix(joints, 1).column(0).as_slice().to_vec(); horizon];
+    Lq { system, x0, u0, horizon, specs }
+}
+
+fn one_step_settings() -> Settings {
+    Settings::builder().max_iterations(1).lambda_init(0.0).mu_init(0.0).tol_abs(0.0).tol_rel(0.0).build().unwrap()
+}
+
+fn stacked(solution: &Solution) -> DVector<f64> {
+    let parts: Vec<f64> = solution.trajectory.controls.iter().flat_map(|u| u.iter().copied()).collect();
+    DVector::from_vec(parts)
+}
+
+fn relative_gap(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+    (a - b).norm() / b.norm()
+}
+
+fn hddp_step(lq: &Lq, fault: Fault) -> Solution {
+    let mut solver = Hddp::new(lq.problem(), one_step_settings()).unwrap();
+    solver.inject(fault);
+    solver.solve().unwrap()
+}
+
+fn check_equal_to_dense(lq: &Lq, what: &str) {
+    let reference = lq.lexicographic_optimum();
+    let hddp = hddp_step(lq, Fault::None);
+    assert!(hddp.log[0].accepted, "{what}: first step rejected");
+    assert!(hddp.log[0].steps.iter().all(|&s| s == 1.0 || s == 0.0), "{what}: steps {:?}", hddp.log[0].steps);
+    let gap = relative_gap(&stacked(&hddp), &reference);
+    assert!(gap < 1e-9, "{what}: HDDP differs from the lexicographic optimum by {gap:e}");
+    let mut poc = DensePoc::new(lq.problem(), one_step_settings()).unwrap();
+    let gap = relative_gap(&stacked(&poc.solve().unwrap()), &reference);
+    assert!(gap < 1e-9, "{what}: dense POC differs from the lexicographic optimum by {gap:e}");
+}
+
+#[test]
+fn conflicting_final_tasks_give_the_lexicographic_optimum() {
+    // 4 joints, two 3-D final tasks: task 2 can only use what task 1 leaves.
+    check_equal_to_dense(&robot_like(4, 12, 0.05, false, 1), "conflicting");
+}
+
+#[test]
+fn compatible_final_tasks_give_the_lexicographic_optimum() {
+    check_equal_to_dense(&robot_like(7, 12, 0.05, false, 2), "compatible");
+}
+
+#[test]
+fn running_and_final_tasks_give_the_lexicographic_optimum() {
+    check_equal_to_dense(&robot_like(5, 10, 0.05, true, 3), "running");
+}
+
+#[test]
+fn robot_scaled_problem_keeps_the_lexicographic_optimum() {
+    // dt = 5 ms and N = 50 as on CoMan: the final tasks reach the torques through dt^2, so
+    // their curvature in u is ~1e-9 of the effort's at the last steps and far less before.
+    check_equal_to_dense(&robot_like(6, 50, 0.005, true, 4), "robot-scaled");
+}
+
+#[test]
+fn the_comparison_detects_a_missing_projector_or_a_wrong_value_update() {
+    let lq = robot_like(4, 12, 0.05, true, 5);
+    let reference = lq.lexicographic_optimum();
+    let correct = relative_gap(&stacked(&hddp_step(&lq, Fault::None)), &reference);
+    let no_projection = relative_gap(&stacked(&hddp_step(&lq, Fault::NoProjection)), &reference);
+    let no_feedback = relative_gap(&stacked(&hddp_step(&lq, Fault::NoFeedbackInValue)), &reference);
+    eprintln!("gap to the lexicographic optimum: correct {correct:e}, no projection {no_projection:e}, no feedback in V {no_feedback:e}");
+    assert!(correct < 1e-9, "correct variant: {correct:e}");
+    assert!(no_projection > 1e-3, "without projection the gap is only {no_projection:e}");
+    assert!(no_feedback > 1e-3, "without feedback in V the gap is only {no_feedback:e}");
+}
+
+#[test]
+fn the_test_problems_are_discriminating() {
+    // Swapping the two conflicting tasks changes the optimum a lot: a solver that ignored the
+    // order, or traded task 1 for task 2, could not match both references.
+    let lq = robot_like(4, 12, 0.05, false, 6);
+    let mut swapped = robot_like(4, 12, 0.05, false, 6);
+    swapped.specs.swap(0, 1);
+    let (a, b) = (lq.lexicographic_optimum(), swapped.lexicographic_optimum());
+    assert!(relative_gap(&a, &b) > 1e-2, "order does not matter here: {:e}", relative_gap(&a, &b));
+    let hddp = Hddp::new(swapped.problem(), one_step_settings()).unwrap().solve().unwrap();
+    assert!(relative_gap(&stacked(&hddp), &b) < 1e-9);
+    // Task 1 reaches its own optimum (zero: it is reachable alone) despite the conflict.
+    let first = Hddp::new(lq.problem(), one_step_settings()).unwrap().solve().unwrap();
+    assert!(first.costs[0] < 1e-20 && first.costs[1] > 1e-3, "costs {:?}", first.costs);
+}

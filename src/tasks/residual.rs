@@ -1,0 +1,83 @@
+//! A linear least-squares task `phi = w |C x + D u - r|^2`: the building block of
+//! linear-quadratic test problems, and of user tasks that are linear in the state.
+
+use super::{check_weight, Quadratic, Task, Timing};
+use crate::error::{check_vector, Error, Result};
+use nalgebra::{DMatrix, DVector, DVectorView};
+
+/// `phi(x, u) = w |C x + D u - r|^2` (for a final cost, `D` is ignored).
+#[derive(Clone, Debug)]
+pub struct LinearResidual {
+    name: String,
+    timing: Timing,
+    c: DMatrix<f64>,
+    d: DMatrix<f64>,
+    r: DVector<f64>,
+    weight: f64,
+    res: DVector<f64>,
+}
+
+impl LinearResidual {
+    /// The task; `c` is rows x nx, `d` rows x nu, `r` has `rows` entries.
+    pub fn new(name: impl Into<String>, timing: Timing, c: DMatrix<f64>, d: DMatrix<f64>, r: DVector<f64>, weight: f64) -> Result<Self> {
+        check_weight("residual weight", weight)?;
+        if c.nrows() != r.len() || d.nrows() != r.len() {
+            return Err(Error::invalid("linear residual", format!("C has {} rows, D {}, r {}; they must agree", c.nrows(), d.nrows(), r.len())));
+        }
+        let res = DVector::zeros(r.len());
+        Ok(LinearResidual { name: name.into(), timing, c, d, r, weight, res })
+    }
+
+    fn residual(&mut self, x: &[f64], u: Option<&[f64]>) -> Result<()> {
+        check_vector("x", x, self.c.ncols())?;
+        self.res.copy_from(&self.r);
+        self.res.neg_mut();
+        self.res.gemv(1.0, &self.c, &DVectorView::from_slice(x, x.len()), 1.0);
+        if let Some(u) = u {
+            check_vector("u", u, self.d.ncols())?;
+            self.res.gemv(1.0, &self.d, &DVectorView::from_slice(u, u.len()), 1.0);
+        }
+        Ok(())
+    }
+
+    fn add(&mut self, x: &[f64], u: Option<&[f64]>, scale: f64, out: &mut Quadratic) -> Result<()> {
+        self.residual(x, u)?;
+        let s = 2.0 * scale * self.weight;
+        out.lx.gemv_tr(s, &self.c, &self.res, 1.0);
+        out.lxx.gemm_tr(s, &self.c, &self.c, 1.0);
+        if u.is_some() {
+            out.lu.gemv_tr(s, &self.d, &self.res, 1.0);
+            out.luu.gemm_tr(s, &self.d, &self.d, 1.0);
+            out.lux.gemm_tr(s, &self.d, &self.c, 1.0);
+        }
+        Ok(())
+    }
+}
+
+impl Task for LinearResidual {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn timing(&self) -> Timing {
+        self.timing
+    }
+
+    fn running_cost(&mut self, _i: usize, x: &[f64], u: &[f64]) -> Result<f64> {
+        self.residual(x, Some(u))?;
+        Ok(self.weight * self.res.norm_squared())
+    }
+
+    fn add_running_derivatives(&mut self, _i: usize, x: &[f64], u: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+        self.add(x, Some(u), scale, out)
+    }
+
+    fn final_cost(&mut self, x: &[f64]) -> Result<f64> {
+        self.residual(x, None)?;
+        Ok(self.weight * self.res.norm_squared())
+    }
+
+    fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+        self.add(x, None, scale, out)
+    }
+}
