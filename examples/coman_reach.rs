@@ -14,7 +14,7 @@ fn main() -> hddp::Result<()> {
         Box::new(FrameReach::generated(robot, "l_wrist", [0.25, 0.3, 0.1], Timing::Final, 1.0)?),
         Box::new(FrameReach::generated(robot, "r_wrist", [0.25, -0.3, 0.1], Timing::Final, 1.0)?),
         Box::new(FrameReach::generated(robot, "torso", [0.1, 0.0, 0.2], Timing::Final, 1.0)?),
-        Box::new(Effort::new(n, 1e-6)?),
+        Box::new(Effort::new(n, 1e-3)?),
     ];
     let problem = Problem::new(robot.dynamics(), x0, 50, tasks, g)?;
     let verbose = std::env::args().any(|a| a == "-v");

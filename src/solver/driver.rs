@@ -13,6 +13,9 @@ use crate::problem::Problem;
 use nalgebra::DVector;
 use std::time::Instant;
 
+/// Regularization small enough for the predicted decrease to measure stationarity.
+const TRUSTED_REGULARIZATION: f64 = 1e-6;
+
 /// A backward pass: from the approximation to a policy and per-task predictions.
 pub(crate) trait BackwardPass {
     /// Writes the policy; `Ok(false)` when some curvature was not positive definite, so that
@@ -123,8 +126,13 @@ pub(crate) fn solve<D: DiscreteDynamics, B: BackwardPass>(problem: &mut Problem<
         for k in 0..tasks {
             entry.predicted[k] = predicted_decrease(&stats[k], 1.0);
         }
+        // A task is done when below its absolute tolerance, or when neither the last change nor
+        // the model's prediction (trusted only with negligible regularization, which would
+        // otherwise shrink it) reaches the relative tolerance.
         let satisfied = |k: usize, change: f64| {
-            costs[k] < settings.tol_abs || (change <= settings.tol_rel * costs[k] && entry.predicted[k] <= settings.tol_rel * costs[k])
+            let undamped = reg[k].lambda <= TRUSTED_REGULARIZATION && reg[k].mu <= TRUSTED_REGULARIZATION;
+            costs[k] < settings.tol_abs
+                || (undamped && change <= settings.tol_rel * costs[k] && entry.predicted[k] <= settings.tol_rel * costs[k])
         };
         if (0..tasks).all(|k| satisfied(k, 0.0)) {
             entry.time = t0.elapsed();

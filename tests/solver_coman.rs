@@ -1,0 +1,84 @@
+//! The solvers on the CoMan upper body (generated derivatives), the paper's setting:
+//! N = 50, dt = 5 ms, gravity-compensation initial guess, effort at the bottom.
+
+use hddp::generated::{self, GeneratedRobot};
+use hddp::problem::Problem;
+use hddp::solver::{higher_bound, Hddp, Ilqr, Settings, Status};
+use hddp::tasks::{Effort, FrameReach, Task, Timing, WeightedSum};
+
+fn coman() -> GeneratedRobot {
+    generated::robot("coman").unwrap()
+}
+
+fn gravity(robot: GeneratedRobot) -> Vec<f64> {
+    let mut g = vec![0.0; robot.nv()];
+    robot.gravity(&mut robot.gravity_workspace().unwrap(), &vec![0.0; robot.nv()], &mut g).unwrap();
+    g
+}
+
+fn reach(robot: GeneratedRobot, frame: &str, target: [f64; 3]) -> Box<dyn Task> {
+    Box::new(FrameReach::generated(robot, frame, target, Timing::Final, 1.0).unwrap())
+}
+
+/// Test 2 of the paper: left wrist, right wrist, top of the torso, then effort.
+fn test2_tasks(robot: GeneratedRobot) -> Vec<Box<dyn Task>> {
+    vec![
+        reach(robot, "l_wrist", [0.25, 0.3, 0.1]),
+        reach(robot, "r_wrist", [0.25, -0.3, 0.1]),
+        reach(robot, "torso", [0.1, 0.0, 0.2]),
+        Box::new(Effort::new(robot.nv(), 1e-3).unwrap()),
+    ]
+}
+
+fn problem(robot: GeneratedRobot, tasks: Vec<Box<dyn Task>>) -> Problem<hddp::generated::GeneratedDynamics> {
+    Problem::new(robot.dynamics(), vec![0.0; robot.nx()], 50, tasks, gravity(robot)).unwrap()
+}
+
+#[test]
+fn with_one_task_hddp_and_ilqr_give_the_same_iterates() {
+    let robot = coman();
+    let weighted = || -> Vec<Box<dyn Task>> {
+        let mut t = test2_tasks(robot);
+        let effort = t.pop().unwrap();
+        vec![Box::new(WeightedSum::of_hierarchy(10.0, t, effort).unwrap())]
+    };
+    let settings = Settings::builder().max_iterations(25).build().unwrap();
+    let h = Hddp::new(problem(robot, weighted()), settings.clone()).unwrap().solve().unwrap();
+    let i = Ilqr::new(problem(robot, weighted()), settings).unwrap().solve().unwrap();
+    assert_eq!(h.log.len(), i.log.len());
+    for (a, b) in h.log.iter().zip(&i.log) {
+        assert_eq!((a.accepted, &a.steps), (b.accepted, &b.steps), "iteration {}", a.iteration);
+        let rel = (a.costs[0] - b.costs[0]).abs() / b.costs[0];
+        assert!(rel < 1e-9, "iteration {}: HDDP {:e} vs iLQR {:e}", a.iteration, a.costs[0], b.costs[0]);
+    }
+    assert!(h.log.iter().filter(|e| e.accepted).count() > 5, "a real run, not a single step");
+}
+
+#[test]
+fn test2_reaches_task_one_and_never_trades_a_higher_task_for_a_lower_one() {
+    let robot = coman();
+    // The bottom (effort) task of the paper's final-cost formulation converges slowly (the
+    // paper reports about 400 iterations); 150 are enough for the priorities to show.
+    let settings = Settings::builder().max_iterations(150).build().unwrap();
+    let tol = settings.tol_abs;
+    let solution = Hddp::new(problem(robot, test2_tasks(robot)), settings).unwrap().solve().unwrap();
+    assert!(matches!(solution.status, Status::Converged | Status::IterationLimit), "{}", solution.status);
+    assert!(solution.costs[0] < tol, "task 1 cost {:e}", solution.costs[0]);
+    assert!(solution.costs[1] < tol, "task 2 (compatible with task 1 here) cost {:e}", solution.costs[1]);
+    assert!(solution.costs[2] > 1e-3, "task 3 conflicts with tasks 1-2: {:e}", solution.costs[2]);
+    let initial = &solution.log[0].costs_before;
+    assert!(solution.costs[3] > initial[3], "effort must pay for the reaching tasks above it");
+    for e in solution.log.iter().filter(|e| e.accepted) {
+        // after_task[k][j]: task j once tasks 1..=k chose their steps. A lower task k never
+        // leaves a higher task j worse than before its step, than at the iteration start,
+        // or than its tolerance.
+        for k in 1..e.steps.len() {
+            for j in 0..k {
+                let bound = higher_bound(e.after_task[k - 1][j], e.costs_before[j], tol);
+                assert!(e.after_task[k][j] <= bound, "iteration {}: task {} raised task {} to {:e} (bound {bound:e})", e.iteration, k + 1, j + 1, e.after_task[k][j]);
+            }
+        }
+        // Task 1 is only moved by its own step, which must not make it worse.
+        assert!(e.costs[0] <= e.costs_before[0].max(tol) * (1.0 + 1e-9), "iteration {}", e.iteration);
+    }
+}
