@@ -11,7 +11,7 @@ use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
 use crate::problem::Problem;
 use nalgebra::DVector;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 /// Regularization small enough for the predicted decrease to measure stationarity.
 const TRUSTED_REGULARIZATION: f64 = 1e-6;
@@ -52,148 +52,222 @@ impl Schedule {
     }
 }
 
-/// Runs the solve loop on `problem` with backward pass `backward`.
-pub(crate) fn solve<D: DiscreteDynamics, B: BackwardPass>(problem: &mut Problem<D>, settings: &Settings, backward: &mut B) -> Result<Solution> {
-    settings.validate()?;
-    let start = Instant::now();
-    let (nx, nu, horizon, tasks) = (problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon, problem.tasks.len());
-    let mut ws = problem.dynamics.workspace()?;
-    let mut nominal = Trajectory::zeros(nx, nu, horizon);
-    for (u, u0) in nominal.controls.iter_mut().zip(&problem.initial_controls) {
-        u.copy_from(u0);
+/// Wall time of the phases of one iteration.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PhaseTimes {
+    /// Dynamics Jacobians and task models along the trajectory.
+    pub linearize: Duration,
+    /// The backward pass.
+    pub backward: Duration,
+    /// The line search (its rollouts).
+    pub line_search: Duration,
+}
+
+/// The state of a solve: trajectory, models, policy, regularization, log.
+pub(crate) struct Engine<D: DiscreteDynamics, B: BackwardPass> {
+    pub backward: B,
+    ws: D::Workspace,
+    nominal: Trajectory,
+    costs: Vec<f64>,
+    lin: Linearization,
+    policy: Policy,
+    gains: Vec<nalgebra::DMatrix<f64>>,
+    search: LineSearch,
+    lambda: Vec<Schedule>,
+    mu: Vec<Schedule>,
+    reg: Vec<TaskRegularization>,
+    dx: DVector<f64>,
+    linearized: bool,
+    log: Vec<IterationLog>,
+    start: Instant,
+}
+
+impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
+    /// Allocates every buffer of a solve of `problem`, once.
+    pub(crate) fn new(problem: &Problem<D>, settings: &Settings, backward: B) -> Result<Self> {
+        settings.validate()?;
+        let (nx, nu, horizon, tasks) = (problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon, problem.tasks.len());
+        let policy = Policy::zeros(tasks, nx, nu, horizon);
+        Ok(Engine {
+            backward,
+            ws: problem.dynamics.workspace()?,
+            nominal: Trajectory::zeros(nx, nu, horizon),
+            costs: vec![0.0; tasks],
+            lin: Linearization::new(problem),
+            gains: policy.gains.clone(),
+            policy,
+            search: LineSearch::new(tasks, nx, nu, horizon),
+            lambda: vec![Schedule::new(settings.lambda_init); tasks],
+            mu: vec![Schedule::new(settings.mu_init); tasks],
+            reg: vec![TaskRegularization::default(); tasks],
+            dx: DVector::zeros(nx),
+            linearized: false,
+            log: Vec::with_capacity(settings.max_iterations),
+            start: Instant::now(),
+        })
     }
-    let mut dx = DVector::zeros(nx);
-    let initial = nominal.clone();
-    if rollout(problem, &mut ws, &initial, None, settings.state_bound, &mut dx, &mut nominal)? == Rollout::Diverged {
-        return Err(Error::Numerical {
-            what: "initial rollout".into(),
-            message: format!("the initial controls drive the state beyond {:e}; start from gravity compensation or smaller torques", settings.state_bound),
-        });
+
+    /// Starts a solve: rolls out the problem's initial controls, resets regularization and log.
+    pub(crate) fn reset(&mut self, problem: &mut Problem<D>, settings: &Settings) -> Result<()> {
+        self.start = Instant::now();
+        self.log.clear();
+        self.linearized = false;
+        self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init));
+        self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init));
+        let initial = &mut self.search.best;
+        for (u, u0) in initial.controls.iter_mut().zip(&problem.initial_controls) {
+            u.copy_from(u0);
+        }
+        self.nominal.copy_from(initial);
+        if rollout(problem, &mut self.ws, initial, None, settings.state_bound, &mut self.dx, &mut self.nominal)? == Rollout::Diverged {
+            return Err(Error::Numerical {
+                what: "initial rollout".into(),
+                message: format!("the initial controls drive the state beyond {:e}; start from gravity compensation or smaller torques", settings.state_bound),
+            });
+        }
+        task_costs(&mut problem.tasks, &self.nominal, &mut self.costs)?;
+        if let Some(k) = self.costs.iter().position(|c| !c.is_finite()) {
+            return Err(Error::Numerical { what: "initial costs".into(), message: format!("task {} ('{}') is not finite on the initial trajectory", k + 1, problem.tasks[k].name()) });
+        }
+        Ok(())
     }
-    let mut costs = vec![0.0; tasks];
-    task_costs(&mut problem.tasks, &nominal, &mut costs)?;
-    if let Some(k) = costs.iter().position(|c| !c.is_finite()) {
-        return Err(Error::Numerical { what: "initial costs".into(), message: format!("task {} ('{}') is not finite on the initial trajectory", k + 1, problem.tasks[k].name()) });
+
+    /// Phase 1: dynamics Jacobians and task models along the nominal trajectory.
+    pub(crate) fn linearize(&mut self, problem: &mut Problem<D>) -> Result<()> {
+        self.lin.compute(problem, &mut self.ws, &self.nominal)?;
+        self.linearized = true;
+        Ok(())
     }
-    let mut lin = Linearization::new(problem);
-    let mut policy = Policy::zeros(tasks, nx, nu, horizon);
-    let mut gains = policy.gains.clone();
-    let mut search = LineSearch::new(tasks, nx, nu, horizon);
-    let mut lambda = vec![Schedule::new(settings.lambda_init); tasks];
-    let mut mu = vec![Schedule::new(settings.mu_init); tasks];
-    let mut reg = vec![TaskRegularization::default(); tasks];
-    let mut log = Vec::new();
-    let mut linearized = false;
-    let mut status = Status::IterationLimit;
-    for iteration in 1..=settings.max_iterations {
+
+    /// Phase 2 with the current regularization; `false` if some curvature was not positive.
+    pub(crate) fn backward_pass(&mut self, settings: &Settings) -> Result<bool> {
+        for k in 0..self.reg.len() {
+            self.reg[k] = TaskRegularization { lambda: self.lambda[k].value, mu: self.mu[k].value };
+        }
+        self.backward.run(&self.lin, &self.reg, settings, &mut self.policy)
+    }
+
+    /// One rollout of the last policy with step sizes `steps`; returns the task costs.
+    pub(crate) fn forward_pass(&mut self, problem: &mut Problem<D>, settings: &Settings, steps: &[f64]) -> Result<&[f64]> {
+        let out = &mut self.search.trial;
+        match rollout(problem, &mut self.ws, &self.nominal, Some((&self.policy, steps)), settings.state_bound, &mut self.dx, out)? {
+            Rollout::Finite => task_costs(&mut problem.tasks, out, &mut self.search.costs)?,
+            Rollout::Diverged => self.search.costs.fill(f64::INFINITY),
+        }
+        Ok(&self.search.costs)
+    }
+
+    fn raise_all(&mut self, settings: &Settings) -> bool {
+        self.lambda.iter_mut().chain(self.mu.iter_mut()).for_each(|s| s.increase(settings));
+        self.lambda.iter().all(|s| s.value >= settings.reg_max)
+    }
+
+    /// One iteration of Algorithm 2; `Some(status)` when the solve should stop.
+    pub(crate) fn iterate(&mut self, problem: &mut Problem<D>, settings: &Settings) -> Result<Option<Status>> {
+        let tasks = self.costs.len();
         let t0 = Instant::now();
-        if !linearized {
-            lin.compute(problem, &mut ws, &nominal)?;
-            linearized = true;
+        let mut times = PhaseTimes::default();
+        if !self.linearized {
+            self.linearize(problem)?;
+            times.linearize = t0.elapsed();
         }
-        for k in 0..tasks {
-            reg[k] = TaskRegularization { lambda: lambda[k].value, mu: mu[k].value };
-        }
+        let t1 = Instant::now();
+        let ok = self.backward_pass(settings)?;
+        times.backward = t1.elapsed();
+        let costs = self.costs.clone();
         let mut entry = IterationLog {
-            iteration,
+            iteration: self.log.len() + 1,
             accepted: false,
             costs_before: costs.clone(),
             costs: costs.clone(),
-            after_task: vec![costs.clone(); tasks],
+            after_task: vec![costs; tasks],
             steps: vec![0.0; tasks],
-            lambda: reg.iter().map(|r| r.lambda).collect(),
-            mu: reg.iter().map(|r| r.mu).collect(),
+            lambda: self.reg.iter().map(|r| r.lambda).collect(),
+            mu: self.reg.iter().map(|r| r.mu).collect(),
             predicted: vec![0.0; tasks],
             rollouts: 0,
-            time: Default::default(),
+            time: Duration::ZERO,
+            phases: times,
         };
-        let raise_all = |lambda: &mut [Schedule], mu: &mut [Schedule]| {
-            lambda.iter_mut().chain(mu.iter_mut()).for_each(|s| s.increase(settings));
-            lambda.iter().all(|s| s.value >= settings.reg_max)
+        let status = if !ok {
+            self.raise_all(settings).then_some(Status::NoProgress)
+        } else {
+            self.after_backward(problem, settings, &mut entry)?
         };
-        if !backward.run(&lin, &reg, settings, &mut policy)? {
-            let exhausted = raise_all(&mut lambda, &mut mu);
-            entry.time = t0.elapsed();
-            report(settings, &entry);
-            log.push(entry);
-            if exhausted {
-                status = Status::NoProgress;
-                break;
-            }
-            continue;
-        }
-        let stats = backward.stats();
+        entry.time = t0.elapsed();
+        report(settings, &entry);
+        self.log.push(entry);
+        Ok(status.or((self.log.len() >= settings.max_iterations).then_some(Status::IterationLimit)))
+    }
+
+    fn after_backward(&mut self, problem: &mut Problem<D>, settings: &Settings, entry: &mut IterationLog) -> Result<Option<Status>> {
+        let tasks = self.costs.len();
+        let stats = self.backward.stats();
         for k in 0..tasks {
             entry.predicted[k] = predicted_decrease(&stats[k], 1.0);
         }
         // A task is done when below its absolute tolerance, or when neither the last change nor
         // the model's prediction (trusted only with negligible regularization, which would
         // otherwise shrink it) reaches the relative tolerance.
+        let (costs, reg, predicted) = (&self.costs, &self.reg, &entry.predicted);
         let satisfied = |k: usize, change: f64| {
             let undamped = reg[k].lambda <= TRUSTED_REGULARIZATION && reg[k].mu <= TRUSTED_REGULARIZATION;
-            costs[k] < settings.tol_abs
-                || (undamped && change <= settings.tol_rel * costs[k] && entry.predicted[k] <= settings.tol_rel * costs[k])
+            costs[k] < settings.tol_abs || (undamped && change <= settings.tol_rel * costs[k] && predicted[k] <= settings.tol_rel * costs[k])
         };
         if (0..tasks).all(|k| satisfied(k, 0.0)) {
-            entry.time = t0.elapsed();
-            report(settings, &entry);
-            log.push(entry);
-            status = Status::Converged;
-            break;
+            return Ok(Some(Status::Converged));
         }
-        search.run(problem, &mut ws, &nominal, &costs, &policy, stats, settings)?;
-        entry.rollouts = search.rollouts;
-        entry.steps.copy_from_slice(&search.steps);
-        for (row, src) in entry.after_task.iter_mut().zip(&search.after_task) {
+        let t = Instant::now();
+        self.search.run(problem, &mut self.ws, &self.nominal, &self.costs, &self.policy, stats, settings)?;
+        entry.phases.line_search = t.elapsed();
+        entry.rollouts = self.search.rollouts;
+        entry.steps.copy_from_slice(&self.search.steps);
+        for (row, src) in entry.after_task.iter_mut().zip(&self.search.after_task) {
             row.copy_from_slice(src);
         }
-        if search.steps.iter().all(|&s| s == 0.0) {
-            let exhausted = raise_all(&mut lambda, &mut mu);
-            entry.time = t0.elapsed();
-            report(settings, &entry);
-            log.push(entry);
-            if exhausted {
-                status = Status::NoProgress;
-                break;
-            }
-            continue;
+        if self.search.steps.iter().all(|&s| s == 0.0) {
+            return Ok(self.raise_all(settings).then_some(Status::NoProgress));
         }
+        let converged = (0..tasks).all(|k| satisfied(k, (self.costs[k] - self.search.costs[k]).abs()) || self.search.costs[k] < settings.tol_abs);
         for k in 0..tasks {
-            if search.steps[k] > 0.0 {
-                lambda[k].decrease(settings);
-                mu[k].decrease(settings);
-            } else if entry.predicted[k] > negligible(costs[k]) {
-                lambda[k].increase(settings);
-                mu[k].increase(settings);
+            if self.search.steps[k] > 0.0 {
+                self.lambda[k].decrease(settings);
+                self.mu[k].decrease(settings);
+            } else if entry.predicted[k] > negligible(self.costs[k]) {
+                self.lambda[k].increase(settings);
+                self.mu[k].increase(settings);
             }
         }
-        let converged = (0..tasks).all(|k| satisfied(k, (costs[k] - search.costs[k]).abs()) || search.costs[k] < settings.tol_abs);
-        std::mem::swap(&mut nominal, &mut search.best);
-        costs.copy_from_slice(&search.costs);
-        for (g, p) in gains.iter_mut().zip(&policy.gains) {
+        std::mem::swap(&mut self.nominal, &mut self.search.best);
+        self.costs.copy_from_slice(&self.search.costs);
+        for (g, p) in self.gains.iter_mut().zip(&self.policy.gains) {
             g.copy_from(p);
         }
-        linearized = false;
+        self.linearized = false;
         entry.accepted = true;
-        entry.costs.copy_from_slice(&costs);
-        entry.time = t0.elapsed();
-        report(settings, &entry);
-        log.push(entry);
-        if converged {
-            status = Status::Converged;
-            break;
-        }
+        entry.costs.copy_from_slice(&self.costs);
+        Ok(converged.then_some(Status::Converged))
     }
-    Ok(Solution {
-        status,
-        trajectory: nominal,
-        gains,
-        costs,
-        task_names: problem.task_names(),
-        iterations: log.len(),
-        log,
-        solve_time: start.elapsed(),
-    })
+
+    /// A whole solve from the problem's initial controls.
+    pub(crate) fn run(&mut self, problem: &mut Problem<D>, settings: &Settings) -> Result<Solution> {
+        self.reset(problem, settings)?;
+        let status = loop {
+            if let Some(status) = self.iterate(problem, settings)? {
+                break status;
+            }
+        };
+        Ok(Solution {
+            status,
+            trajectory: self.nominal.clone(),
+            gains: self.gains.clone(),
+            costs: self.costs.clone(),
+            task_names: problem.task_names(),
+            iterations: self.log.len(),
+            log: std::mem::take(&mut self.log),
+            solve_time: self.start.elapsed(),
+        })
+    }
 }
 
 fn report(settings: &Settings, e: &IterationLog) {
@@ -213,3 +287,65 @@ fn report(settings: &Settings, e: &IterationLog) {
         e.time.as_secs_f64() * 1e3
     );
 }
+
+/// The public methods shared by the three solvers, which differ only in their backward pass.
+macro_rules! solver_api {
+    ($name:ident, $backward:ty) => {
+        impl<D: DiscreteDynamics> $name<D> {
+            /// Solves from the problem's initial controls (workspaces are reused across solves).
+            pub fn solve(&mut self) -> Result<Solution> {
+                self.engine.run(&mut self.problem, &self.settings)
+            }
+
+            /// Starts a step-by-step solve: rolls out the initial controls.
+            pub fn reset(&mut self) -> Result<()> {
+                self.engine.reset(&mut self.problem, &self.settings)
+            }
+
+            /// One iteration (after [`Self::reset`]); `Some(status)` when the solve would stop.
+            pub fn iterate(&mut self) -> Result<Option<Status>> {
+                self.engine.iterate(&mut self.problem, &self.settings)
+            }
+
+            /// Phase 1 alone: derivatives of dynamics and tasks along the current trajectory.
+            pub fn linearize(&mut self) -> Result<()> {
+                self.engine.linearize(&mut self.problem)
+            }
+
+            /// Phase 2 alone, on the last linearization; `false` if a curvature was not positive.
+            pub fn backward_pass(&mut self) -> Result<bool> {
+                self.engine.backward_pass(&self.settings)
+            }
+
+            /// One forward simulation of the last policy with step sizes `steps` (one per
+            /// task); returns the task costs (infinite if the rollout diverged).
+            pub fn forward_pass(&mut self, steps: &[f64]) -> Result<&[f64]> {
+                if steps.len() != self.problem.tasks.len() {
+                    return Err(crate::Error::Dimension { what: "steps".into(), expected: self.problem.tasks.len(), got: steps.len() });
+                }
+                self.engine.forward_pass(&mut self.problem, &self.settings, steps)
+            }
+
+            /// The problem.
+            pub fn problem(&self) -> &Problem<D> {
+                &self.problem
+            }
+
+            /// The problem, to change initial controls or inspect tasks between solves.
+            pub fn problem_mut(&mut self) -> &mut Problem<D> {
+                &mut self.problem
+            }
+
+            /// The settings.
+            pub fn settings(&self) -> &Settings {
+                &self.settings
+            }
+
+            /// The problem back.
+            pub fn into_problem(self) -> Problem<D> {
+                self.problem
+            }
+        }
+    };
+}
+pub(crate) use solver_api;

@@ -1,10 +1,10 @@
 //! HDDP: the hierarchical solver of the paper (Algorithms 1 and 2).
 
 use super::backward::{Backward, TaskRegularization, TaskStats};
-use super::driver::{self, BackwardPass};
+use super::driver::{solver_api, BackwardPass, Engine};
 use super::linearize::Linearization;
 use super::settings::Settings;
-use super::solution::Solution;
+use super::solution::{Solution, Status};
 use super::trajectory::Policy;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::Result;
@@ -28,45 +28,22 @@ impl BackwardPass for Backward {
 pub struct Hddp<D: DiscreteDynamics> {
     problem: Problem<D>,
     settings: Settings,
-    backward: Backward,
+    engine: Engine<D, Backward>,
 }
 
 impl<D: DiscreteDynamics> Hddp<D> {
-    /// A solver for `problem` (its workspaces allocated here, once).
+    /// A solver for `problem`, its workspaces allocated here once.
     pub fn new(problem: Problem<D>, settings: Settings) -> Result<Self> {
-        settings.validate()?;
         let backward = Backward::new(problem.tasks.len(), problem.dynamics.nx(), problem.dynamics.nu());
-        Ok(Hddp { problem, settings, backward })
-    }
-
-    /// Solves from the problem's initial controls.
-    pub fn solve(&mut self) -> Result<Solution> {
-        driver::solve(&mut self.problem, &self.settings, &mut self.backward)
-    }
-
-    /// The problem.
-    pub fn problem(&self) -> &Problem<D> {
-        &self.problem
-    }
-
-    /// The problem, to change initial controls or inspect tasks between solves.
-    pub fn problem_mut(&mut self) -> &mut Problem<D> {
-        &mut self.problem
-    }
-
-    /// The settings.
-    pub fn settings(&self) -> &Settings {
-        &self.settings
-    }
-
-    /// The problem back.
-    pub fn into_problem(self) -> Problem<D> {
-        self.problem
+        let engine = Engine::new(&problem, &settings, backward)?;
+        Ok(Hddp { problem, settings, engine })
     }
 
     /// Injects a deliberate fault into the backward pass (tests only).
     #[cfg(test)]
     pub(crate) fn inject(&mut self, fault: super::backward::Fault) {
-        self.backward.fault = fault;
+        self.engine.backward.fault = fault;
     }
 }
+
+solver_api!(Hddp, Backward);

@@ -4,11 +4,11 @@
 //! the two differ only in the backward pass: Cholesky here, the hierarchical pseudoinverse there.
 
 use super::backward::{levenberg_scale, q_terms, value_update, QTerms, TaskRegularization, TaskStats};
-use super::driver::{self, BackwardPass};
+use super::driver::{solver_api, BackwardPass, Engine};
 use super::linalg::{cholesky_in_place, cholesky_solve};
 use super::linearize::Linearization;
 use super::settings::Settings;
-use super::solution::Solution;
+use super::solution::{Solution, Status};
 use super::trajectory::Policy;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
@@ -111,7 +111,7 @@ impl BackwardPass for Riccati {
 pub struct Ilqr<D: DiscreteDynamics> {
     problem: Problem<D>,
     settings: Settings,
-    backward: Riccati,
+    engine: Engine<D, Riccati>,
 }
 
 impl<D: DiscreteDynamics> Ilqr<D> {
@@ -125,21 +125,9 @@ impl<D: DiscreteDynamics> Ilqr<D> {
             ));
         }
         let backward = Riccati::new(problem.dynamics.nx(), problem.dynamics.nu());
-        Ok(Ilqr { problem, settings, backward })
-    }
-
-    /// Solves from the problem's initial controls.
-    pub fn solve(&mut self) -> Result<Solution> {
-        driver::solve(&mut self.problem, &self.settings, &mut self.backward)
-    }
-
-    /// The problem.
-    pub fn problem_mut(&mut self) -> &mut Problem<D> {
-        &mut self.problem
-    }
-
-    /// The problem back.
-    pub fn into_problem(self) -> Problem<D> {
-        self.problem
+        let engine = Engine::new(&problem, &settings, backward)?;
+        Ok(Ilqr { problem, settings, engine })
     }
 }
+
+solver_api!(Ilqr, Riccati);

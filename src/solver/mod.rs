@@ -26,5 +26,5 @@ pub use ilqr::Ilqr;
 pub use line_search::{higher_bound, COST_ROUNDOFF};
 pub use poc::DensePoc;
 pub use settings::{Settings, SettingsBuilder};
-pub use solution::{IterationLog, Solution, Status};
+pub use solution::{IterationLog, PhaseTimes, Solution, Status};
 pub use trajectory::Trajectory;

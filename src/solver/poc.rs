@@ -6,11 +6,11 @@
 //! It shares the outer loop of HDDP; its policy is open loop (no feedback gains).
 
 use super::backward::{TaskRegularization, TaskStats};
-use super::driver::{self, BackwardPass};
+use super::driver::{solver_api, BackwardPass, Engine};
 use super::linalg::{cholesky_in_place, cholesky_solve, range_basis, RangeWorkspace};
 use super::linearize::Linearization;
 use super::settings::Settings;
-use super::solution::Solution;
+use super::solution::{Solution, Status};
 use super::trajectory::Policy;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::Result;
@@ -194,7 +194,7 @@ impl BackwardPass for DenseCascade {
 pub struct DensePoc<D: DiscreteDynamics> {
     problem: Problem<D>,
     settings: Settings,
-    backward: DenseCascade,
+    engine: Engine<D, DenseCascade>,
 }
 
 impl<D: DiscreteDynamics> DensePoc<D> {
@@ -202,21 +202,9 @@ impl<D: DiscreteDynamics> DensePoc<D> {
     pub fn new(problem: Problem<D>, settings: Settings) -> Result<Self> {
         settings.validate()?;
         let backward = DenseCascade::new(problem.tasks.len(), problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon);
-        Ok(DensePoc { problem, settings, backward })
-    }
-
-    /// Solves from the problem's initial controls.
-    pub fn solve(&mut self) -> Result<Solution> {
-        driver::solve(&mut self.problem, &self.settings, &mut self.backward)
-    }
-
-    /// The problem.
-    pub fn problem_mut(&mut self) -> &mut Problem<D> {
-        &mut self.problem
-    }
-
-    /// The problem back.
-    pub fn into_problem(self) -> Problem<D> {
-        self.problem
+        let engine = Engine::new(&problem, &settings, backward)?;
+        Ok(DensePoc { problem, settings, engine })
     }
 }
+
+solver_api!(DensePoc, DenseCascade);

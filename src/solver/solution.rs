@@ -1,6 +1,7 @@
 //! What a solve returns: the trajectory, the feedback gains, the per-task costs, why it stopped,
 //! and a per-iteration log.
 
+pub use super::driver::PhaseTimes;
 use super::trajectory::Trajectory;
 use nalgebra::DMatrix;
 use std::time::Duration;
@@ -51,6 +52,8 @@ pub struct IterationLog {
     pub rollouts: usize,
     /// Wall time of the iteration (linearization, backward pass, line search).
     pub time: Duration,
+    /// Where that time went.
+    pub phases: PhaseTimes,
 }
 
 /// The result of a solve.
