@@ -69,7 +69,9 @@ def write_urdf(model: pin.Model, robot_name: str, header: list[str]) -> str:
             raise RobotError(f"joint '{model.names[j]}' has no link at its origin")
 
     lines = ['<?xml version="1.0"?>', "<!--"]
-    lines += [f"  {h}" for h in header]
+    lines += [f"  {h}".replace("--", "- -") for h in header]
+    if any("--" in h for h in header):
+        lines.append("  (An XML comment cannot hold a double hyphen, so each one above is written '- -'.)")
     lines += ["-->", f'<robot name="{robot_name}">', f'  <link name="{link_of[0]}"/>']
     for j in range(1, model.njoints):
         jtype, axis = joint_type_and_axis(model.joints[j])
@@ -84,9 +86,11 @@ def write_urdf(model: pin.Model, robot_name: str, header: list[str]) -> str:
             f'    <child link="{link_of[j]}"/>',
             f'    <axis xyz="{fmt_vec(axis)}"/>',
         ]
-        limit = f'effort="{fmt(model.effortLimit[iv])}" velocity="{fmt(model.velocityLimit[iv])}"'
+        bounds = [("effort", model.effortLimit[iv]), ("velocity", model.velocityLimit[iv])]
         if jtype != "continuous":
-            limit = f'lower="{fmt(model.lowerPositionLimit[iq])}" upper="{fmt(model.upperPositionLimit[iq])}" ' + limit
+            bounds = [("lower", model.lowerPositionLimit[iq]), ("upper", model.upperPositionLimit[iq])] + bounds
+        # URDF leaves unbounded limits out: "inf" is no valid value.
+        limit = " ".join(f'{key}="{fmt(value)}"' for key, value in bounds if np.isfinite(value))
         lines += [
             f"    <limit {limit}/>",
             "  </joint>",

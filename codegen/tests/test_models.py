@@ -79,3 +79,14 @@ def test_writer_rejects_joints_it_cannot_represent():
     free.addFrame(pin.Frame("ball_link", 1, 0, pin.SE3.Identity(), pin.FrameType.BODY))
     with pytest.raises(RobotError, match="not supported: supported kinds are revolute, continuous, prismatic"):
         write_urdf(free, "ball", [])
+
+
+def test_writer_output_is_well_formed_xml_without_infinite_values():
+    import xml.etree.ElementTree as ET
+
+    model = load_reduced(catalog_source(CATALOG["panda"]))
+    model.effortLimit[:] = np.inf
+    text = write_urdf(model, "panda", ["Command: scripts/codegen derive-model --urdf x.urdf --name p --out p.urdf"])
+    ET.fromstring(text.encode())  # raises on '--' inside a comment
+    assert "inf" not in text
+    assert "--urdf" not in text and "- -urdf" in text

@@ -93,6 +93,9 @@ impl Worst {
 
 /// Checks every generated function of `robot` at `samples` random states drawn from `seed`.
 pub fn check_derivatives(robot: GeneratedRobot, samples: usize, seed: u64) -> Result<CheckReport> {
+    if samples == 0 {
+        return Err(crate::Error::invalid("samples", "0; check at least one random state"));
+    }
     let model = robot.native_model()?;
     let n = model.nv();
     let native = SemiImplicitEuler::new(model.clone(), robot.dt())?;

@@ -83,7 +83,8 @@ impl GeneratedRobot {
 
     /// The native rigid-body model of the same (lumped) URDF, for cross-checks.
     pub fn native_model(&self) -> Result<Model> {
-        Model::from_urdf_str(self.spec.model_urdf, &LoadOptions::default())
+        let origin = format!("generated/{}/model.urdf", self.name());
+        Model::from_urdf_source(self.spec.model_urdf, &origin, &LoadOptions::default())
     }
 
     /// The generated discrete dynamics, usable by the solvers.

@@ -175,6 +175,11 @@ impl Model {
         urdf::load_str(text, "<string>", options)
     }
 
+    /// Loads a URDF document held in memory; errors name it `origin` (a file name, say).
+    pub fn from_urdf_source(text: &str, origin: &str, options: &LoadOptions) -> Result<Model> {
+        urdf::load_str(text, origin, options)
+    }
+
     /// A workspace sized for this model.
     pub fn create_data(&self) -> Data {
         Data::new(self)
