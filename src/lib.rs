@@ -17,6 +17,7 @@ pub mod dynamics;
 pub mod error;
 pub mod generated;
 pub mod model;
+pub mod paper;
 pub mod problem;
 pub mod solver;
 pub mod spatial;

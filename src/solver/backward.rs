@@ -69,8 +69,7 @@ pub(crate) struct Backward {
     vx: Vec<DVector<f64>>,
     vxx: Vec<DMatrix<f64>>,
     q: Vec<QTerms>,
-    vxx_fx: DMatrix<f64>,
-    vxx_fu: DMatrix<f64>,
+    scratch: Scratch,
     fut_fu: DMatrix<f64>,
     fut_fx: DMatrix<f64>,
     a: DVector<f64>,
@@ -91,10 +90,14 @@ pub(crate) struct Backward {
     rhs: DMatrix<f64>,
     d: DVector<f64>,
     tmp_u: DVector<f64>,
-    quu_b: DMatrix<f64>,
-    tmp_xx: DMatrix<f64>,
     lambda_eff: Vec<f64>,
     quu_scale: Vec<f64>,
+    /// `Some(r)`: the task's `V_xx = L L^T` is kept as its factor `L` (nx x r, in `vxx`).
+    factor_rank: Vec<Option<usize>>,
+    /// Per task `M = fx^T L` and `G = fu^T L` of the current step (factored tasks only).
+    factor_m: Vec<DMatrix<f64>>,
+    factor_g: Vec<DMatrix<f64>>,
+    factor_ga: DVector<f64>,
     pub stats: Vec<TaskStats>,
     #[cfg(test)]
     pub fault: Fault,
@@ -117,8 +120,7 @@ impl Backward {
             vx: vec![DVector::zeros(nx); tasks],
             vxx: vec![DMatrix::zeros(nx, nx); tasks],
             q: vec![QTerms::zeros(nx, nu); tasks],
-            vxx_fx: DMatrix::zeros(nx, nx),
-            vxx_fu: DMatrix::zeros(nx, nu),
+            scratch: Scratch::new(nx, nu),
             fut_fu: DMatrix::zeros(nu, nu),
             fut_fx: DMatrix::zeros(nu, nx),
             a: DVector::zeros(nu),
@@ -139,10 +141,12 @@ impl Backward {
             rhs: DMatrix::zeros(nu, nx + 1),
             d: DVector::zeros(nu),
             tmp_u: DVector::zeros(nu),
-            quu_b: DMatrix::zeros(nu, nx),
-            tmp_xx: DMatrix::zeros(nx, nx),
             lambda_eff: vec![0.0; tasks],
             quu_scale: vec![0.0; tasks],
+            factor_rank: vec![None; tasks],
+            factor_m: vec![DMatrix::zeros(nx, nx); tasks],
+            factor_g: vec![DMatrix::zeros(nu, nx); tasks],
+            factor_ga: DVector::zeros(nx),
             stats: vec![TaskStats::default(); tasks],
             #[cfg(test)]
             fault: Fault::None,
@@ -157,9 +161,21 @@ impl Backward {
         let tasks = self.vx.len();
         for k in 0..tasks {
             self.vx[k].copy_from(&lin.final_[k].lx);
-            self.vxx[k].copy_from(&lin.final_[k].lxx);
             self.stats[k] = TaskStats::default();
             self.quu_scale[k] = 0.0;
+            // A task with only a final cost keeps the rank of its final Hessian (3 for a reach)
+            // all along the horizon: store V_xx = L L^T by its factor, far cheaper to propagate.
+            let lxx = &lin.final_[k].lxx;
+            self.factor_rank[k] = None;
+            if lin.running[k].is_none() {
+                if let Some(rank) = psd_factor(lxx, FACTOR_TOL * lxx.trace().max(0.0), &mut self.factor_m[k], &mut self.vxx[k]) {
+                    if 2 * rank <= self.nx {
+                        self.factor_rank[k] = Some(rank);
+                        continue;
+                    }
+                }
+            }
+            self.vxx[k].copy_from(lxx);
         }
         for i in (0..lin.fx.len()).rev() {
             self.step(lin, i, reg, rank_tol, policy)?;
@@ -172,14 +188,24 @@ impl Backward {
         let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
         let tasks = self.vx.len();
         // Eq. (7): the quadratic model of every task, from its value function at i + 1.
+        self.scratch.load(fx, fu);
         for k in 0..tasks {
-            let running = lin.running[k].as_ref().map(|r| &r[i]);
-            q_terms(&mut self.q[k], &self.vx[k], &self.vxx[k], fx, fu, running, &mut self.vxx_fx, &mut self.vxx_fu);
-            self.lambda_eff[k] = reg[k].lambda * levenberg_scale(&self.vxx[k]);
+            match self.factor_rank[k] {
+                Some(r) => {
+                    self.factored_q_terms(k, r);
+                    let trace = self.vxx[k].columns(0, r).norm_squared();
+                    self.lambda_eff[k] = reg[k].lambda * trace / self.nx as f64;
+                }
+                None => {
+                    let running = lin.running[k].as_ref().map(|r| &r[i]);
+                    q_terms(&mut self.q[k], &self.vx[k], &self.vxx[k], fx, fu, running, &mut self.scratch);
+                    self.lambda_eff[k] = reg[k].lambda * levenberg_scale(&self.vxx[k]);
+                }
+            }
         }
         if self.lambda_eff.iter().any(|&l| l > 0.0) {
-            self.fut_fu.gemm_tr(1.0, fu, fu, 0.0);
-            self.fut_fx.gemm_tr(1.0, fu, fx, 0.0);
+            self.fut_fu.gemm(1.0, self.scratch.fut_view(), fu, 0.0);
+            self.fut_fx.gemm(1.0, self.scratch.fut_view(), fx, 0.0);
         }
 
         // The sweep over the hierarchy, highest priority first.
@@ -202,13 +228,42 @@ impl Backward {
         policy.gains[i].neg_mut();
 
         // Value functions of every task under the policy of the whole hierarchy.
+        self.b.transpose_to(self.scratch.bt_mut());
+        #[cfg(test)]
+        if self.fault == Fault::NoFeedbackInValue {
+            self.scratch.bt_mut().fill(0.0);
+        }
         for k in 0..tasks {
             let (a, b) = (&self.a, &self.b);
             #[cfg(test)]
             let b = if self.fault == Fault::NoFeedbackInValue { &self.zero_gain } else { b };
-            value_update(&self.q[k], a, b, &mut self.vx[k], &mut self.vxx[k], &mut self.tmp_u, &mut self.quu_b, &mut self.tmp_xx);
+            match self.factor_rank[k] {
+                Some(r) => factored_value_update(&self.q[k], a, &mut self.vx[k], &mut self.vxx[k], r, &mut self.scratch, &self.factor_m[k], &self.factor_g[k], &mut self.factor_ga),
+                None => value_update(&self.q[k], a, b, &mut self.vx[k], &mut self.vxx[k], &mut self.scratch),
+            }
         }
         Ok(())
+    }
+
+    /// Eq. (7) for a task without running cost whose `V_xx = L L^T`: with `M = fx^T L` and
+    /// `G = fu^T L`, `Q_uu = G G^T` and `Q_ux = G M^T` (`Q_xx = M M^T` is never formed).
+    fn factored_q_terms(&mut self, k: usize, r: usize) {
+        let l = self.vxx[k].columns(0, r);
+        let (fxt, fut) = (&self.scratch.fxt, &self.scratch.fut);
+        let mut m = self.factor_m[k].columns_mut(0, r);
+        m.gemm(1.0, fxt, &l, 0.0);
+        let mut g = self.factor_g[k].columns_mut(0, r);
+        g.gemm(1.0, fut, &l, 0.0);
+        let q = &mut self.q[k];
+        q.qx.gemv(1.0, fxt, &self.vx[k], 0.0);
+        q.qu.gemv(1.0, fut, &self.vx[k], 0.0);
+        q.quu.fill(0.0);
+        q.qux.fill(0.0);
+        for c in 0..r {
+            let (gc, mc) = (self.factor_g[k].column(c), self.factor_m[k].column(c));
+            q.quu.ger(1.0, &gc, &gc, 1.0);
+            q.qux.ger(1.0, &gc, &mc, 1.0);
+        }
     }
 
     /// Whether lower tasks are restricted to the null space of the higher ones (always, except
@@ -299,9 +354,54 @@ impl Backward {
     }
 }
 
+/// Scratch of [`q_terms`] and [`value_update`]: transposes formed once per step (so that every
+/// product runs through nalgebra's blocked `gemm`, not column-wise `gemm_tr`) and temporaries.
+#[derive(Clone, Debug)]
+pub(crate) struct Scratch {
+    fxt: DMatrix<f64>,
+    fut: DMatrix<f64>,
+    bt: DMatrix<f64>,
+    vxx_fx: DMatrix<f64>,
+    vxx_fu: DMatrix<f64>,
+    tmp_u: DVector<f64>,
+    quu_b: DMatrix<f64>,
+    tmp_xx: DMatrix<f64>,
+}
+
+impl Scratch {
+    pub(crate) fn new(nx: usize, nu: usize) -> Self {
+        Scratch {
+            fxt: DMatrix::zeros(nx, nx),
+            fut: DMatrix::zeros(nu, nx),
+            bt: DMatrix::zeros(nx, nu),
+            vxx_fx: DMatrix::zeros(nx, nx),
+            vxx_fu: DMatrix::zeros(nx, nu),
+            tmp_u: DVector::zeros(nu),
+            quu_b: DMatrix::zeros(nu, nx),
+            tmp_xx: DMatrix::zeros(nx, nx),
+        }
+    }
+
+    /// `fu^T` of this step.
+    pub(crate) fn fut_view(&self) -> &DMatrix<f64> {
+        &self.fut
+    }
+
+    /// Where to write `B^T` before [`value_update`].
+    pub(crate) fn bt_mut(&mut self) -> &mut DMatrix<f64> {
+        &mut self.bt
+    }
+
+    /// Loads the transposes of this step's `fx` and `fu`.
+    pub(crate) fn load(&mut self, fx: &DMatrix<f64>, fu: &DMatrix<f64>) {
+        fx.transpose_to(&mut self.fxt);
+        fu.transpose_to(&mut self.fut);
+    }
+}
+
 /// The quadratic model (7) of a task at one step, from its value function `(vx, vxx)` at the
 /// next step and its running cost model (second-order dynamics terms neglected, as iLQR).
-#[allow(clippy::too_many_arguments)]
+/// `sc` must hold this step's transposes ([`Scratch::load`]).
 pub(crate) fn q_terms(
     q: &mut QTerms,
     vx: &DVector<f64>,
@@ -309,16 +409,15 @@ pub(crate) fn q_terms(
     fx: &DMatrix<f64>,
     fu: &DMatrix<f64>,
     running: Option<&crate::tasks::Quadratic>,
-    vxx_fx: &mut DMatrix<f64>,
-    vxx_fu: &mut DMatrix<f64>,
+    sc: &mut Scratch,
 ) {
-    vxx_fx.gemm(1.0, vxx, fx, 0.0);
-    vxx_fu.gemm(1.0, vxx, fu, 0.0);
-    q.qx.gemv_tr(1.0, fx, vx, 0.0);
-    q.qu.gemv_tr(1.0, fu, vx, 0.0);
-    q.qxx.gemm_tr(1.0, fx, vxx_fx, 0.0);
-    q.quu.gemm_tr(1.0, fu, vxx_fu, 0.0);
-    q.qux.gemm_tr(1.0, fu, vxx_fx, 0.0);
+    sc.vxx_fx.gemm(1.0, vxx, fx, 0.0);
+    sc.vxx_fu.gemm(1.0, vxx, fu, 0.0);
+    q.qx.gemv(1.0, &sc.fxt, vx, 0.0);
+    q.qu.gemv(1.0, &sc.fut, vx, 0.0);
+    q.qxx.gemm(1.0, &sc.fxt, &sc.vxx_fx, 0.0);
+    q.quu.gemm(1.0, &sc.fut, &sc.vxx_fu, 0.0);
+    q.qux.gemm(1.0, &sc.fut, &sc.vxx_fx, 0.0);
     if let Some(l) = running {
         q.qx += &l.lx;
         q.qu += &l.lu;
@@ -328,40 +427,97 @@ pub(crate) fn q_terms(
     }
 }
 
+/// Relative threshold of the factorisation of a final Hessian: what remains is round-off.
+const FACTOR_TOL: f64 = 1e-13;
+
+/// `h ~ L L^T` by pivoted Cholesky (remaining pivots below `threshold` dropped); writes `L`
+/// into the first columns of `l` (`work` is scratch of `h`'s size) and returns its rank, or
+/// `None` for a zero matrix or one too large for the fixed permutation buffer.
+fn psd_factor(h: &DMatrix<f64>, threshold: f64, work: &mut DMatrix<f64>, l: &mut DMatrix<f64>) -> Option<usize> {
+    let n = h.nrows();
+    work.copy_from(h);
+    let mut perm: [usize; 64] = [0; 64];
+    if n > perm.len() || !(threshold > 0.0) {
+        return None;
+    }
+    for (i, p) in perm.iter_mut().enumerate().take(n) {
+        *p = i;
+    }
+    l.fill(0.0);
+    let mut rank = 0;
+    while rank < n {
+        let p = (rank..n).max_by(|&a, &b| work[(perm[a], perm[a])].total_cmp(&work[(perm[b], perm[b])])).unwrap_or(rank);
+        let d = work[(perm[p], perm[p])];
+        if !(d > threshold) {
+            break;
+        }
+        perm.swap(rank, p);
+        let pr = perm[rank];
+        let s = d.sqrt();
+        for j in rank..n {
+            l[(perm[j], rank)] = work[(perm[j], pr)] / s;
+        }
+        for a in rank + 1..n {
+            for b in rank + 1..n {
+                let (ia, ib) = (perm[a], perm[b]);
+                work[(ia, ib)] -= l[(ia, rank)] * l[(ib, rank)];
+            }
+        }
+        rank += 1;
+    }
+    Some(rank)
+}
+
+/// The value update of a factored task: `L <- (fx + fu B)^T L = M + B^T G`, and `V_x` by the
+/// general formula written with the factors (`Q_ux^T a = M G^T a`, `Q_uu a = G G^T a`).
+#[allow(clippy::too_many_arguments)]
+fn factored_value_update(
+    q: &QTerms,
+    a: &DVector<f64>,
+    vx: &mut DVector<f64>,
+    l: &mut DMatrix<f64>,
+    r: usize,
+    sc: &mut Scratch,
+    m: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    ga: &mut DVector<f64>,
+) {
+    let (m, g) = (m.columns(0, r), g.columns(0, r));
+    let mut ga = ga.rows_mut(0, r);
+    ga.gemv_tr(1.0, &g, a, 0.0);
+    vx.copy_from(&q.qx);
+    vx.gemv(1.0, &m, &ga, 1.0);
+    sc.tmp_u.copy_from(&q.qu);
+    sc.tmp_u.gemv(1.0, &g, &ga, 1.0);
+    vx.gemv(1.0, &sc.bt, &sc.tmp_u, 1.0);
+    let mut l = l.columns_mut(0, r);
+    l.copy_from(&m);
+    l.gemm(1.0, &sc.bt, &g, 1.0);
+}
+
 /// The scale `s = tr(V_xx) / n` that makes the Levenberg parameter dimensionless.
 pub(crate) fn levenberg_scale(vxx: &DMatrix<f64>) -> f64 {
     vxx.trace().max(0.0) / vxx.nrows() as f64
 }
 
 /// `V_x`, `V_xx` of one task for the policy `du = a + B dx` (eqs. 9-10, with the Q of eq. 12).
-#[allow(clippy::too_many_arguments)]
-pub(crate) fn value_update(
-    q: &QTerms,
-    a: &DVector<f64>,
-    b: &DMatrix<f64>,
-    vx: &mut DVector<f64>,
-    vxx: &mut DMatrix<f64>,
-    tmp_u: &mut DVector<f64>,
-    quu_b: &mut DMatrix<f64>,
-    tmp_xx: &mut DMatrix<f64>,
-) {
+/// `sc.bt` must hold `B^T`.
+pub(crate) fn value_update(q: &QTerms, a: &DVector<f64>, b: &DMatrix<f64>, vx: &mut DVector<f64>, vxx: &mut DMatrix<f64>, sc: &mut Scratch) {
     // V_x = Q_x + Q_ux^T a + B^T (Q_u + Q_uu a)
     vx.copy_from(&q.qx);
     vx.gemv_tr(1.0, &q.qux, a, 1.0);
-    tmp_u.copy_from(&q.qu);
-    tmp_u.gemv(1.0, &q.quu, a, 1.0);
-    vx.gemv_tr(1.0, b, tmp_u, 1.0);
-    // V_xx = Q_xx + B^T Q_uu B + Q_ux^T B + B^T Q_ux
+    sc.tmp_u.copy_from(&q.qu);
+    sc.tmp_u.gemv(1.0, &q.quu, a, 1.0);
+    vx.gemv(1.0, &sc.bt, &sc.tmp_u, 1.0);
+    // V_xx = Q_xx + B^T Q_uu B + T + T^T with T = B^T Q_ux, symmetrised against round-off.
     vxx.copy_from(&q.qxx);
-    quu_b.gemm(1.0, &q.quu, b, 0.0);
-    vxx.gemm_tr(1.0, b, quu_b, 1.0);
-    tmp_xx.gemm_tr(1.0, &q.qux, b, 0.0);
-    *vxx += &*tmp_xx;
-    vxx.gemm_tr(1.0, b, &q.qux, 1.0);
+    sc.quu_b.gemm(1.0, &q.quu, b, 0.0);
+    vxx.gemm(1.0, &sc.bt, &sc.quu_b, 1.0);
+    sc.tmp_xx.gemm(1.0, &sc.bt, &q.qux, 0.0);
     let n = vxx.nrows();
     for c in 0..n {
-        for r in c + 1..n {
-            let m = 0.5 * (vxx[(r, c)] + vxx[(c, r)]);
+        for r in c..n {
+            let m = 0.5 * (vxx[(r, c)] + vxx[(c, r)]) + sc.tmp_xx[(r, c)] + sc.tmp_xx[(c, r)];
             vxx[(r, c)] = m;
             vxx[(c, r)] = m;
         }

@@ -3,7 +3,7 @@
 //! line search of Tassa et al. (2012). It shares the outer loop with HDDP, so that with one task
 //! the two differ only in the backward pass: Cholesky here, the hierarchical pseudoinverse there.
 
-use super::backward::{levenberg_scale, q_terms, value_update, QTerms, TaskRegularization, TaskStats};
+use super::backward::{levenberg_scale, q_terms, value_update, QTerms, Scratch, TaskRegularization, TaskStats};
 use super::driver::{solver_api, BackwardPass, Engine};
 use super::linalg::{cholesky_in_place, cholesky_solve};
 use super::linearize::Linearization;
@@ -20,16 +20,15 @@ struct Riccati {
     vx: DVector<f64>,
     vxx: DMatrix<f64>,
     q: QTerms,
-    vxx_fx: DMatrix<f64>,
-    vxx_fu: DMatrix<f64>,
+    scratch: Scratch,
+    fut_fu: DMatrix<f64>,
+    fut_fx: DMatrix<f64>,
     quu_reg: DMatrix<f64>,
     qux_reg: DMatrix<f64>,
     rhs: DMatrix<f64>,
     a: DVector<f64>,
     b: DMatrix<f64>,
     tmp_u: DVector<f64>,
-    quu_b: DMatrix<f64>,
-    tmp_xx: DMatrix<f64>,
     stats: Vec<TaskStats>,
 }
 
@@ -39,16 +38,15 @@ impl Riccati {
             vx: DVector::zeros(nx),
             vxx: DMatrix::zeros(nx, nx),
             q: QTerms::zeros(nx, nu),
-            vxx_fx: DMatrix::zeros(nx, nx),
-            vxx_fu: DMatrix::zeros(nx, nu),
+            scratch: Scratch::new(nx, nu),
+            fut_fu: DMatrix::zeros(nu, nu),
+            fut_fx: DMatrix::zeros(nu, nx),
             quu_reg: DMatrix::zeros(nu, nu),
             qux_reg: DMatrix::zeros(nu, nx),
             rhs: DMatrix::zeros(nu, nx + 1),
             a: DVector::zeros(nu),
             b: DMatrix::zeros(nu, nx),
             tmp_u: DVector::zeros(nu),
-            quu_b: DMatrix::zeros(nu, nx),
-            tmp_xx: DMatrix::zeros(nx, nx),
             stats: vec![TaskStats::default()],
         }
     }
@@ -63,14 +61,17 @@ impl BackwardPass for Riccati {
         for i in (0..lin.fx.len()).rev() {
             let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
             let running = lin.running[0].as_ref().map(|r| &r[i]);
-            q_terms(&mut self.q, &self.vx, &self.vxx, fx, fu, running, &mut self.vxx_fx, &mut self.vxx_fu);
+            self.scratch.load(fx, fu);
+            q_terms(&mut self.q, &self.vx, &self.vxx, fx, fu, running, &mut self.scratch);
             // Tassa's state regularization (V_xx + lambda s I), then the damping mu.
             let lambda = reg[0].lambda * levenberg_scale(&self.vxx);
             self.quu_reg.copy_from(&self.q.quu);
             self.qux_reg.copy_from(&self.q.qux);
             if lambda > 0.0 {
-                self.quu_reg.gemm_tr(lambda, fu, fu, 1.0);
-                self.qux_reg.gemm_tr(lambda, fu, fx, 1.0);
+                self.fut_fu.gemm(1.0, self.scratch.fut_view(), fu, 0.0);
+                self.fut_fx.gemm(1.0, self.scratch.fut_view(), fx, 0.0);
+                self.quu_reg.zip_apply(&self.fut_fu, |a, b| *a += lambda * b);
+                self.qux_reg.zip_apply(&self.fut_fx, |a, b| *a += lambda * b);
             }
             if reg[0].mu > 0.0 {
                 let shift = reg[0].mu * self.quu_reg.trace() / nu as f64;
@@ -95,7 +96,8 @@ impl BackwardPass for Riccati {
             policy.feedforward[0][i].copy_from(&self.a);
             policy.gains[i].copy_from(&self.b);
             policy.gains[i].neg_mut();
-            value_update(&self.q, &self.a, &self.b, &mut self.vx, &mut self.vxx, &mut self.tmp_u, &mut self.quu_b, &mut self.tmp_xx);
+            self.b.transpose_to(self.scratch.bt_mut());
+            value_update(&self.q, &self.a, &self.b, &mut self.vx, &mut self.vxx, &mut self.scratch);
         }
         self.stats[0] = stats;
         Ok(true)

@@ -214,6 +214,33 @@ fn running_and_final_tasks_give_the_lexicographic_optimum() {
     check_equal_to_dense(&robot_like(5, 10, 0.05, true, 3), "running");
 }
 
+/// An under-actuated chain: 4 joints driven through 2 inputs, and three 3-row final tasks on
+/// `(q, v)`. No single step can correct a task, so every step relies on the value functions
+/// the backward pass propagates (with position-only tasks on a fully actuated robot the last
+/// step corrects everything and the earlier value functions vanish).
+fn underactuated(seed: u64) -> Lq {
+    let mut rng = Stream(seed);
+    let joints = 4;
+    let g = rng.matrix(joints, joints);
+    let mass = &g * g.transpose() * 0.5 + DMatrix::identity(joints, joints) * 0.05;
+    let full = LinearSystem::double_integrator(&mass.try_inverse().unwrap(), 0.05).unwrap();
+    let b = full.b() * rng.matrix(joints, 2);
+    let system = LinearSystem::new(full.a().clone(), b, DVector::zeros(2 * joints)).unwrap();
+    let mut specs: Vec<Spec> = (0..2)
+        .map(|_| Spec { timing: Timing::Final, c: rng.matrix(3, 2 * joints) * 0.3, d: DMatrix::zeros(3, 2), r: rng.matrix(3, 1).column(0) * 0.2, w: 1.0 })
+        .collect();
+    specs.push(Spec { timing: Timing::Running, c: DMatrix::zeros(2, 2 * joints), d: DMatrix::identity(2, 2), r: DVector::zeros(2), w: 1e-3 });
+    let x0 = rng.matrix(2 * joints, 1).column(0) * 0.1;
+    let u0 = vec![rng.matrix(2, 1).column(0).as_slice().to_vec(); 15];
+    Lq { system, x0, u0, horizon: 15, specs }
+}
+
+#[test]
+fn tasks_that_need_several_steps_give_the_lexicographic_optimum() {
+    check_equal_to_dense(&underactuated(7), "under-actuated");
+    check_equal_to_dense(&underactuated(8), "under-actuated");
+}
+
 #[test]
 fn robot_scaled_problem_keeps_the_lexicographic_optimum() {
     // dt = 5 ms and N = 50 as on CoMan: the final tasks reach the torques through dt^2, so
@@ -223,7 +250,7 @@ fn robot_scaled_problem_keeps_the_lexicographic_optimum() {
 
 #[test]
 fn the_comparison_detects_a_missing_projector_or_a_wrong_value_update() {
-    let lq = robot_like(4, 12, 0.05, true, 5);
+    let lq = underactuated(5);
     let reference = lq.lexicographic_optimum();
     let correct = relative_gap(&stacked(&hddp_step(&lq, Fault::None)), &reference);
     let no_projection = relative_gap(&stacked(&hddp_step(&lq, Fault::NoProjection)), &reference);

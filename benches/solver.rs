@@ -1,0 +1,43 @@
+//! The solvers on the paper's Test 2 (CoMan, N = 50, K = 4: three reaches and effort):
+//! one linearization, one backward pass, one forward pass, and whole solves.
+//! `cargo bench --bench solver`.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use hddp::generated;
+use hddp::paper::{self, Ending};
+use hddp::solver::{Hddp, Ilqr, Settings};
+
+fn bench(c: &mut Criterion) {
+    let robot = generated::robot("coman").expect("generated/coman");
+    let test = paper::test2();
+    let settings = Settings::default();
+    let mut hddp = Hddp::new(paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap(), settings.clone()).unwrap();
+    hddp.reset().unwrap();
+    hddp.linearize().unwrap();
+    assert!(hddp.backward_pass().unwrap());
+    let mut g = c.benchmark_group("test2_hddp");
+    g.bench_function("linearize", |b| b.iter(|| hddp.linearize().unwrap()));
+    g.bench_function("backward_pass", |b| b.iter(|| hddp.backward_pass().unwrap()));
+    // Step sizes 0 replay the nominal trajectory: a full, finite rollout.
+    g.bench_function("forward_pass", |b| b.iter(|| hddp.forward_pass(&[0.0; 4]).unwrap()[0]));
+    g.finish();
+
+    let mut ilqr = Ilqr::new(paper::problem(robot, paper::weighted(robot, &test, &[], 100.0).unwrap()).unwrap(), settings.clone()).unwrap();
+    ilqr.reset().unwrap();
+    ilqr.linearize().unwrap();
+    let mut g = c.benchmark_group("test2_weighted_ilqr");
+    g.bench_function("linearize", |b| b.iter(|| ilqr.linearize().unwrap()));
+    g.bench_function("backward_pass", |b| b.iter(|| ilqr.backward_pass().unwrap()));
+    g.bench_function("forward_pass", |b| b.iter(|| ilqr.forward_pass(&[0.0]).unwrap()[0]));
+    g.finish();
+
+    let mut g = c.benchmark_group("test2_solve");
+    g.sample_size(10);
+    let capped = Settings::builder().max_iterations(50).build().unwrap();
+    let mut solver = Hddp::new(paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap(), capped).unwrap();
+    g.bench_function("hddp_50_iterations", |b| b.iter(|| solver.solve().unwrap().iterations));
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

@@ -1,0 +1,127 @@
+//! The experiments of the paper's section V on the CoMan upper body, as problem builders shared
+//! by the benchmarks, the tests and `hddp reproduce`.
+//!
+//! Setting (section V.A-B): N = 50 steps of dt = 5 ms, x0 = 0 (arms hanging), initial controls
+//! = gravity compensation (the robot holds still), final reaching costs `|h(x_N) - target|^2`
+//! in priority order, and an effort task at the bottom of every hierarchy. The paper does not
+//! give its targets; ours are chosen to make Tests 1 and 2 conflict and Test 3 compatible, and
+//! every trial shifts each target by an offset drawn uniformly in [0, 5 cm] per axis.
+
+use crate::error::Result;
+use crate::generated::{GeneratedDynamics, GeneratedRobot};
+use crate::problem::Problem;
+use crate::tasks::{Effort, FrameReach, StatePosture, Task, Timing, WeightedSum};
+
+/// Horizon of every experiment.
+pub const HORIZON: usize = 50;
+/// Weight of the effort task (its scale does not matter to strict priorities).
+pub const EFFORT_WEIGHT: f64 = 1e-3;
+/// Largest target offset per axis, m.
+pub const MAX_OFFSET: f64 = 0.05;
+
+/// One of the paper's tests: the reaching tasks in priority order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PaperTest {
+    /// 1, 2 or 3.
+    pub number: u8,
+    /// What the test shows.
+    pub description: &'static str,
+    /// (frame, nominal target in m) by decreasing priority.
+    pub reaches: Vec<(&'static str, [f64; 3])>,
+}
+
+/// Test 1: two conflicting reaches, the left wrist high and the right wrist low.
+pub fn test1() -> PaperTest {
+    PaperTest {
+        number: 1,
+        description: "two conflicting reaches (left then right end-effector)",
+        reaches: vec![("l_wrist", [0.30, 0.10, 0.35]), ("r_wrist", [0.30, -0.10, -0.45])],
+    }
+}
+
+/// Test 2: Test 1 plus a third, conflicting reach of the top of the torso.
+pub fn test2() -> PaperTest {
+    let mut t = test1();
+    t.number = 2;
+    t.description = "three conflicting reaches (left, right, top of the torso)";
+    t.reaches.push(("torso", [0.10, 0.10, 0.35]));
+    t
+}
+
+/// Test 3: two compatible reaches, both wrists in front of the chest.
+pub fn test3() -> PaperTest {
+    PaperTest {
+        number: 3,
+        description: "two compatible reaches (left then right end-effector)",
+        reaches: vec![("l_wrist", [0.25, 0.20, 0.10]), ("r_wrist", [0.25, -0.20, 0.10])],
+    }
+}
+
+/// The test with number `n`.
+pub fn test(n: u8) -> Result<PaperTest> {
+    match n {
+        1 => Ok(test1()),
+        2 => Ok(test2()),
+        3 => Ok(test3()),
+        _ => Err(crate::Error::invalid("test", format!("{n}; the paper has tests 1, 2 and 3"))),
+    }
+}
+
+/// How the hierarchy of a test is closed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Ending {
+    /// The paper's formulation: final reaching costs, then effort.
+    Paper,
+    /// A final-velocity task (weight `w |v_N|^2`) inserted above the effort, so the motion
+    /// ends at rest instead of with very large joint velocities.
+    AtRest,
+}
+
+/// The robot's gravity torques at `x0`, the paper's initial controls.
+pub fn gravity_compensation(robot: GeneratedRobot, x0: &[f64]) -> Result<Vec<f64>> {
+    let mut g = vec![0.0; robot.nv()];
+    robot.gravity(&mut robot.gravity_workspace()?, &x0[..robot.nv()], &mut g)?;
+    Ok(g)
+}
+
+/// The reaching tasks of `test` with targets shifted by `offsets` (one per reach).
+pub fn reach_tasks(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], timing: Timing) -> Result<Vec<Box<dyn Task>>> {
+    test.reaches
+        .iter()
+        .zip(offsets.iter().chain(std::iter::repeat(&[0.0; 3])))
+        .map(|((frame, target), off)| {
+            let t = [target[0] + off[0], target[1] + off[1], target[2] + off[2]];
+            Ok(Box::new(FrameReach::generated(robot, frame, t, timing, 1.0)?) as Box<dyn Task>)
+        })
+        .collect()
+}
+
+/// The strict hierarchy of `test`: its reaches, optionally the rest task, then effort.
+pub fn hierarchy(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], ending: Ending) -> Result<Vec<Box<dyn Task>>> {
+    let mut tasks = reach_tasks(robot, test, offsets, Timing::Final)?;
+    if ending == Ending::AtRest {
+        tasks.push(Box::new(StatePosture::final_velocity(robot.nv(), 1.0)?));
+    }
+    tasks.push(Box::new(Effort::new(robot.nv(), EFFORT_WEIGHT)?));
+    Ok(tasks)
+}
+
+/// The weighted single cost of Table II, `w^K g_1 + ... + w g_K + g_e`, with the reaching
+/// costs used "both as running cost and as final cost" (section V.D).
+pub fn weighted(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], w: f64) -> Result<Vec<Box<dyn Task>>> {
+    let reaches = reach_tasks(robot, test, offsets, Timing::Both)?;
+    let effort: Box<dyn Task> = Box::new(Effort::new(robot.nv(), EFFORT_WEIGHT)?);
+    Ok(vec![Box::new(WeightedSum::of_hierarchy(w, reaches, effort)?)])
+}
+
+/// The problem for a task list: x0 = 0, N = 50, gravity compensation as initial controls.
+pub fn problem(robot: GeneratedRobot, tasks: Vec<Box<dyn Task>>) -> Result<Problem<GeneratedDynamics>> {
+    problem_with_horizon(robot, tasks, HORIZON)
+}
+
+/// As [`problem`] with another horizon (for the scaling study).
+pub fn problem_with_horizon(robot: GeneratedRobot, tasks: Vec<Box<dyn Task>>, horizon: usize) -> Result<Problem<GeneratedDynamics>> {
+    let x0 = vec![0.0; robot.nx()];
+    let u = gravity_compensation(robot, &x0)?;
+    Problem::new(robot.dynamics(), x0, horizon, tasks, u)
+}
