@@ -112,7 +112,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
         self.start = Instant::now();
         self.log.clear();
         self.linearized = false;
-        self.search.previous.fill(0.0);
         self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init));
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init));
         let initial = &mut self.search.best;

@@ -17,8 +17,6 @@ use nalgebra::DVector;
 /// Buffers and outcome of one line search.
 pub(crate) struct LineSearch {
     pub steps: Vec<f64>,
-    /// The step each task took in the previous accepted search (0: none).
-    pub previous: Vec<f64>,
     pub costs: Vec<f64>,
     pub after_task: Vec<Vec<f64>>,
     pub rollouts: usize,
@@ -37,7 +35,6 @@ impl LineSearch {
     pub(crate) fn new(tasks: usize, nx: usize, nu: usize, horizon: usize) -> Self {
         LineSearch {
             steps: vec![0.0; tasks],
-            previous: vec![0.0; tasks],
             costs: vec![0.0; tasks],
             after_task: vec![vec![0.0; tasks]; tasks],
             rollouts: 0,
@@ -69,7 +66,7 @@ impl LineSearch {
         for k in 0..tasks {
             let full = predicted_decrease(&stats[k], 1.0);
             if full > negligible(self.costs[k]) {
-                let mut nu = if settings.step_memory && self.previous[k] > 0.0 { (2.0 * self.previous[k]).min(1.0) } else { 1.0 };
+                let mut nu = 1.0;
                 while nu >= settings.step_min {
                     self.steps[k] = nu;
                     self.rollouts += 1;
@@ -97,8 +94,6 @@ impl LineSearch {
         // `best` is the rollout of the last accepted step, which includes every step size chosen.
         if !have_best {
             self.best.copy_from(nominal);
-        } else {
-            self.previous.copy_from_slice(&self.steps);
         }
         Ok(())
     }

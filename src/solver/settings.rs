@@ -33,10 +33,6 @@ pub struct Settings {
     pub step_beta: f64,
     /// Smallest step size tried.
     pub step_min: f64,
-    /// Start each task's backtracking at twice its step of the previous iteration (capped at 1)
-    /// instead of at 1. Saves rollouts when a task's steps stay short; `false` is the paper's
-    /// line search exactly.
-    pub step_memory: bool,
     /// Armijo fraction: accept when the actual decrease is at least this share of the predicted one.
     pub armijo: f64,
     /// A rollout whose state exceeds this magnitude counts as divergent and is rejected.
@@ -59,7 +55,6 @@ impl Default for Settings {
             reg_factor: 2.0,
             step_beta: 0.5,
             step_min: 1.0 / 1024.0,
-            step_memory: false,
             armijo: 1e-4,
             state_bound: 1e8,
             verbose: false,
@@ -158,8 +153,6 @@ setters! {
     step_beta: f64,
     /// See [`Settings::step_min`].
     step_min: f64,
-    /// See [`Settings::step_memory`].
-    step_memory: bool,
     /// See [`Settings::armijo`].
     armijo: f64,
     /// See [`Settings::state_bound`].
