@@ -6,7 +6,7 @@
 
 use super::backward::Fault;
 use super::{DensePoc, Hddp, Settings, Solution};
-use crate::dynamics::{DiscreteDynamics, LinearSystem};
+use crate::dynamics::LinearSystem;
 use crate::problem::Problem;
 use crate::tasks::{LinearResidual, Task, Timing};
 use nalgebra::{DMatrix, DVector, SVD};
