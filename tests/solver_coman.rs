@@ -78,7 +78,9 @@ fn test2_reaches_task_one_and_never_trades_a_higher_task_for_a_lower_one() {
                 assert!(e.after_task[k][j] <= bound, "iteration {}: task {} raised task {} to {:e} (bound {bound:e})", e.iteration, k + 1, j + 1, e.after_task[k][j]);
             }
         }
-        // Task 1 is only moved by its own step, which must not make it worse.
-        assert!(e.costs[0] <= e.costs_before[0].max(tol) * (1.0 + 1e-9), "iteration {}", e.iteration);
+        // Task 1 is only moved by its own step, which must not make it worse (each of the K - 1
+        // lower steps may add round-off of COST_ROUNDOFF).
+        let slack = (1.0 + hddp::solver::COST_ROUNDOFF).powi(e.steps.len() as i32 - 1);
+        assert!(e.costs[0] <= e.costs_before[0].max(tol) * slack, "iteration {}", e.iteration);
     }
 }

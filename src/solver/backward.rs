@@ -203,6 +203,9 @@ impl Backward {
                 }
             }
         }
+        for k in 0..tasks {
+            self.quu_scale[k] = self.quu_scale[k].max(self.q[k].quu.trace());
+        }
         if self.lambda_eff.iter().any(|&l| l > 0.0) {
             self.fut_fu.gemm(1.0, self.scratch.fut_view(), fu, 0.0);
             self.fut_fx.gemm(1.0, self.scratch.fut_view(), fx, 0.0);
@@ -288,10 +291,9 @@ impl Backward {
         quu_z.gemm(1.0, &q.quu, &z, 0.0);
         let mut h = self.h_proj.view_mut((0, 0), (free, free));
         h.gemm_tr(1.0, &z, &quu_z, 0.0);
-        // Relative to the largest curvature the task showed at this or any later step: where
-        // later steps can fully correct a task, its value function cancels to round-off, and a
-        // threshold relative to that round-off would read noise as rank.
-        self.quu_scale[k] = self.quu_scale[k].max(q.quu.trace());
+        // Relative to the largest curvature the task showed at this or any later step (see
+        // `step`): where later steps can fully correct a task, its value function cancels to
+        // round-off, and a threshold relative to that round-off would read noise as rank.
         let threshold = rank_tol * self.quu_scale[k];
         let rank = if threshold > 0.0 { range_basis(&self.h_proj, free, threshold, &mut self.range, &mut self.basis) } else { 0 };
         if rank == 0 {

@@ -229,11 +229,13 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
             return Ok(self.raise_all(settings).then_some(Status::NoProgress));
         }
         let converged = (0..tasks).all(|k| satisfied(k, (self.costs[k] - self.search.costs[k]).abs()) || self.search.costs[k] < settings.tol_abs);
+        // Tasks that improved, or had nothing to improve, relax their regularization; tasks
+        // whose predicted progress the line search could not realise tighten it.
         for k in 0..tasks {
-            if self.search.steps[k] > 0.0 {
+            if self.search.steps[k] > 0.0 || entry.predicted[k] <= negligible(self.costs[k]) {
                 self.lambda[k].decrease(settings);
                 self.mu[k].decrease(settings);
-            } else if entry.predicted[k] > negligible(self.costs[k]) {
+            } else {
                 self.lambda[k].increase(settings);
                 self.mu[k].increase(settings);
             }

@@ -2,9 +2,11 @@
 //! highest priority down. Task `k` tries `nu = 1, beta, beta^2, ...` and keeps the first step
 //! that decreases its own cost by an Armijo fraction of the predicted decrease while leaving
 //! every higher task `j` no worse than `max(its cost before this step, its cost at the start of
-//! the iteration, tol_abs)` ([`higher_bound`], up to [`COST_ROUNDOFF`]): a lower task never
-//! undoes a higher one, and only uses the margin of a higher task that is already below its
-//! absolute tolerance.
+//! the iteration, tol_abs)` ([`higher_bound`], up to [`COST_ROUNDOFF`]). So a lower task never
+//! leaves a higher one worse than it was when the iteration began (it may give back part of the
+//! gain the higher task made within the iteration: without that margin, the second-order error
+//! a lower step causes would block every lower step), never adds to a loss that steps of tasks
+//! above it caused, and only uses the margin of a higher task already below its tolerance.
 
 use super::backward::TaskStats;
 use super::settings::Settings;

@@ -5,7 +5,7 @@ use crate::error::{Error, Result};
 /// Settings shared by HDDP, weighted iLQR and dense POC.
 ///
 /// Regularization is dimensionless: `lambda` scales the task's own curvature
-/// (`V_xx + lambda * s I` with `s = tr(V_xx) / n`, section IV.A) and `mu` the largest retained
+/// (`V_xx + lambda * s I` with `s = tr(V_xx) / n`, section IV.A) and `mu` the mean retained
 /// curvature of the damped pseudoinverse, so one schedule fits tasks of any unit or scale.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Settings {

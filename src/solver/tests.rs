@@ -214,8 +214,8 @@ fn running_and_final_tasks_give_the_lexicographic_optimum() {
     check_equal_to_dense(&robot_like(5, 10, 0.05, true, 3), "running");
 }
 
-/// An under-actuated chain: 4 joints driven through 2 inputs, and three 3-row final tasks on
-/// `(q, v)`. No single step can correct a task, so every step relies on the value functions
+/// An under-actuated chain: 4 joints driven through 2 inputs, two 3-row final tasks on `(q, v)`
+/// and effort. No single step can correct a task, so every step relies on the value functions
 /// the backward pass propagates (with position-only tasks on a fully actuated robot the last
 /// step corrects everything and the earlier value functions vanish).
 fn underactuated(seed: u64) -> Lq {

@@ -2,6 +2,7 @@
 
 mod generated_cmds;
 mod model_info;
+mod output;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;

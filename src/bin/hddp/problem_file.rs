@@ -1,0 +1,853 @@
+//! Problem files of `hddp solve`: a TOML description of one prioritized optimal-control problem
+//! on a generated robot, its parsing, validation, and the [`Problem`] and solver built from it.
+//!
+//! # Format
+//!
+//! ```toml
+//! robot = "coman"                # a generated robot (`hddp robots` lists them); required
+//! horizon = 50                   # N, the number of steps, 1..=100000; required
+//! dt = 0.005                     # optional, s; if given, must equal the robot's generated dt
+//! x0 = [0.0, 0.0]                # optional: 2 nv finite numbers (q then v); default zeros
+//! initial_controls = "gravity"   # "gravity" (gravity compensation at x0, the default)
+//!                                # or a list of nv torques applied at every step
+//! solver = "hddp"                # "hddp" (default, strict priorities), "ilqr" (every task
+//!                                # summed, with its own weight, into one weighted cost) or
+//!                                # "poc" (dense prioritized optimal control)
+//!
+//! [settings]                     # optional, any subset; defaults are the library's
+//! max_iterations = 500           # 1..=100000
+//! # tol_abs, tol_rel, rank_tol, lambda_init, mu_init, reg_min, reg_max, reg_factor,
+//! # step_beta, step_min, armijo, state_bound: see hddp::solver::Settings
+//!
+//! [[tasks]]                      # one table per task, highest priority first; at least one
+//! kind = "reach"                 # squared distance of a frame origin to a target point
+//! frame = "l_wrist"              # a task frame the robot was generated with
+//! target = [0.30, 0.10, 0.35]    # m, world frame
+//! timing = "final"               # "final" (default), "running" or "both"
+//! weight = 1.0                   # finite and > 0; default 1
+//!
+//! [[tasks]]
+//! kind = "effort"                # w |u - u_ref|^2 at every step
+//! weight = 1e-3                  # default 1
+//! reference = "gravity"          # optional: "gravity" (g(x0)) or nv numbers; default zeros
+//!
+//! [[tasks]]
+//! kind = "posture"               # sum_j w_j (x_j - ref_j)^2
+//! reference = "x0"               # "x0" or 2 nv numbers; required
+//! weights = [1.0, 0.0]           # 2 nv numbers >= 0, not all zero; required
+//! timing = "final"               # as for reach
+//!
+//! [[tasks]]
+//! kind = "final_velocity"        # w |v_N|^2: end the motion at rest
+//! weight = 1.0
+//! ```
+//!
+//! Every field is checked before anything is solved: unknown fields, unknown names, missing
+//! fields, wrong lengths, NaN or infinite numbers and out-of-range values are reported as one
+//! line naming the field (`tasks[2].target`, counting tasks from 0) and saying what is accepted.
+//! TOML integers are accepted where numbers are expected.
+
+use hddp::generated::{self, GeneratedDynamics, GeneratedRobot};
+use hddp::paper::gravity_compensation;
+use hddp::problem::Problem;
+use hddp::solver::{DensePoc, Hddp, Ilqr, Settings, Solution};
+use hddp::tasks::{Effort, FrameReach, StatePosture, Task, Timing, WeightedSum};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::ops::Range;
+
+/// The longest horizon accepted (the solvers store a few `nx x nx` matrices per step and task).
+pub const MAX_HORIZON: usize = 100_000;
+/// The largest iteration limit accepted (the solvers reserve their log up front).
+pub const MAX_ITERATIONS: usize = 100_000;
+/// The most memory the dense POC solver may ask for, bytes (it grows as `(nu N)^2`).
+const MAX_POC_BYTES: f64 = 8.0 * (1u64 << 30) as f64;
+
+/// What is wrong with a problem file, and where: `at` is a field path (`tasks[2].target`) or,
+/// for a TOML syntax error, a position.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FileError {
+    /// The field path or position.
+    pub at: String,
+    /// What is wrong and what is accepted (one line).
+    pub message: String,
+}
+
+impl FileError {
+    fn new(at: impl Into<String>, message: impl Into<String>) -> Self {
+        FileError { at: at.into(), message: one_line(&message.into()) }
+    }
+
+    /// A library error about field `at`: its own message, without the library's field name.
+    fn library(at: impl Into<String>, e: hddp::Error) -> Self {
+        match e {
+            hddp::Error::Invalid { message, .. } => FileError::new(at, message),
+            other => FileError::new(at, other.to_string()),
+        }
+    }
+}
+
+impl fmt::Display for FileError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}: {}", self.at, self.message)
+    }
+}
+
+fn one_line(s: &str) -> String {
+    s.lines().map(str::trim).filter(|l| !l.is_empty()).collect::<Vec<_>>().join("; ")
+}
+
+/// Which solver runs the problem.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SolverKind {
+    /// Hierarchical DDP (strict priorities).
+    #[default]
+    Hddp,
+    /// Weighted iLQR: the tasks summed, each with its own weight, into one cost.
+    Ilqr,
+    /// Dense prioritized optimal control.
+    Poc,
+}
+
+impl SolverKind {
+    /// The name used in files.
+    pub fn name(self) -> &'static str {
+        match self {
+            SolverKind::Hddp => "hddp",
+            SolverKind::Ilqr => "ilqr",
+            SolverKind::Poc => "poc",
+        }
+    }
+}
+
+/// The kinds of task a file can describe.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TaskKind {
+    /// [`FrameReach`].
+    Reach,
+    /// [`Effort`].
+    Effort,
+    /// [`StatePosture`].
+    Posture,
+    /// [`StatePosture::final_velocity`].
+    FinalVelocity,
+}
+
+impl TaskKind {
+    fn name(self) -> &'static str {
+        match self {
+            TaskKind::Reach => "reach",
+            TaskKind::Effort => "effort",
+            TaskKind::Posture => "posture",
+            TaskKind::FinalVelocity => "final_velocity",
+        }
+    }
+
+    /// The fields a task of this kind takes, besides `kind`.
+    fn fields(self) -> &'static [&'static str] {
+        match self {
+            TaskKind::Reach => &["frame", "target", "timing", "weight"],
+            TaskKind::Effort => &["weight", "reference"],
+            TaskKind::Posture => &["reference", "weights", "timing"],
+            TaskKind::FinalVelocity => &["weight"],
+        }
+    }
+}
+
+/// When a task's cost applies, as written in files.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TimingName {
+    /// At the final state only.
+    Final,
+    /// At every step.
+    Running,
+    /// Both.
+    Both,
+}
+
+impl From<TimingName> for Timing {
+    fn from(t: TimingName) -> Timing {
+        match t {
+            TimingName::Final => Timing::Final,
+            TimingName::Running => Timing::Running,
+            TimingName::Both => Timing::Both,
+        }
+    }
+}
+
+/// A field that takes either a name (`"gravity"`, `"x0"`) or a list of numbers.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Values {
+    /// A name in quotes.
+    Named(String),
+    /// Numbers.
+    List(Vec<f64>),
+}
+
+impl<'de> Deserialize<'de> for Values {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct Visitor;
+        impl<'de> serde::de::Visitor<'de> for Visitor {
+            type Value = Values;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a name in quotes or a list of numbers")
+            }
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<Values, E> {
+                Ok(Values::Named(s.to_string()))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Values, A::Error> {
+                let mut v = Vec::new();
+                while let Some(x) = seq.next_element::<f64>()? {
+                    v.push(x);
+                }
+                Ok(Values::List(v))
+            }
+        }
+        d.deserialize_any(Visitor)
+    }
+}
+
+impl Serialize for Values {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Values::Named(n) => s.serialize_str(n),
+            Values::List(v) => v.serialize(s),
+        }
+    }
+}
+
+/// The `[settings]` table: any subset of the solver settings.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+#[allow(missing_docs)]
+pub struct SettingsFile {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_iterations: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tol_abs: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tol_rel: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rank_tol: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lambda_init: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mu_init: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reg_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reg_max: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reg_factor: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub step_beta: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub step_min: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub armijo: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub state_bound: Option<f64>,
+}
+
+impl SettingsFile {
+    /// Every field of `s` (all but `verbose`).
+    fn from_settings(s: &Settings) -> Self {
+        SettingsFile {
+            max_iterations: Some(s.max_iterations),
+            tol_abs: Some(s.tol_abs),
+            tol_rel: Some(s.tol_rel),
+            rank_tol: Some(s.rank_tol),
+            lambda_init: Some(s.lambda_init),
+            mu_init: Some(s.mu_init),
+            reg_min: Some(s.reg_min),
+            reg_max: Some(s.reg_max),
+            reg_factor: Some(s.reg_factor),
+            step_beta: Some(s.step_beta),
+            step_min: Some(s.step_min),
+            armijo: Some(s.armijo),
+            state_bound: Some(s.state_bound),
+        }
+    }
+}
+
+/// One `[[tasks]]` table as written.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+#[allow(missing_docs)]
+pub struct TaskFile {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub kind: Option<TaskKind>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub frame: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub target: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timing: Option<TimingName>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub weight: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reference: Option<Values>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub weights: Option<Vec<f64>>,
+}
+
+impl TaskFile {
+    /// The fields given, by name.
+    fn given(&self) -> Vec<&'static str> {
+        let mut g = Vec::new();
+        for (name, present) in [
+            ("frame", self.frame.is_some()),
+            ("target", self.target.is_some()),
+            ("timing", self.timing.is_some()),
+            ("weight", self.weight.is_some()),
+            ("reference", self.reference.is_some()),
+            ("weights", self.weights.is_some()),
+        ] {
+            if present {
+                g.push(name);
+            }
+        }
+        g
+    }
+}
+
+/// A problem file as written. Every field is optional here so that a missing one gets a
+/// message of its own; [`ProblemFile::resolve`] checks them all.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+#[allow(missing_docs)]
+pub struct ProblemFile {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robot: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub dt: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub x0: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub initial_controls: Option<Values>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub solver: Option<SolverKind>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub settings: Option<SettingsFile>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tasks: Option<Vec<TaskFile>>,
+}
+
+/// Command-line settings that take precedence over the file's.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Overrides {
+    /// Replaces `settings.max_iterations`.
+    pub max_iterations: Option<usize>,
+    /// Sets [`Settings::verbose`].
+    pub verbose: bool,
+}
+
+/// A validated task, numbers resolved.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TaskSpec {
+    /// [`FrameReach::generated`].
+    Reach {
+        /// Task frame.
+        frame: String,
+        /// Target point, m.
+        target: [f64; 3],
+        /// When the cost applies.
+        timing: Timing,
+        /// Weight.
+        weight: f64,
+    },
+    /// [`Effort`], about `reference` (zeros when `None`).
+    Effort {
+        /// Weight.
+        weight: f64,
+        /// Reference torques.
+        reference: Option<Vec<f64>>,
+    },
+    /// [`StatePosture`].
+    Posture {
+        /// Reference state.
+        reference: Vec<f64>,
+        /// One weight per state coordinate.
+        weights: Vec<f64>,
+        /// When the cost applies.
+        timing: Timing,
+    },
+    /// [`StatePosture::final_velocity`].
+    FinalVelocity {
+        /// Weight.
+        weight: f64,
+    },
+}
+
+/// A validated problem: everything needed to build the problem and its solver.
+#[derive(Clone, Debug)]
+pub struct Spec {
+    /// The generated robot.
+    pub robot: GeneratedRobot,
+    /// Number of steps.
+    pub horizon: usize,
+    /// Initial state.
+    pub x0: Vec<f64>,
+    /// Initial control, applied at every step.
+    pub initial_controls: Vec<f64>,
+    /// The solver.
+    pub solver: SolverKind,
+    /// Solver settings (file, then command line).
+    pub settings: Settings,
+    /// The tasks in priority order.
+    pub tasks: Vec<TaskSpec>,
+    /// The problem as solved, every default filled in: itself a valid problem file.
+    pub resolved: ProblemFile,
+}
+
+/// One of the three solvers.
+pub enum Solver {
+    /// HDDP.
+    Hddp(Box<Hddp<GeneratedDynamics>>),
+    /// Weighted iLQR.
+    Ilqr(Box<Ilqr<GeneratedDynamics>>),
+    /// Dense POC.
+    Poc(Box<DensePoc<GeneratedDynamics>>),
+}
+
+impl Solver {
+    /// Solves from the initial controls.
+    pub fn solve(&mut self) -> hddp::Result<Solution> {
+        match self {
+            Solver::Hddp(s) => s.solve(),
+            Solver::Ilqr(s) => s.solve(),
+            Solver::Poc(s) => s.solve(),
+        }
+    }
+}
+
+/// Parses `text` (TOML) into the file structure: syntax errors, unknown fields and values of
+/// the wrong type, each located.
+pub fn parse(text: &str) -> Result<ProblemFile, FileError> {
+    let tree = toml::de::DeTable::parse(text).map_err(|e| {
+        let at = e.span().map(|s| position(text, s.start)).unwrap_or_else(|| "file".to_string());
+        FileError::new(at, format!("invalid TOML: {}", e.message()))
+    })?;
+    toml::from_str::<ProblemFile>(text).map_err(|e| match e.span() {
+        Some(span) => {
+            let path = path_at(tree.get_ref(), &span);
+            let at = if path.is_empty() { position(text, span.start) } else { format!("{path} ({})", position(text, span.start)) };
+            FileError::new(at, e.message())
+        }
+        None => FileError::new("file", e.message()),
+    })
+}
+
+/// `line L, column C` of byte offset `offset`.
+fn position(text: &str, offset: usize) -> String {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    format!("line {line}, column {column}")
+}
+
+fn contains(outer: &Range<usize>, inner: &Range<usize>) -> bool {
+    outer.start <= inner.start && inner.end <= outer.end
+}
+
+/// The path (`tasks[2].target`) of the deepest key or value whose span holds `span`.
+fn path_at(table: &toml::de::DeTable<'_>, span: &Range<usize>) -> String {
+    fn value(v: &toml::de::DeValue<'_>, span: &Range<usize>, path: &mut String) {
+        match v {
+            toml::de::DeValue::Table(t) => table(t, span, path),
+            toml::de::DeValue::Array(items) => {
+                if let Some((i, item)) = items.iter().enumerate().find(|(_, item)| contains(&item.span(), span)) {
+                    path.push_str(&format!("[{i}]"));
+                    value(item.get_ref(), span, path);
+                }
+            }
+            _ => {}
+        }
+    }
+    fn table(t: &toml::de::DeTable<'_>, span: &Range<usize>, path: &mut String) {
+        for (k, v) in t.iter() {
+            let on_key = contains(&k.span(), span);
+            if on_key || contains(&v.span(), span) {
+                if !path.is_empty() {
+                    path.push('.');
+                }
+                path.push_str(k.get_ref());
+                if !on_key {
+                    value(v.get_ref(), span, path);
+                }
+                return;
+            }
+        }
+    }
+    let mut path = String::new();
+    table(table_ref(table), span, &mut path);
+    path
+}
+
+fn table_ref<'a, 'i>(t: &'a toml::de::DeTable<'i>) -> &'a toml::de::DeTable<'i> {
+    t
+}
+
+/// Checks that `v` has `len` finite entries; `what` says what they are.
+fn check_list(at: &str, v: &[f64], len: usize, what: &str) -> Result<(), FileError> {
+    if v.len() != len {
+        return Err(FileError::new(at, format!("{} numbers; give {len}: {what}", v.len())));
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(FileError::new(format!("{at}[{i}]"), format!("{}; every entry must be finite", v[i])));
+    }
+    Ok(())
+}
+
+fn check_weight(at: &str, w: f64) -> Result<(), FileError> {
+    if !(w > 0.0 && w.is_finite()) {
+        return Err(FileError::new(at, format!("{w}; a weight must be finite and > 0")));
+    }
+    Ok(())
+}
+
+fn missing(at: &str, what: &str) -> FileError {
+    FileError::new(at, format!("missing; {what}"))
+}
+
+impl ProblemFile {
+    /// Checks every field and resolves defaults, names and gravity compensation.
+    pub fn resolve(&self, overrides: Overrides) -> Result<Spec, FileError> {
+        let names: Vec<&str> = generated::robots().map(|r| r.name()).collect();
+        let robot_name = self.robot.as_deref().ok_or_else(|| missing("robot", &format!("give a generated robot ({}; `hddp robots` lists them)", names.join(", "))))?;
+        let robot = generated::robot(robot_name).map_err(|e| FileError::library("robot", e))?;
+        let (nv, nx) = (robot.nv(), robot.nx());
+
+        let horizon = self.horizon.ok_or_else(|| missing("horizon", "give the number of steps N >= 1"))?;
+        if horizon == 0 || horizon > MAX_HORIZON {
+            return Err(FileError::new("horizon", format!("{horizon}; N must be in 1..={MAX_HORIZON}")));
+        }
+
+        if let Some(dt) = self.dt {
+            if !(dt > 0.0 && dt.is_finite()) {
+                return Err(FileError::new("dt", format!("{dt}; the time step must be finite and > 0 s (robot '{}' was generated with dt = {} s)", robot.name(), robot.dt())));
+            }
+            if (dt - robot.dt()).abs() > 1e-12 * robot.dt() {
+                return Err(FileError::new(
+                    "dt",
+                    format!(
+                        "{dt} s, but robot '{}' was generated with dt = {} s; omit dt or set it to {}, or regenerate the robot with scripts/codegen generate --dt {dt} and rebuild",
+                        robot.name(),
+                        robot.dt(),
+                        robot.dt()
+                    ),
+                ));
+            }
+        }
+
+        let x0 = match &self.x0 {
+            Some(x0) => {
+                check_list("x0", x0, nx, &format!("2 nv = {nx} for robot '{}' (q then v)", robot.name()))?;
+                x0.clone()
+            }
+            None => vec![0.0; nx],
+        };
+        let gravity = || gravity_compensation(robot, &x0);
+
+        let initial = self.initial_controls.clone().unwrap_or_else(|| Values::Named("gravity".into()));
+        let initial_controls = match &initial {
+            Values::Named(n) if n == "gravity" => gravity().map_err(|e| FileError::library("initial_controls", e))?,
+            Values::List(u) => {
+                check_list("initial_controls", u, nv, &format!("nv = {nv} torques for robot '{}'", robot.name()))?;
+                u.clone()
+            }
+            Values::Named(n) => {
+                return Err(FileError::new("initial_controls", format!("'{n}'; give \"gravity\" (gravity compensation at x0) or a list of nv = {nv} torques")))
+            }
+        };
+
+        let solver = self.solver.unwrap_or_default();
+
+        let settings = self.settings(overrides)?;
+
+        let files = self.tasks.as_deref().unwrap_or_default();
+        if files.is_empty() {
+            return Err(FileError::new("tasks", "no task; give at least one [[tasks]] table, highest priority first"));
+        }
+        let mut tasks = Vec::with_capacity(files.len());
+        let mut resolved_tasks = Vec::with_capacity(files.len());
+        for (i, t) in files.iter().enumerate() {
+            let (spec, resolved) = resolve_task(robot, &x0, &gravity, i, t)?;
+            tasks.push(spec);
+            resolved_tasks.push(resolved);
+        }
+
+        if solver == SolverKind::Poc {
+            let m = (nv * horizon) as f64;
+            let bytes = 8.0 * m * m * (12 + files.len()) as f64;
+            if bytes > MAX_POC_BYTES {
+                return Err(FileError::new(
+                    "solver",
+                    format!("\"poc\" would need about {:.0} GiB for N = {horizon} and nu = {nv} (it grows as (nu N)^2); use \"hddp\" or a shorter horizon", bytes / (1u64 << 30) as f64),
+                ));
+            }
+        }
+
+        let resolved = ProblemFile {
+            robot: Some(robot.name().to_string()),
+            horizon: Some(horizon),
+            dt: Some(robot.dt()),
+            x0: Some(x0.clone()),
+            initial_controls: Some(initial),
+            solver: Some(solver),
+            settings: Some(SettingsFile::from_settings(&settings)),
+            tasks: Some(resolved_tasks),
+        };
+        Ok(Spec { robot, horizon, x0, initial_controls, solver, settings, tasks, resolved })
+    }
+
+    /// The library's defaults, the file's `[settings]`, then the command line, validated by
+    /// the library.
+    fn settings(&self, overrides: Overrides) -> Result<Settings, FileError> {
+        let s = self.settings.clone().unwrap_or_default();
+        let mut b = Settings::builder().verbose(overrides.verbose);
+        if let Some(n) = s.max_iterations {
+            if n > MAX_ITERATIONS {
+                return Err(FileError::new("settings.max_iterations", format!("{n}; at most {MAX_ITERATIONS}")));
+            }
+            b = b.max_iterations(n);
+        }
+        if let Some(n) = overrides.max_iterations {
+            if n == 0 || n > MAX_ITERATIONS {
+                return Err(FileError::new("--max-iterations", format!("{n}; give 1..={MAX_ITERATIONS}")));
+            }
+            b = b.max_iterations(n);
+        }
+        macro_rules! apply {
+            ($($f:ident),*) => {$(if let Some(v) = s.$f { b = b.$f(v); })*};
+        }
+        apply!(tol_abs, tol_rel, rank_tol, lambda_init, mu_init, reg_min, reg_max, reg_factor, step_beta, step_min, armijo, state_bound);
+        b.build().map_err(|e| match e {
+            hddp::Error::Invalid { what, message } => FileError::new(format!("settings.{what}"), message),
+            other => FileError::new("settings", other.to_string()),
+        })
+    }
+}
+
+/// Checks task `i` and resolves it: the spec to build, and the task as solved (defaults filled in).
+fn resolve_task(
+    robot: GeneratedRobot,
+    x0: &[f64],
+    gravity: &dyn Fn() -> hddp::Result<Vec<f64>>,
+    i: usize,
+    t: &TaskFile,
+) -> Result<(TaskSpec, TaskFile), FileError> {
+    let at = |field: &str| format!("tasks[{i}].{field}");
+    let (nv, nx) = (robot.nv(), robot.nx());
+    let kind = t.kind.ok_or_else(|| missing(&at("kind"), "give one of \"reach\", \"effort\", \"posture\", \"final_velocity\""))?;
+    if let Some(extra) = t.given().into_iter().find(|f| !kind.fields().contains(f)) {
+        return Err(FileError::new(at(extra), format!("not a field of a {} task (it takes kind, {})", kind.name(), kind.fields().join(", "))));
+    }
+    let weight = || -> Result<f64, FileError> {
+        let w = t.weight.unwrap_or(1.0);
+        check_weight(&at("weight"), w)?;
+        Ok(w)
+    };
+    let timing = t.timing.unwrap_or(TimingName::Final);
+    let mut resolved = TaskFile { kind: Some(kind), ..TaskFile::default() };
+    let spec = match kind {
+        TaskKind::Reach => {
+            let frame = t.frame.as_deref().ok_or_else(|| {
+                missing(&at("frame"), &format!("give a task frame of robot '{}' ({})", robot.name(), robot.frame_names().collect::<Vec<_>>().join(", ")))
+            })?;
+            robot.frame(frame).map_err(|e| FileError::library(at("frame"), e))?;
+            let target = t.target.as_deref().ok_or_else(|| missing(&at("target"), "give the target point [x, y, z] in m (world frame)"))?;
+            check_list(&at("target"), target, 3, "the target point [x, y, z] in m (world frame)")?;
+            let weight = weight()?;
+            resolved.frame = Some(frame.to_string());
+            resolved.target = Some(target.to_vec());
+            resolved.timing = Some(timing);
+            resolved.weight = Some(weight);
+            TaskSpec::Reach { frame: frame.to_string(), target: [target[0], target[1], target[2]], timing: timing.into(), weight }
+        }
+        TaskKind::Effort => {
+            let weight = weight()?;
+            let reference = match &t.reference {
+                None => None,
+                Some(Values::Named(n)) if n == "gravity" => Some(gravity().map_err(|e| FileError::library(at("reference"), e))?),
+                Some(Values::List(u)) => {
+                    check_list(&at("reference"), u, nv, &format!("nv = {nv} torques for robot '{}'", robot.name()))?;
+                    Some(u.clone())
+                }
+                Some(Values::Named(n)) => {
+                    return Err(FileError::new(at("reference"), format!("'{n}'; give \"gravity\" (gravity compensation at x0) or a list of nv = {nv} torques")))
+                }
+            };
+            resolved.weight = Some(weight);
+            resolved.reference = t.reference.clone();
+            TaskSpec::Effort { weight, reference }
+        }
+        TaskKind::Posture => {
+            let reference = match &t.reference {
+                None => return Err(missing(&at("reference"), &format!("give \"x0\" or a list of 2 nv = {nx} numbers (q then v)"))),
+                Some(Values::Named(n)) if n == "x0" => x0.to_vec(),
+                Some(Values::List(r)) => {
+                    check_list(&at("reference"), r, nx, &format!("2 nv = {nx} for robot '{}' (q then v)", robot.name()))?;
+                    r.clone()
+                }
+                Some(Values::Named(n)) => return Err(FileError::new(at("reference"), format!("'{n}'; give \"x0\" or a list of 2 nv = {nx} numbers (q then v)"))),
+            };
+            let weights = t.weights.as_deref().ok_or_else(|| missing(&at("weights"), &format!("give 2 nv = {nx} weights >= 0 (q then v), not all zero")))?;
+            check_list(&at("weights"), weights, nx, &format!("one weight >= 0 per state coordinate, 2 nv = {nx} (q then v)"))?;
+            if let Some(j) = weights.iter().position(|w| *w < 0.0) {
+                return Err(FileError::new(format!("{}[{j}]", at("weights")), format!("{}; weights must be >= 0", weights[j])));
+            }
+            if weights.iter().all(|w| *w == 0.0) {
+                return Err(FileError::new(at("weights"), "all zero; give at least one positive weight"));
+            }
+            resolved.reference = t.reference.clone();
+            resolved.weights = Some(weights.to_vec());
+            resolved.timing = Some(timing);
+            TaskSpec::Posture { reference, weights: weights.to_vec(), timing: timing.into() }
+        }
+        TaskKind::FinalVelocity => {
+            let weight = weight()?;
+            resolved.weight = Some(weight);
+            TaskSpec::FinalVelocity { weight }
+        }
+    };
+    Ok((spec, resolved))
+}
+
+impl Spec {
+    /// The tasks, built, in priority order (each with its own weight).
+    pub fn build_tasks(&self) -> hddp::Result<Vec<Box<dyn Task>>> {
+        let nv = self.robot.nv();
+        self.tasks
+            .iter()
+            .map(|t| -> hddp::Result<Box<dyn Task>> {
+                Ok(match t {
+                    TaskSpec::Reach { frame, target, timing, weight } => Box::new(FrameReach::generated(self.robot, frame, *target, *timing, *weight)?),
+                    TaskSpec::Effort { weight, reference: None } => Box::new(Effort::new(nv, *weight)?),
+                    TaskSpec::Effort { weight, reference: Some(r) } => Box::new(Effort::about(r.clone(), *weight)?),
+                    TaskSpec::Posture { reference, weights, timing } => Box::new(StatePosture::new("posture", *timing, reference.clone(), weights.clone())?),
+                    TaskSpec::FinalVelocity { weight } => Box::new(StatePosture::final_velocity(nv, *weight)?),
+                })
+            })
+            .collect()
+    }
+
+    /// The problem as its solver takes it: the hierarchy, or for iLQR one
+    /// [`WeightedSum`] of every task (each already carrying its weight, so summed with 1).
+    pub fn problem(&self) -> hddp::Result<Problem<GeneratedDynamics>> {
+        let mut tasks = self.build_tasks()?;
+        if self.solver == SolverKind::Ilqr {
+            let terms = tasks.into_iter().map(|t| (1.0, t)).collect();
+            tasks = vec![Box::new(WeightedSum::new("weighted sum", terms)?)];
+        }
+        Problem::new(self.robot.dynamics(), self.x0.clone(), self.horizon, tasks, self.initial_controls.clone())
+    }
+
+    /// The solver, its workspaces allocated.
+    pub fn solver(&self) -> hddp::Result<Solver> {
+        let (problem, settings) = (self.problem()?, self.settings.clone());
+        Ok(match self.solver {
+            SolverKind::Hddp => Solver::Hddp(Box::new(Hddp::new(problem, settings)?)),
+            SolverKind::Ilqr => Solver::Ilqr(Box::new(Ilqr::new(problem, settings)?)),
+            SolverKind::Poc => Solver::Poc(Box::new(DensePoc::new(problem, settings)?)),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+robot = "coman"
+horizon = 10
+[settings]
+max_iterations = 3
+[[tasks]]
+kind = "reach"
+frame = "l_wrist"
+target = [0.3, 0.1, 0.35]
+[[tasks]]
+kind = "effort"
+weight = 1e-3
+reference = "gravity"
+"#;
+
+    fn error(text: &str) -> FileError {
+        match parse(text).and_then(|f| f.resolve(Overrides::default())) {
+            Ok(_) => panic!("accepted:\n{text}"),
+            Err(e) => e,
+        }
+    }
+
+    #[test]
+    fn good_file_resolves_with_defaults() {
+        let spec = parse(GOOD).unwrap().resolve(Overrides { max_iterations: Some(7), verbose: true }).unwrap();
+        assert_eq!(spec.horizon, 10);
+        assert_eq!(spec.settings.max_iterations, 7);
+        assert!(spec.settings.verbose);
+        assert_eq!(spec.x0, vec![0.0; 22]);
+        assert_eq!(spec.tasks.len(), 2);
+        assert!(matches!(&spec.tasks[0], TaskSpec::Reach { timing: Timing::Final, weight, .. } if *weight == 1.0));
+        assert_eq!(spec.build_tasks().unwrap().len(), 2);
+    }
+
+    #[test]
+    fn the_resolved_problem_is_itself_a_valid_file_describing_the_same_problem() {
+        let spec = parse(GOOD).unwrap().resolve(Overrides::default()).unwrap();
+        let text = toml::to_string(&spec.resolved).unwrap();
+        let again = parse(&text).unwrap();
+        assert_eq!(again, spec.resolved, "{text}");
+        let spec2 = again.resolve(Overrides::default()).unwrap();
+        assert_eq!((spec2.tasks, spec2.x0, spec2.initial_controls, spec2.settings), (spec.tasks, spec.x0, spec.initial_controls, spec.settings));
+    }
+
+    #[test]
+    fn serde_errors_are_located_by_field_path() {
+        let e = error(&GOOD.replace("target = [0.3, 0.1, 0.35]", "target = [0.3, \"a\", 0.35]"));
+        assert_eq!(e.at, "tasks[0].target[1] (line 9, column 16)");
+        let e = error(&GOOD.replace("max_iterations = 3", "max_iteration = 3"));
+        assert!(e.at.starts_with("settings.max_iteration ") && e.message.contains("unknown field"), "{e}");
+        let e = error(&GOOD.replace("weight = 1e-3", "weight = \"big\""));
+        assert!(e.at.starts_with("tasks[1].weight "), "{e}");
+        let e = error(&GOOD.replace("horizon = 10", "horizon = -1"));
+        assert!(e.at.starts_with("horizon "), "{e}");
+    }
+
+    #[test]
+    fn validation_errors_name_the_field() {
+        for (from, to, at) in [
+            ("kind = \"effort\"", "kind = \"effort\"\nframe = \"l_wrist\"", "tasks[1].frame"),
+            ("reference = \"gravity\"", "reference = \"zero\"", "tasks[1].reference"),
+            ("reference = \"gravity\"", "reference = [1.0]", "tasks[1].reference"),
+            ("horizon = 10", "horizon = 10\nx0 = [inf]", "x0"),
+            ("horizon = 10", "horizon = 10\ninitial_controls = \"none\"", "initial_controls"),
+            ("max_iterations = 3", "tol_rel = -1.0", "settings.tol_rel"),
+            ("max_iterations = 3", "max_iterations = 1000000", "settings.max_iterations"),
+            ("kind = \"reach\"", "", "tasks[0].kind"),
+            ("frame = \"l_wrist\"", "frame = \"nose\"", "tasks[0].frame"),
+        ] {
+            assert_eq!(error(&GOOD.replace(from, to)).at, at, "{to}");
+        }
+        let e = error(&GOOD.replace("horizon = 10", "horizon = 10\nx0 = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -nan]"));
+        assert_eq!(e.at, "x0[21]");
+    }
+
+    #[test]
+    fn poc_memory_is_bounded() {
+        let e = error(&GOOD.replace("horizon = 10", "horizon = 5000\nsolver = \"poc\""));
+        assert_eq!(e.at, "solver");
+    }
+
+    #[test]
+    fn syntax_errors_give_a_position() {
+        let e = error("robot = \"coman\nhorizon = 3\n");
+        assert!(e.at.starts_with("line 1, column"), "{e}");
+        assert!(e.message.starts_with("invalid TOML") && !e.message.contains('\n'), "{e}");
+    }
+}
