@@ -132,6 +132,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
         Ok(())
     }
 
+    /// The nominal trajectory and its task costs.
+    pub(crate) fn current(&self) -> (&Trajectory, &[f64]) {
+        (&self.nominal, &self.costs)
+    }
+
     /// Phase 1: dynamics Jacobians and task models along the nominal trajectory.
     pub(crate) fn linearize(&mut self, problem: &mut Problem<D>) -> Result<()> {
         self.lin.compute(problem, &mut self.ws, &self.nominal)?;
@@ -326,6 +331,12 @@ macro_rules! solver_api {
                     return Err(crate::Error::Dimension { what: "steps".into(), expected: self.problem.tasks.len(), got: steps.len() });
                 }
                 self.engine.forward_pass(&mut self.problem, &self.settings, steps)
+            }
+
+            /// The current nominal trajectory and its task costs (after [`Self::reset`] or an
+            /// iteration).
+            pub fn current(&self) -> (&Trajectory, &[f64]) {
+                self.engine.current()
             }
 
             /// The problem.

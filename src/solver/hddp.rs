@@ -5,6 +5,7 @@ use super::driver::{solver_api, BackwardPass, Engine};
 use super::linearize::Linearization;
 use super::settings::Settings;
 use super::solution::{Solution, Status};
+use super::trajectory::Trajectory;
 use super::trajectory::Policy;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::Result;

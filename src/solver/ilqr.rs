@@ -9,6 +9,7 @@ use super::linalg::{cholesky_in_place, cholesky_solve};
 use super::linearize::Linearization;
 use super::settings::Settings;
 use super::solution::{Solution, Status};
+use super::trajectory::Trajectory;
 use super::trajectory::Policy;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};

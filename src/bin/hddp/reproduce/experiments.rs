@@ -1,0 +1,230 @@
+//! Running the experiments: Table I trials, the Table II weight sweep, and the scaling study.
+
+use hddp::generated::GeneratedRobot;
+use hddp::paper::{self, Ending, PaperTest};
+use hddp::solver::{DensePoc, Hddp, Ilqr, Settings, Solution};
+use hddp::tasks::{FrameReach, Timing};
+use hddp::Result;
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
+use serde::Serialize;
+
+/// One solve, summarised.
+#[derive(Clone, Debug, Serialize)]
+pub struct Run {
+    /// Final squared error of each reach, m^2, in priority order.
+    pub errors: Vec<f64>,
+    /// Backward passes.
+    pub iterations: usize,
+    /// Wall time, s.
+    pub time_s: f64,
+    /// Why it stopped.
+    pub status: String,
+    /// Final cost of every task of the hierarchy (reaches, then rest/effort).
+    pub costs: Vec<f64>,
+}
+
+/// Several trials of one method on one test.
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodResult {
+    /// "HDDP" or "POC".
+    pub method: String,
+    /// The trials, in order.
+    pub runs: Vec<Run>,
+    /// Mean error per reach over the trials, m^2.
+    pub mean_errors: Vec<f64>,
+    /// Mean iterations.
+    pub mean_iterations: f64,
+    /// Mean wall time, s.
+    pub mean_time_s: f64,
+}
+
+impl MethodResult {
+    fn new(method: &str, runs: Vec<Run>) -> Self {
+        let n = runs.len().max(1) as f64;
+        let reaches = runs.first().map_or(0, |r| r.errors.len());
+        let mean_errors = (0..reaches).map(|k| runs.iter().map(|r| r.errors[k]).sum::<f64>() / n).collect();
+        let mean_iterations = runs.iter().map(|r| r.iterations as f64).sum::<f64>() / n;
+        let mean_time_s = runs.iter().map(|r| r.time_s).sum::<f64>() / n;
+        MethodResult { method: method.to_string(), runs, mean_errors, mean_iterations, mean_time_s }
+    }
+}
+
+/// Table I results of one test.
+#[derive(Clone, Debug, Serialize)]
+pub struct TestResult {
+    /// Test number.
+    pub test: u8,
+    /// What it shows.
+    pub description: String,
+    /// "paper" or "at-rest".
+    pub ending: String,
+    /// The nominal targets, (frame, [x, y, z] m).
+    pub targets: Vec<(String, [f64; 3])>,
+    /// The offsets of each trial, per reach.
+    pub offsets: Vec<Vec<[f64; 3]>>,
+    /// HDDP over every trial.
+    pub hddp: MethodResult,
+    /// Dense POC over the first trials.
+    pub poc: Option<MethodResult>,
+}
+
+/// One weight of Table II.
+#[derive(Clone, Debug, Serialize)]
+pub struct WeightResult {
+    /// The weight w of `w^3 g_1 + w^2 g_2 + w g_3 + g_e`.
+    pub w: f64,
+    /// HDDP with the single weighted task.
+    pub weighted_hddp: Run,
+    /// iLQR on the same cost.
+    pub weighted_ilqr: Run,
+}
+
+/// Time per iteration at one horizon.
+#[derive(Clone, Debug, Serialize)]
+pub struct ScalingRow {
+    /// Horizon N.
+    pub horizon: usize,
+    /// HDDP: mean time per iteration, s, and its phases.
+    pub hddp_s: f64,
+    /// HDDP backward pass alone, s.
+    pub hddp_backward_s: f64,
+    /// Dense POC: mean time per iteration, s (None when not measured at this N).
+    pub poc_s: Option<f64>,
+    /// Dense POC backward pass alone (condensing and the dense cascade), s.
+    pub poc_backward_s: Option<f64>,
+}
+
+/// The settings of a whole run, echoed in the JSON.
+#[derive(Clone, Debug, Serialize)]
+pub struct Config {
+    /// Random seed of the target offsets.
+    pub seed: u64,
+    /// Trials per test (HDDP).
+    pub trials: usize,
+    /// Trials per test (POC): the first ones of the same sequence.
+    pub poc_trials: usize,
+    /// HDDP iteration limit.
+    pub max_iterations: usize,
+    /// POC iteration limit.
+    pub poc_max_iterations: usize,
+    /// Solver tolerances.
+    pub tol_abs: f64,
+    /// Solver tolerances.
+    pub tol_rel: f64,
+    /// Horizon and step.
+    pub horizon: usize,
+    /// Time step, s.
+    pub dt: f64,
+}
+
+/// Offsets in [0, MAX_OFFSET] per axis, for `trials` trials of `reaches` targets.
+pub fn offsets(seed: u64, test: u8, trials: usize, reaches: usize) -> Vec<Vec<[f64; 3]>> {
+    let mut rng = StdRng::seed_from_u64(seed.wrapping_add(u64::from(test)));
+    (0..trials).map(|_| (0..reaches).map(|_| std::array::from_fn(|_| rng.random_range(0.0..=paper::MAX_OFFSET))).collect()).collect()
+}
+
+fn summarise(solution: &Solution, errors: Vec<f64>) -> Run {
+    Run {
+        errors,
+        iterations: solution.iterations,
+        time_s: solution.solve_time.as_secs_f64(),
+        status: solution.status.to_string(),
+        costs: solution.costs.clone(),
+    }
+}
+
+/// Final squared error of each reach of `test` (targets shifted by `offsets`) at `x_n`.
+pub fn reach_errors(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], x_n: &[f64]) -> Result<Vec<f64>> {
+    let mut tasks = paper::reach_tasks(robot, test, offsets, Timing::Final)?;
+    tasks.iter_mut().map(|t| t.final_cost(x_n)).collect()
+}
+
+/// HDDP on one trial of `test`.
+pub fn hddp_trial(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], ending: Ending, settings: &Settings) -> Result<(Run, Solution)> {
+    let problem = paper::problem(robot, paper::hierarchy(robot, test, offsets, ending)?)?;
+    let solution = Hddp::new(problem, settings.clone())?.solve()?;
+    let errors = solution.costs[..test.reaches.len()].to_vec();
+    Ok((summarise(&solution, errors), solution))
+}
+
+/// Dense POC on one trial of `test`.
+pub fn poc_trial(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], ending: Ending, settings: &Settings) -> Result<Run> {
+    let problem = paper::problem(robot, paper::hierarchy(robot, test, offsets, ending)?)?;
+    let solution = DensePoc::new(problem, settings.clone())?.solve()?;
+    let errors = solution.costs[..test.reaches.len()].to_vec();
+    Ok(summarise(&solution, errors))
+}
+
+/// The weighted single cost of Table II with HDDP and with iLQR, at the nominal targets.
+pub fn weighted_pair(robot: GeneratedRobot, test: &PaperTest, w: f64, settings: &Settings) -> Result<(WeightResult, Solution)> {
+    let run = |solution: &Solution| -> Result<Run> {
+        let x_n = solution.trajectory.states.last().expect("N >= 1").as_slice();
+        Ok(summarise(solution, reach_errors(robot, test, &[], x_n)?))
+    };
+    let hddp = Hddp::new(paper::problem(robot, paper::weighted(robot, test, &[], w)?)?, settings.clone())?.solve()?;
+    let ilqr = Ilqr::new(paper::problem(robot, paper::weighted(robot, test, &[], w)?)?, settings.clone())?.solve()?;
+    Ok((WeightResult { w, weighted_hddp: run(&hddp)?, weighted_ilqr: run(&ilqr)? }, ilqr))
+}
+
+/// Per-iteration reach errors of the weighted iLQR on Test 2 (for the convergence figure).
+pub fn ilqr_error_history(robot: GeneratedRobot, test: &PaperTest, w: f64, settings: &Settings) -> Result<Vec<Vec<f64>>> {
+    let mut solver = Ilqr::new(paper::problem(robot, paper::weighted(robot, test, &[], w)?)?, settings.clone())?;
+    solver.reset()?;
+    let mut history = Vec::new();
+    loop {
+        let stop = solver.iterate()?;
+        let x_n = solver.current().0.states.last().expect("N >= 1").as_slice().to_vec();
+        history.push(reach_errors(robot, test, &[], &x_n)?);
+        if stop.is_some() {
+            return Ok(history);
+        }
+    }
+}
+
+/// Mean time per iteration (and of its backward pass) over `iterations` iterations of `test`
+/// at horizon `n`, for HDDP and, if `with_poc`, dense POC.
+pub fn scaling_row(robot: GeneratedRobot, test: &PaperTest, n: usize, iterations: usize, with_poc: bool) -> Result<ScalingRow> {
+    let settings = Settings::builder().max_iterations(iterations).tol_abs(0.0).tol_rel(0.0).build()?;
+    let tasks = || paper::hierarchy(robot, test, &[], Ending::Paper);
+    let mean = |s: &Solution| {
+        let k = s.log.len().max(1) as f64;
+        (s.log.iter().map(|e| e.time.as_secs_f64()).sum::<f64>() / k, s.log.iter().map(|e| e.phases.backward.as_secs_f64()).sum::<f64>() / k)
+    };
+    let h = Hddp::new(paper::problem_with_horizon(robot, tasks()?, n)?, settings.clone())?.solve()?;
+    let (hddp_s, hddp_backward_s) = mean(&h);
+    let (poc_s, poc_backward_s) = if with_poc {
+        let p = DensePoc::new(paper::problem_with_horizon(robot, tasks()?, n)?, settings)?.solve()?;
+        let (a, b) = mean(&p);
+        (Some(a), Some(b))
+    } else {
+        (None, None)
+    };
+    Ok(ScalingRow { horizon: n, hddp_s, hddp_backward_s, poc_s, poc_backward_s })
+}
+
+/// World positions of `frames` along a trajectory (one `[x, y, z]` per state).
+pub fn frame_paths(robot: GeneratedRobot, frames: &[&str], states: &[nalgebra::DVector<f64>]) -> Result<Vec<Vec<[f64; 3]>>> {
+    frames
+        .iter()
+        .map(|f| {
+            let mut task = FrameReach::generated(robot, f, [0.0; 3], Timing::Final, 1.0)?;
+            states.iter().map(|x| task.position(&x.as_slice()[..robot.nv()]).map(|p| [p.x, p.y, p.z])).collect()
+        })
+        .collect()
+}
+
+/// Least-squares slope of `log y` against `log x`: the exponent of `y ~ x^p`.
+pub fn loglog_slope(points: &[(f64, f64)]) -> f64 {
+    let n = points.len() as f64;
+    let (lx, ly): (Vec<f64>, Vec<f64>) = points.iter().map(|(x, y)| (x.ln(), y.ln())).unzip();
+    let (mx, my) = (lx.iter().sum::<f64>() / n, ly.iter().sum::<f64>() / n);
+    let cov: f64 = lx.iter().zip(&ly).map(|(x, y)| (x - mx) * (y - my)).sum();
+    let var: f64 = lx.iter().map(|x| (x - mx) * (x - mx)).sum();
+    cov / var
+}
+
+/// A trial-level summary for Table I.
+pub fn method_result(method: &str, runs: Vec<Run>) -> MethodResult {
+    MethodResult::new(method, runs)
+}

@@ -1,0 +1,349 @@
+//! `hddp reproduce`: the paper's section V on CoMan, our figures beside the paper's.
+//!
+//! Table I (HDDP against dense POC on Tests 1-3 over random target offsets), Table II (one
+//! weighted cost, weighted HDDP and weighted iLQR, against strict HDDP), and the scaling of
+//! the time per iteration with the horizon. Same seed, same numbers (times aside).
+
+mod experiments;
+mod paper_figures;
+mod plots;
+
+use crate::output::write_atomic;
+use experiments::{Config, ScalingRow, TestResult, WeightResult};
+use hddp::generated;
+use hddp::paper::{self, Ending};
+use hddp::solver::Settings;
+use hddp::{Error, Result};
+use indicatif::{ProgressBar, ProgressStyle};
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// Which hierarchy ending Table I uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EndingArg {
+    /// The paper's: final reaching costs, then effort.
+    Paper,
+    /// A final-velocity task above the effort: the motion ends at rest.
+    AtRest,
+    /// Both, one after the other.
+    Both,
+}
+
+#[derive(clap::Args, Clone, Debug)]
+pub struct Args {
+    /// Run only these tests of Table I (1, 2, 3; repeatable). Default: all.
+    #[arg(long = "test", value_parser = clap::value_parser!(u8).range(1..=3))]
+    tests: Vec<u8>,
+    /// Produce only these tables (1: HDDP vs POC, 2: weighted costs; repeatable). Default: both.
+    #[arg(long = "table", value_parser = clap::value_parser!(u8).range(1..=2))]
+    tables: Vec<u8>,
+    /// Trials per test, each with target offsets drawn uniformly in [0, 5 cm] per axis.
+    #[arg(long, default_value_t = 100)]
+    trials: usize,
+    /// Trials per test for dense POC (the first ones of the same sequence; POC is O(N^3)).
+    #[arg(long, default_value_t = 5)]
+    poc_trials: usize,
+    /// Seed of the target offsets.
+    #[arg(long, default_value_t = 2015)]
+    seed: u64,
+    /// Iteration limit of HDDP and the weighted solvers (the paper's HDDP needed ~400).
+    #[arg(long, default_value_t = 500)]
+    max_iterations: usize,
+    /// Iteration limit of dense POC (the paper's needed 13-28).
+    #[arg(long, default_value_t = 30)]
+    poc_max_iterations: usize,
+    /// How hierarchies end: the paper's effort task alone, or a rest task above it.
+    #[arg(long, value_enum, default_value = "paper")]
+    ending: EndingArg,
+    /// Also measure the time per iteration against the horizon N.
+    #[arg(long)]
+    scaling: bool,
+    /// Horizons of the scaling study (HDDP).
+    #[arg(long, value_delimiter = ',', default_value = "25,50,100,200,400")]
+    scaling_n: Vec<usize>,
+    /// Largest horizon at which dense POC is timed in the scaling study (its memory and time
+    /// grow as N^2 and N^3: about 25 s per iteration at N = 200 on a laptop-class core).
+    #[arg(long, default_value_t = 200)]
+    poc_max_n: usize,
+    /// A short run that finishes in well under a minute: 5 trials (POC: 1), fewer
+    /// iterations, a small scaling study.
+    #[arg(long)]
+    quick: bool,
+    /// Write every figure (means and per-trial values, seed, settings) as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write table1.csv, table2.csv and scaling.csv into this folder.
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Write SVG figures into this folder.
+    #[arg(long)]
+    plots: Option<PathBuf>,
+    /// Print a per-iteration table of every solve (to standard error).
+    #[arg(long)]
+    verbose: bool,
+}
+
+/// Everything a run measured (the JSON document).
+#[derive(serde::Serialize)]
+struct Report {
+    config: Config,
+    table1: Vec<TestResult>,
+    table2: Vec<WeightResult>,
+    table2_strict_hddp: Option<Vec<f64>>,
+    scaling: Vec<ScalingRow>,
+    scaling_exponents: Option<(f64, Option<f64>)>,
+}
+
+pub fn run(args: &Args) -> Result<()> {
+    let mut a = args.clone();
+    if a.quick {
+        a.trials = a.trials.min(5);
+        a.poc_trials = a.poc_trials.min(1);
+        a.max_iterations = a.max_iterations.min(150);
+        a.poc_max_iterations = a.poc_max_iterations.min(10);
+        a.scaling_n = vec![25, 50, 100];
+        a.poc_max_n = a.poc_max_n.min(50);
+    }
+    if a.trials == 0 {
+        return Err(Error::invalid("--trials", "0; run at least one trial"));
+    }
+    let robot = generated::robot("coman")?;
+    let settings = Settings::builder().max_iterations(a.max_iterations).verbose(a.verbose).build()?;
+    let poc_settings = Settings::builder().max_iterations(a.poc_max_iterations).verbose(a.verbose).build()?;
+    let tests: Vec<u8> = if a.tests.is_empty() { vec![1, 2, 3] } else { a.tests.clone() };
+    let tables: Vec<u8> = if a.tables.is_empty() { vec![1, 2] } else { a.tables.clone() };
+    let endings: Vec<Ending> = match a.ending {
+        EndingArg::Paper => vec![Ending::Paper],
+        EndingArg::AtRest => vec![Ending::AtRest],
+        EndingArg::Both => vec![Ending::Paper, Ending::AtRest],
+    };
+    let poc_trials = a.poc_trials.min(a.trials);
+    let weights = [1e1, 1e2, 1e3, 1e4, 1e5, 1e6];
+    let mut solves = 0;
+    if tables.contains(&1) {
+        solves += endings.len() * tests.len() * (a.trials + poc_trials);
+    }
+    if tables.contains(&2) {
+        solves += 2 * weights.len() + 1;
+    }
+    if a.scaling {
+        solves += a.scaling_n.len();
+    }
+    let bar = ProgressBar::new(solves as u64);
+    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} solves, {elapsed} elapsed, ~{eta} left: {msg}").expect("valid template"));
+
+    let mut report = Report {
+        config: Config {
+            seed: a.seed,
+            trials: a.trials,
+            poc_trials,
+            max_iterations: a.max_iterations,
+            poc_max_iterations: a.poc_max_iterations,
+            tol_abs: settings.tol_abs,
+            tol_rel: settings.tol_rel,
+            horizon: paper::HORIZON,
+            dt: robot.dt(),
+        },
+        table1: Vec::new(),
+        table2: Vec::new(),
+        table2_strict_hddp: None,
+        scaling: Vec::new(),
+        scaling_exponents: None,
+    };
+    let mut convergence = None;
+    let mut paths = None;
+
+    if tables.contains(&1) {
+        for &ending in &endings {
+            for &n in &tests {
+                let test = paper::test(n)?;
+                let offsets = experiments::offsets(a.seed, n, a.trials, test.reaches.len());
+                let mut hddp = Vec::new();
+                for (t, off) in offsets.iter().enumerate() {
+                    bar.set_message(format!("Test {n} HDDP trial {}", t + 1));
+                    let (run, solution) = experiments::hddp_trial(robot, &test, off, ending, &settings)?;
+                    if n == 2 && t == 0 && ending == Ending::Paper {
+                        let frames: Vec<&str> = test.reaches.iter().map(|r| r.0).collect();
+                        paths = Some((experiments::frame_paths(robot, &frames, &solution.trajectory.states)?, test.clone(), off.clone()));
+                        convergence = Some(solution.log.iter().map(|e| e.costs[..test.reaches.len()].to_vec()).collect::<Vec<_>>());
+                    }
+                    hddp.push(run);
+                    bar.inc(1);
+                }
+                let mut poc = Vec::new();
+                for (t, off) in offsets.iter().take(poc_trials).enumerate() {
+                    bar.set_message(format!("Test {n} POC trial {}", t + 1));
+                    poc.push(experiments::poc_trial(robot, &test, off, ending, &poc_settings)?);
+                    bar.inc(1);
+                }
+                report.table1.push(TestResult {
+                    test: n,
+                    description: test.description.to_string(),
+                    ending: ending_name(ending).to_string(),
+                    targets: test.reaches.iter().map(|(f, t)| (f.to_string(), *t)).collect(),
+                    offsets,
+                    hddp: experiments::method_result("HDDP", hddp),
+                    poc: (!poc.is_empty()).then(|| experiments::method_result("POC", poc)),
+                });
+            }
+        }
+    }
+
+    let mut ilqr_history = None;
+    if tables.contains(&2) {
+        let test = paper::test2();
+        bar.set_message("Table II: strict HDDP at the nominal targets");
+        let (strict, _) = experiments::hddp_trial(robot, &test, &[], Ending::Paper, &settings)?;
+        report.table2_strict_hddp = Some(strict.errors.clone());
+        bar.inc(1);
+        for w in weights {
+            bar.set_message(format!("Table II: w = {w:e}"));
+            let (row, _) = experiments::weighted_pair(robot, &test, w, &settings)?;
+            report.table2.push(row);
+            bar.inc(2);
+        }
+        if a.plots.is_some() {
+            bar.set_message("iLQR error history for the figure");
+            ilqr_history = Some(experiments::ilqr_error_history(robot, &test, 1e3, &settings)?);
+        }
+    }
+
+    if a.scaling {
+        let test = paper::test2();
+        for &n in &a.scaling_n {
+            bar.set_message(format!("scaling: N = {n}"));
+            report.scaling.push(experiments::scaling_row(robot, &test, n, 5, n <= a.poc_max_n)?);
+            bar.inc(1);
+        }
+        let hddp: Vec<(f64, f64)> = report.scaling.iter().map(|r| (r.horizon as f64, r.hddp_backward_s)).collect();
+        let poc: Vec<(f64, f64)> = report.scaling.iter().filter_map(|r| r.poc_backward_s.map(|t| (r.horizon as f64, t))).collect();
+        if hddp.len() >= 2 {
+            report.scaling_exponents = Some((experiments::loglog_slope(&hddp), (poc.len() >= 2).then(|| experiments::loglog_slope(&poc))));
+        }
+    }
+    bar.finish_and_clear();
+
+    print!("{}", render(&report));
+    if let Some(path) = &a.json {
+        let text = serde_json::to_string_pretty(&report).map_err(|e| Error::invalid("JSON", e.to_string()))?;
+        write_atomic(path, text.as_bytes())?;
+        println!("wrote {}", path.display());
+    }
+    if let Some(dir) = &a.csv {
+        for (name, text) in csv_tables(&report) {
+            write_atomic(&dir.join(name), text.as_bytes())?;
+        }
+        println!("wrote table1.csv, table2.csv, scaling.csv in {}", dir.display());
+    }
+    if let Some(dir) = &a.plots {
+        let written = plots::write_all(dir, &report_view(&report), convergence.as_deref(), ilqr_history.as_deref(), paths.as_ref())?;
+        if written.is_empty() {
+            println!("no figure to draw: the figures need Test 2 of Table I (paper ending), Table II or --scaling");
+        } else {
+            println!("wrote {} in {}", written.join(", "), dir.display());
+        }
+    }
+    Ok(())
+}
+
+fn ending_name(e: Ending) -> &'static str {
+    match e {
+        Ending::Paper => "paper",
+        Ending::AtRest => "at-rest",
+    }
+}
+
+/// What the figures need from a report.
+pub struct ReportView<'a> {
+    pub table2: &'a [WeightResult],
+    pub strict: Option<&'a [f64]>,
+    pub scaling: &'a [ScalingRow],
+}
+
+fn report_view(r: &Report) -> ReportView<'_> {
+    ReportView { table2: &r.table2, strict: r.table2_strict_hddp.as_deref(), scaling: &r.scaling }
+}
+
+fn errors_cell(errors: &[f64], width: usize) -> String {
+    let mut cells: Vec<String> = errors.iter().map(|e| format!("{e:9.2e}")).collect();
+    cells.resize(width, format!("{:>9}", "N.A."));
+    cells.join(" ")
+}
+
+fn render(r: &Report) -> String {
+    let mut out = String::new();
+    let c = &r.config;
+    let _ = writeln!(out, "CoMan upper body, N = {}, dt = {} s, seed {}, tolerances {:e} abs / {:e} rel", c.horizon, c.dt, c.seed, c.tol_abs, c.tol_rel);
+    if !r.table1.is_empty() {
+        let _ = writeln!(out, "\nTable I: final squared errors [m^2] (means), iterations, time; paper figures in brackets");
+        let _ = writeln!(out, "{:<14} {:<6} {:>9} {:>9} {:>9} {:>8} {:>10}   paper: task 1..3, iterations, time", "test", "method", "task 1", "task 2", "task 3", "iter.", "time [s]");
+        for t in &r.table1 {
+            let label = format!("Test {} {}", t.test, if t.ending == "paper" { "" } else { "(rest)" });
+            for m in std::iter::once(&t.hddp).chain(&t.poc) {
+                let paper = paper_figures::table1(t.test, &m.method)
+                    .map(|(e, it, s)| format!("[{}, {it:.0}, {s:.0} s]", e.iter().map(|x| format!("{x:.2e}")).collect::<Vec<_>>().join(", ")))
+                    .unwrap_or_default();
+                let _ = writeln!(
+                    out,
+                    "{:<14} {:<6} {} {:>8.1} {:>10.3}   {} ({} trials)",
+                    label,
+                    m.method,
+                    errors_cell(&m.mean_errors, 3),
+                    m.mean_iterations,
+                    m.mean_time_s,
+                    paper,
+                    m.runs.len()
+                );
+            }
+        }
+    }
+    if !r.table2.is_empty() {
+        let _ = writeln!(out, "\nTable II: Test 2 with one weighted cost w^3 g1 + w^2 g2 + w g3 + g_e, final errors [m^2]");
+        let _ = writeln!(out, "{:<8} {:<14} {:>9} {:>9} {:>9} {:>6}   paper", "w", "method", "task 1", "task 2", "task 3", "iter.");
+        for row in &r.table2 {
+            let paper = paper_figures::TABLE2.iter().find(|p| p.0 == row.w);
+            for (name, run, p) in [("weighted HDDP", &row.weighted_hddp, paper.map(|p| p.1)), ("iLQR", &row.weighted_ilqr, paper.map(|p| p.2))] {
+                let p = p.map(|p| format!("[{:.2e}, {:.2e}, {:.2e}]", p[0], p[1], p[2])).unwrap_or_default();
+                let _ = writeln!(out, "{:<8.0e} {:<14} {} {:>6}   {p}", row.w, name, errors_cell(&run.errors, 3), run.iterations);
+            }
+        }
+        if let Some(strict) = &r.table2_strict_hddp {
+            let _ = writeln!(out, "{:<8} {:<14} {}", "strict", "HDDP", errors_cell(strict, 3));
+        }
+    }
+    if !r.scaling.is_empty() {
+        let _ = writeln!(out, "\nScaling (Test 2): time per iteration [ms] against the horizon N");
+        let _ = writeln!(out, "{:>6} {:>12} {:>14} {:>12} {:>14}", "N", "HDDP", "HDDP backward", "POC", "POC backward");
+        for s in &r.scaling {
+            let ms = |t: Option<f64>| t.map(|t| format!("{:.3}", t * 1e3)).unwrap_or_else(|| "-".into());
+            let _ = writeln!(out, "{:>6} {:>12.3} {:>14.3} {:>12} {:>14}", s.horizon, s.hddp_s * 1e3, s.hddp_backward_s * 1e3, ms(s.poc_s), ms(s.poc_backward_s));
+        }
+        if let Some((h, p)) = r.scaling_exponents {
+            let _ = writeln!(out, "backward pass grows as N^{h:.2} for HDDP{}", p.map(|p| format!(" and N^{p:.2} for dense POC")).unwrap_or_default());
+        }
+    }
+    out
+}
+
+fn csv_tables(r: &Report) -> Vec<(&'static str, String)> {
+    let mut t1 = String::from("test,ending,method,trials,task1,task2,task3,mean_iterations,mean_time_s\n");
+    for t in &r.table1 {
+        for m in std::iter::once(&t.hddp).chain(&t.poc) {
+            let e: Vec<String> = (0..3).map(|k| m.mean_errors.get(k).map(|x| format!("{x:e}")).unwrap_or_default()).collect();
+            let _ = writeln!(t1, "{},{},{},{},{},{},{}", t.test, t.ending, m.method, m.runs.len(), e.join(","), m.mean_iterations, m.mean_time_s);
+        }
+    }
+    let mut t2 = String::from("w,method,task1,task2,task3,iterations,time_s\n");
+    for row in &r.table2 {
+        for (name, run) in [("weighted HDDP", &row.weighted_hddp), ("iLQR", &row.weighted_ilqr)] {
+            let e: Vec<String> = run.errors.iter().map(|x| format!("{x:e}")).collect();
+            let _ = writeln!(t2, "{:e},{name},{},{},{}", row.w, e.join(","), run.iterations, run.time_s);
+        }
+    }
+    let mut sc = String::from("horizon,hddp_s,hddp_backward_s,poc_s,poc_backward_s\n");
+    for s in &r.scaling {
+        let opt = |t: Option<f64>| t.map(|t| format!("{t:e}")).unwrap_or_default();
+        let _ = writeln!(sc, "{},{:e},{:e},{},{}", s.horizon, s.hddp_s, s.hddp_backward_s, opt(s.poc_s), opt(s.poc_backward_s));
+    }
+    vec![("table1.csv", t1), ("table2.csv", t2), ("scaling.csv", sc)]
+}

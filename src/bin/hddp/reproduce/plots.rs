@@ -1,0 +1,191 @@
+//! SVG figures of a reproduce run (plotters): convergence of the task errors for HDDP and
+//! weighted iLQR, the Table II weight sweep, the time per iteration against N, and the
+//! end-effector paths of one Test 2 solution.
+
+use super::ReportView;
+use hddp::paper::PaperTest;
+use hddp::{Error, Result};
+use plotters::prelude::*;
+use std::path::Path;
+
+const COLORS: [RGBColor; 4] = [RGBColor(214, 150, 0), RGBColor(200, 30, 30), RGBColor(30, 140, 60), RGBColor(40, 80, 200)];
+
+fn plot_error(e: impl std::fmt::Display) -> Error {
+    Error::invalid("plot", e.to_string())
+}
+
+/// Writes every figure it has data for into `dir`; returns the file names.
+pub fn write_all(
+    dir: &Path,
+    report: &ReportView<'_>,
+    hddp_history: Option<&[Vec<f64>]>,
+    ilqr_history: Option<&[Vec<f64>]>,
+    paths: Option<&(Vec<Vec<[f64; 3]>>, PaperTest, Vec<[f64; 3]>)>,
+) -> Result<Vec<String>> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
+    let mut written = Vec::new();
+    let mut save = |name: &str, svg: String| -> Result<()> {
+        crate::output::write_atomic(&dir.join(name), svg.as_bytes())?;
+        written.push(name.to_string());
+        Ok(())
+    };
+    if let (Some(h), Some(i)) = (hddp_history, ilqr_history) {
+        save("convergence.svg", convergence(h, i)?)?;
+    }
+    if !report.table2.is_empty() {
+        save("table2_weights.svg", weights(report)?)?;
+    }
+    if !report.scaling.is_empty() {
+        save("scaling.svg", scaling(report)?)?;
+    }
+    if let Some((p, test, offsets)) = paths {
+        save("paths.svg", end_effector_paths(p, test, offsets)?)?;
+    }
+    Ok(written)
+}
+
+fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (lo, hi) = values.filter(|v| *v > 0.0 && v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if lo > hi {
+        return 1e-12..1.0;
+    }
+    (lo / 3.0).max(1e-32)..hi * 3.0
+}
+
+/// Per-task squared error against the iteration, HDDP (solid) and weighted iLQR (dashed).
+fn convergence(hddp: &[Vec<f64>], ilqr: &[Vec<f64>]) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let iterations = hddp.len().max(ilqr.len()).max(2);
+        let y = log_range(hddp.iter().chain(ilqr).flatten().copied());
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Test 2: task errors per iteration (HDDP solid, weighted iLQR w = 1e3 dashed)", ("sans-serif", 18))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(1..iterations, y.log_scale())
+            .map_err(plot_error)?;
+        chart.configure_mesh().x_desc("iteration").y_desc("squared error [m^2]").draw().map_err(plot_error)?;
+        let tasks = hddp.first().map_or(0, Vec::len);
+        for k in 0..tasks {
+            let color = COLORS[k % COLORS.len()];
+            let series = |h: &[Vec<f64>]| h.iter().enumerate().map(move |(i, e)| (i + 1, e[k].max(1e-32))).collect::<Vec<_>>();
+            chart
+                .draw_series(LineSeries::new(series(hddp), color.stroke_width(2)))
+                .map_err(plot_error)?
+                .label(format!("task {} HDDP", k + 1))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            let dashed = DashedLineSeries::new(series(ilqr), 6, 4, color.stroke_width(1));
+            chart.draw_series(dashed).map_err(plot_error)?.label(format!("task {} iLQR", k + 1));
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_error)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// Table II: final error of each task against the weight, with strict HDDP as reference lines.
+fn weights(report: &ReportView<'_>) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let rows = report.table2;
+        let all = rows.iter().flat_map(|r| r.weighted_hddp.errors.iter().chain(&r.weighted_ilqr.errors).copied()).chain(report.strict.into_iter().flatten().copied());
+        let y = log_range(all);
+        let (wmin, wmax) = (rows.first().map_or(1.0, |r| r.w), rows.last().map_or(10.0, |r| r.w));
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Table II: weighted costs on Test 2 (HDDP o, iLQR x, strict HDDP dotted)", ("sans-serif", 18))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d((wmin / 2.0..wmax * 2.0).log_scale(), y.log_scale())
+            .map_err(plot_error)?;
+        chart.configure_mesh().x_desc("weight w").y_desc("final squared error [m^2]").draw().map_err(plot_error)?;
+        for k in 0..3 {
+            let color = COLORS[k];
+            let pts = |f: fn(&super::WeightResult) -> &Vec<f64>| rows.iter().filter_map(move |r| f(r).get(k).map(|e| (r.w, e.max(1e-32)))).collect::<Vec<_>>();
+            let h = pts(|r| &r.weighted_hddp.errors);
+            chart.draw_series(LineSeries::new(h.clone(), color.stroke_width(2))).map_err(plot_error)?.label(format!("task {}", k + 1)).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            chart.draw_series(h.iter().map(|p| Circle::new(*p, 4, color.filled()))).map_err(plot_error)?;
+            chart.draw_series(pts(|r| &r.weighted_ilqr.errors).iter().map(|p| Cross::new(*p, 5, color.stroke_width(2)))).map_err(plot_error)?;
+            if let Some(e) = report.strict.and_then(|s| s.get(k)) {
+                let line = vec![(wmin / 2.0, e.max(1e-32)), (wmax * 2.0, e.max(1e-32))];
+                chart.draw_series(DashedLineSeries::new(line, 2, 4, color.stroke_width(1))).map_err(plot_error)?;
+            }
+        }
+        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_error)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// Backward-pass time per iteration against N, log-log: HDDP linear, dense POC cubic.
+fn scaling(report: &ReportView<'_>) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let rows = report.scaling;
+        let y = log_range(rows.iter().flat_map(|r| [Some(r.hddp_backward_s), r.poc_backward_s]).flatten());
+        let (nmin, nmax) = (rows.first().map_or(10, |r| r.horizon) as f64, rows.last().map_or(100, |r| r.horizon) as f64);
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Backward pass time per iteration against the horizon (Test 2)", ("sans-serif", 18))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d((nmin / 1.5..nmax * 1.5).log_scale(), y.log_scale())
+            .map_err(plot_error)?;
+        chart.configure_mesh().x_desc("horizon N").y_desc("time [s]").draw().map_err(plot_error)?;
+        let series: [(&str, RGBColor, Vec<(f64, f64)>); 2] = [
+            ("HDDP", COLORS[3], rows.iter().map(|r| (r.horizon as f64, r.hddp_backward_s)).collect()),
+            ("dense POC", COLORS[1], rows.iter().filter_map(|r| r.poc_backward_s.map(|t| (r.horizon as f64, t))).collect()),
+        ];
+        for (name, color, pts) in series {
+            chart.draw_series(LineSeries::new(pts.clone(), color.stroke_width(2))).map_err(plot_error)?.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, color.filled()))).map_err(plot_error)?;
+        }
+        chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_error)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// The task frames' paths seen from above (x, y) and from the side (x, z), with the targets.
+fn end_effector_paths(paths: &[Vec<[f64; 3]>], test: &PaperTest, offsets: &[[f64; 3]]) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (1000, 500)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let (top, side) = root.split_horizontally(500);
+        for (area, (a, b), name) in [(top, (0, 1), "top view (x, y)"), (side, (0, 2), "side view (x, z)")] {
+            let pts = paths.iter().flatten().chain(test.reaches.iter().map(|r| &r.1));
+            let (lo, hi) = pts.fold(([f64::MAX; 2], [f64::MIN; 2]), |(lo, hi), p| ([lo[0].min(p[a]), lo[1].min(p[b])], [hi[0].max(p[a]), hi[1].max(p[b])]));
+            let pad = 0.05;
+            let mut chart = ChartBuilder::on(&area)
+                .caption(format!("Test 2 paths, {name}"), ("sans-serif", 16))
+                .margin(10)
+                .x_label_area_size(35)
+                .y_label_area_size(50)
+                .build_cartesian_2d(lo[0] - pad..hi[0] + pad, lo[1] - pad..hi[1] + pad)
+                .map_err(plot_error)?;
+            chart.configure_mesh().x_desc("m").y_desc("m").draw().map_err(plot_error)?;
+            for (k, (path, (frame, target))) in paths.iter().zip(&test.reaches).enumerate() {
+                let color = COLORS[k % COLORS.len()];
+                chart
+                    .draw_series(LineSeries::new(path.iter().map(|p| (p[a], p[b])), color.stroke_width(2)))
+                    .map_err(plot_error)?
+                    .label(frame.to_string())
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                let off = offsets.get(k).copied().unwrap_or([0.0; 3]);
+                let t = [target[0] + off[0], target[1] + off[1], target[2] + off[2]];
+                chart.draw_series(std::iter::once(Cross::new((t[a], t[b]), 7, color.stroke_width(3)))).map_err(plot_error)?;
+            }
+            chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_error)?;
+        }
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
