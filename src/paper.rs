@@ -30,21 +30,22 @@ pub struct PaperTest {
     pub reaches: Vec<(&'static str, [f64; 3])>,
 }
 
-/// Test 1: two conflicting reaches, the left wrist high and the right wrist low.
+/// Test 1: two conflicting reaches, each wrist stretched out to its side, further apart than
+/// the arms span (each alone is reachable, by leaning the torso towards it).
 pub fn test1() -> PaperTest {
     PaperTest {
         number: 1,
         description: "two conflicting reaches (left then right end-effector)",
-        reaches: vec![("l_wrist", [0.30, 0.10, 0.35]), ("r_wrist", [0.30, -0.10, -0.45])],
+        reaches: vec![("l_wrist", [0.0, 0.60, 0.20]), ("r_wrist", [0.0, -0.60, 0.20])],
     }
 }
 
-/// Test 2: Test 1 plus a third, conflicting reach of the top of the torso.
+/// Test 2: Test 1 plus a third, conflicting reach of the top of the torso, forward and down.
 pub fn test2() -> PaperTest {
     let mut t = test1();
     t.number = 2;
     t.description = "three conflicting reaches (left, right, top of the torso)";
-    t.reaches.push(("torso", [0.10, 0.10, 0.35]));
+    t.reaches.push(("torso", [0.15, 0.0, 0.25]));
     t
 }
 

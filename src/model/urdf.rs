@@ -11,6 +11,11 @@ use std::path::Path;
 /// Largest accepted deviation of a URDF joint axis from unit length (it is then normalised).
 pub const AXIS_NORM_TOLERANCE: f64 = 1e-6;
 
+/// Relative slack (of the inertia's trace) of the physical-inertia checks: a principal moment
+/// may be this much below zero, and the triangle inequality may fail by this much, to allow
+/// for rounding in the printed values.
+pub const INERTIA_TOLERANCE: f64 = 1e-6;
+
 /// How to turn a URDF into a [`Model`].
 ///
 /// - Joints of kind `revolute`, `continuous` (one angle, unbounded) and `prismatic` become
@@ -98,6 +103,7 @@ impl RawKind {
 struct RawLink<'a> {
     name: &'a str,
     inertia: Inertia,
+    node: roxmltree::Node<'a, 'a>,
 }
 
 struct RawJoint<'a> {
@@ -124,11 +130,11 @@ struct Parser<'a> {
 
 impl<'a> Parser<'a> {
     fn error(&self, node: roxmltree::Node<'_, '_>, message: impl Into<String>) -> Error {
-        Error::Urdf {
-            origin: self.origin.to_string(),
-            line: Some(self.doc.text_pos_at(node.range().start).row),
-            message: message.into(),
-        }
+        Error::Urdf { origin: self.origin.to_string(), line: Some(self.line(node)), message: message.into() }
+    }
+
+    fn line(&self, node: roxmltree::Node<'_, '_>) -> u32 {
+        self.doc.text_pos_at(node.range().start).row
     }
 
     fn robot(&self) -> Result<RawRobot<'a>> {
@@ -192,12 +198,15 @@ impl<'a> Parser<'a> {
     fn link(&self, node: roxmltree::Node<'a, 'a>) -> Result<RawLink<'a>> {
         let name = self.required_attr(node, "name")?;
         let Some(inertial) = self.child(node, "inertial") else {
-            return Ok(RawLink { name, inertia: Inertia::zero() });
+            return Ok(RawLink { name, inertia: Inertia::zero(), node });
         };
         let frame = self.pose(inertial)?;
         let mass_node = self
             .child(inertial, "mass")
-            .ok_or_else(|| self.error(inertial, format!("<inertial> of link '{name}' has no <mass value=...>")))?;
+            .ok_or_else(|| self.error(inertial, format!("<inertial> of link '{name}' has no <mass value=...>; add its mass in kg")))?;
+        if mass_node.attribute("value").is_none() {
+            return Err(self.error(mass_node, format!("<mass> of link '{name}' has no value attribute; write <mass value=\"...\"/> in kg")));
+        }
         let mass = self.float(mass_node, "value", f64::NAN)?;
         if !(mass >= 0.0) {
             return Err(self.error(mass_node, format!("link '{name}' has mass {mass}; a mass must be >= 0 kg")));
@@ -210,8 +219,48 @@ impl<'a> Parser<'a> {
             c[k] = self.float(inode, attr, 0.0)?;
         }
         let local = Matrix3::new(c[0], c[1], c[2], c[1], c[3], c[4], c[2], c[4], c[5]);
+        self.check_inertia(name, mass, &local, mass_node, inode)?;
         let rotational = frame.rotation * local * frame.rotation.transpose();
-        Ok(RawLink { name, inertia: Inertia { mass, com: frame.translation, rotational } })
+        Ok(RawLink { name, inertia: Inertia { mass, com: frame.translation, rotational }, node })
+    }
+
+    /// A rotational inertia that some rigid body can have: positive semidefinite, principal
+    /// moments obeying the triangle inequality, and carried by a positive mass.
+    fn check_inertia(
+        &self,
+        name: &str,
+        mass: f64,
+        local: &Matrix3<f64>,
+        mass_node: roxmltree::Node<'_, '_>,
+        inode: roxmltree::Node<'_, '_>,
+    ) -> Result<()> {
+        let scale = local.diagonal().iter().map(|v| v.abs()).sum::<f64>().max(local.amax());
+        if scale == 0.0 {
+            return Ok(());
+        }
+        if mass == 0.0 {
+            return Err(self.error(
+                mass_node,
+                format!("link '{name}' has mass 0 but a rotational inertia; a body with inertia has mass: give its mass in kg, or remove its <inertial> if the link is massless"),
+            ));
+        }
+        let mut m = nalgebra::SymmetricEigen::new(*local).eigenvalues;
+        m.as_mut_slice().sort_by(f64::total_cmp);
+        let tol = INERTIA_TOLERANCE * scale;
+        let moments = format!("[{:e}, {:e}, {:e}]", m[0], m[1], m[2]);
+        if m[0] < -tol {
+            return Err(self.error(
+                inode,
+                format!("link '{name}' has a rotational inertia with principal moments {moments} kg m^2, one negative: an inertia must be positive semidefinite; check ixx, iyy, izz and the signs of ixy, ixz, iyz"),
+            ));
+        }
+        if m[0] + m[1] < m[2] - tol {
+            return Err(self.error(
+                inode,
+                format!("link '{name}' has principal moments of inertia {moments} kg m^2 that violate the triangle inequality (the largest exceeds the sum of the other two), which no rigid body can have; check ixx, iyy, izz"),
+            ));
+        }
+        Ok(())
     }
 
     fn joint(&self, node: roxmltree::Node<'a, 'a>) -> Result<RawJoint<'a>> {
@@ -256,6 +305,17 @@ impl<'a> Parser<'a> {
                 limits.lower = self.float(l, "lower", f64::NEG_INFINITY)?;
                 limits.upper = self.float(l, "upper", f64::INFINITY)?;
             }
+            for (what, v) in [("effort", limits.effort), ("velocity", limits.velocity)] {
+                if v < 0.0 {
+                    return Err(self.error(l, format!("joint '{name}' has <limit {what}=\"{v}\">; the {what} limit is a magnitude: write it >= 0")));
+                }
+            }
+            if limits.lower > limits.upper {
+                return Err(self.error(
+                    l,
+                    format!("joint '{name}' has <limit lower=\"{}\" upper=\"{}\">; lower must not exceed upper (swap them?)", limits.lower, limits.upper),
+                ));
+            }
         }
         Ok(RawJoint { name, kind, origin: self.pose(node)?, parent: link_of("parent")?, child: link_of("child")?, axis, limits, node })
     }
@@ -266,16 +326,22 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
     let root_node = p.doc.root_element();
     let mut link_index: HashMap<&str, usize> = HashMap::new();
     for (i, l) in robot.links.iter().enumerate() {
-        if link_index.insert(l.name, i).is_some() {
-            return Err(p.error(root_node, format!("two links are named '{}'; link names must be unique", l.name)));
+        if let Some(first) = link_index.insert(l.name, i) {
+            return Err(p.error(
+                l.node,
+                format!("two links are named '{}' (lines {} and {}); link names must be unique: rename one", l.name, p.line(robot.links[first].node), p.line(l.node)),
+            ));
         }
     }
     let mut joint_names: HashMap<&str, usize> = HashMap::new();
     let mut parent_joint: Vec<Option<usize>> = vec![None; robot.links.len()];
     let mut children: Vec<Vec<usize>> = vec![Vec::new(); robot.links.len()];
     for (k, j) in robot.joints.iter().enumerate() {
-        if joint_names.insert(j.name, k).is_some() {
-            return Err(p.error(j.node, format!("two joints are named '{}'; joint names must be unique", j.name)));
+        if let Some(first) = joint_names.insert(j.name, k) {
+            return Err(p.error(
+                j.node,
+                format!("two joints are named '{}' (lines {} and {}); joint names must be unique: rename one", j.name, p.line(robot.joints[first].node), p.line(j.node)),
+            ));
         }
         let find = |link: &str, role: &str| {
             link_index.get(link).copied().ok_or_else(|| {
@@ -298,7 +364,7 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
     let roots: Vec<usize> = (0..robot.links.len()).filter(|&i| parent_joint[i].is_none()).collect();
     let root = match roots.as_slice() {
         [r] => *r,
-        [] => return Err(p.error(root_node, "every link has a parent joint, so the joints form a cycle; a URDF must be a tree")),
+        [] => return Err(p.error(root_node, "every link has a parent joint, so the joints form a cycle; a URDF must be a tree: remove a joint of the cycle")),
         many => {
             let names: Vec<&str> = many.iter().map(|&i| robot.links[i].name).collect();
             return Err(p.error(root_node, format!("the robot has several root links ({}); connect them with joints into one tree", names.join(", "))));
@@ -309,6 +375,8 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
 
     // Depth-first walk from the root, lumping fixed and locked joints into their parent body.
     let mut joints: Vec<Joint> = Vec::new();
+    // The URDF joint of each model joint, for errors.
+    let mut raw_of: Vec<usize> = Vec::new();
     let mut frames = vec![Frame { name: robot.links[root].name.to_string(), parent: None, placement: Se3::identity(), kind: FrameKind::Body }];
     // For each link reached: the joint whose body it belongs to, and its placement in that joint's frame.
     let mut attach: Vec<Option<(Option<usize>, Se3)>> = vec![None; robot.links.len()];
@@ -348,6 +416,7 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
             Some(kind) => {
                 let index = joints.len();
                 joints.push(Joint { name: j.name.to_string(), parent: body, placement, kind, inertia: child_inertia, limits: j.limits });
+                raw_of.push(k);
                 frames.push(Frame { name: j.name.to_string(), parent: Some(index), placement: Se3::identity(), kind: FrameKind::Joint });
                 attach[child_link] = Some((Some(index), Se3::identity()));
             }
@@ -371,9 +440,57 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
         stack.extend(children[child_link].iter().rev().copied());
     }
     if let Some(lost) = attach.iter().position(Option::is_none) {
-        return Err(p.error(root_node, format!("link '{}' cannot be reached from the root link '{}': its joints form a cycle", robot.links[lost].name, robot.links[root].name)));
+        return Err(p.error(
+            robot.links[lost].node,
+            format!("link '{}' cannot be reached from the root link '{}': its joints form a cycle; a URDF must be a tree: remove a joint of the cycle", robot.links[lost].name, robot.links[root].name),
+        ));
     }
+    check_moved_inertia(p, &robot, &joints, &raw_of)?;
     Model::new(robot.name, joints, frames, options.gravity)
+}
+
+/// Every moving joint must move some inertia along its motion, or the mass matrix is singular
+/// (ABA would fail at the first step): a joint whose whole subtree has no mass, or a last joint
+/// of a chain that spins its body about an axis along which the body has no inertia (a point
+/// mass on the axis), is refused here, at load time, naming the joint and its link.
+fn check_moved_inertia(p: &Parser<'_>, robot: &RawRobot<'_>, joints: &[Joint], raw_of: &[usize]) -> Result<()> {
+    let n = joints.len();
+    let mut subtree_mass: Vec<f64> = joints.iter().map(|j| j.inertia.mass).collect();
+    let mut leaf = vec![true; n];
+    for i in (0..n).rev() {
+        if let Some(parent) = joints[i].parent {
+            subtree_mass[parent] += subtree_mass[i];
+            leaf[parent] = false;
+        }
+    }
+    for (i, joint) in joints.iter().enumerate() {
+        let raw = &robot.joints[raw_of[i]];
+        let kind = raw.kind.as_str();
+        if !(subtree_mass[i] > 0.0) {
+            return Err(p.error(
+                raw.node,
+                format!(
+                    "{kind} joint '{}' moves link '{}', but nothing it moves has mass (the mass matrix would be singular); give link '{}' or a link below it an <inertial> with a mass, or make the joint fixed",
+                    joint.name, raw.child, raw.child
+                ),
+            ));
+        }
+        if leaf[i] {
+            let s = joint.kind.subspace().to_vector();
+            let d = s.dot(&(joint.inertia.matrix() * s));
+            let scale = joint.inertia.rotational.trace().abs() + joint.inertia.mass * (1.0 + joint.inertia.com.norm_squared());
+            if !(d > 1e-12 * scale) {
+                return Err(p.error(
+                    raw.node,
+                    format!(
+                        "{kind} joint '{}' moves link '{}', which has no inertia along the joint's motion (a point mass on the joint axis; the mass matrix would be singular); give link '{}' its rotational <inertia>, or make the joint fixed",
+                        joint.name, raw.child, raw.child
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// The lock position of every joint to lock, after checking that the names exist.

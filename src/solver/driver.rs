@@ -102,7 +102,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
             reg: vec![TaskRegularization::default(); tasks],
             dx: DVector::zeros(nx),
             linearized: false,
-            log: Vec::with_capacity(settings.max_iterations),
+            log: Vec::with_capacity(settings.max_iterations.min(1024)),
             start: Instant::now(),
         })
     }

@@ -18,6 +18,9 @@ use crate::error::Result;
 use crate::problem::Problem;
 use nalgebra::{DMatrix, DVector};
 
+/// Largest memory the dense matrices may take, GiB.
+pub const MAX_MEMORY_GIB: f64 = 8.0;
+
 /// Condensed models and the dense cascade.
 struct DenseCascade {
     nu: usize,
@@ -202,6 +205,14 @@ impl<D: DiscreteDynamics> DensePoc<D> {
     /// A solver for `problem`; allocates `O((mN)^2)` memory per task.
     pub fn new(problem: Problem<D>, settings: Settings) -> Result<Self> {
         settings.validate()?;
+        let m = (problem.dynamics.nu() * problem.horizon) as f64;
+        let gib = 8.0 * m * m * (problem.tasks.len() + 8) as f64 / f64::from(1u32 << 30);
+        if gib > MAX_MEMORY_GIB {
+            return Err(crate::Error::invalid(
+                "dense POC problem",
+                format!("{} controls over N = {} need about {gib:.0} GiB (limit {MAX_MEMORY_GIB} GiB); shorten the horizon or use HDDP", problem.dynamics.nu(), problem.horizon),
+            ));
+        }
         let backward = DenseCascade::new(problem.tasks.len(), problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon);
         let engine = Engine::new(&problem, &settings, backward)?;
         Ok(DensePoc { problem, settings, engine })

@@ -455,42 +455,28 @@ fn contains(outer: &Range<usize>, inner: &Range<usize>) -> bool {
     outer.start <= inner.start && inner.end <= outer.end
 }
 
-/// The path (`tasks[2].target`) of the deepest key or value whose span holds `span`.
-fn path_at(table: &toml::de::DeTable<'_>, span: &Range<usize>) -> String {
-    fn value(v: &toml::de::DeValue<'_>, span: &Range<usize>, path: &mut String) {
-        match v {
-            toml::de::DeValue::Table(t) => table(t, span, path),
-            toml::de::DeValue::Array(items) => {
-                if let Some((i, item)) = items.iter().enumerate().find(|(_, item)| contains(&item.span(), span)) {
-                    path.push_str(&format!("[{i}]"));
-                    value(item.get_ref(), span, path);
-                }
-            }
-            _ => {}
-        }
+/// The path (`tasks[2].target`) of the deepest key or value whose span holds `span`. The
+/// whole tree is searched: the span of a `[table]` or `[[array]]` covers its header only.
+fn path_at(root: &toml::de::DeTable<'_>, span: &Range<usize>) -> String {
+    fn value(v: &toml::Spanned<toml::de::DeValue<'_>>, span: &Range<usize>, path: String) -> Option<String> {
+        let inner = match v.get_ref() {
+            toml::de::DeValue::Table(t) => table(t, span, &path),
+            toml::de::DeValue::Array(items) => items.iter().enumerate().find_map(|(i, item)| value(item, span, format!("{path}[{i}]"))),
+            _ => None,
+        };
+        inner.or_else(|| contains(&v.span(), span).then_some(path))
     }
-    fn table(t: &toml::de::DeTable<'_>, span: &Range<usize>, path: &mut String) {
-        for (k, v) in t.iter() {
-            let on_key = contains(&k.span(), span);
-            if on_key || contains(&v.span(), span) {
-                if !path.is_empty() {
-                    path.push('.');
-                }
-                path.push_str(k.get_ref());
-                if !on_key {
-                    value(v.get_ref(), span, path);
-                }
-                return;
+    fn table(t: &toml::de::DeTable<'_>, span: &Range<usize>, path: &str) -> Option<String> {
+        t.iter().find_map(|(k, v)| {
+            let here = if path.is_empty() { k.get_ref().to_string() } else { format!("{path}.{}", k.get_ref()) };
+            if contains(&k.span(), span) {
+                Some(here)
+            } else {
+                value(v, span, here)
             }
-        }
+        })
     }
-    let mut path = String::new();
-    table(table_ref(table), span, &mut path);
-    path
-}
-
-fn table_ref<'a, 'i>(t: &'a toml::de::DeTable<'i>) -> &'a toml::de::DeTable<'i> {
-    t
+    table(root, span, "").unwrap_or_default()
 }
 
 /// Checks that `v` has `len` finite entries; `what` says what they are.
@@ -536,10 +522,10 @@ impl ProblemFile {
                 return Err(FileError::new(
                     "dt",
                     format!(
-                        "{dt} s, but robot '{}' was generated with dt = {} s; omit dt or set it to {}, or regenerate the robot with scripts/codegen generate --dt {dt} and rebuild",
-                        robot.name(),
+                        "{dt} s, but robot '{name}' was generated with dt = {} s; omit dt or set it to {}, or regenerate the robot with scripts/codegen generate {name} --dt {dt} and rebuild",
                         robot.dt(),
-                        robot.dt()
+                        robot.dt(),
+                        name = robot.name(),
                     ),
                 ));
             }
@@ -646,7 +632,7 @@ fn resolve_task(
     let (nv, nx) = (robot.nv(), robot.nx());
     let kind = t.kind.ok_or_else(|| missing(&at("kind"), "give one of \"reach\", \"effort\", \"posture\", \"final_velocity\""))?;
     if let Some(extra) = t.given().into_iter().find(|f| !kind.fields().contains(f)) {
-        return Err(FileError::new(at(extra), format!("not a field of a {} task (it takes kind, {})", kind.name(), kind.fields().join(", "))));
+        return Err(FileError::new(at(extra), format!("not a field of {} {} task (it takes kind, {})", if kind == TaskKind::Effort { "an" } else { "a" }, kind.name(), kind.fields().join(", "))));
     }
     let weight = || -> Result<f64, FileError> {
         let w = t.weight.unwrap_or(1.0);

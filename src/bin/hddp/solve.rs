@@ -1,0 +1,188 @@
+//! `hddp solve PROBLEM.toml`: solves a problem described in a file (see [`crate::problem_file`]
+//! for the format) and writes the problem as solved, the trajectory, the feedback gains and the
+//! iteration log as JSON.
+//!
+//! Output (`--out FILE`, written atomically, only after a successful solve):
+//! `{"problem": <the problem file with every default filled in>, "status", "iterations",
+//! "solve_time_s", "task_names", "costs", "states": [[nx] x (N+1)], "controls": [[nu] x N],
+//! "gains": [[[nx] x nu] x N], "gain_convention", "log": [{"iteration", "accepted", "costs",
+//! "steps", "lambda", "mu", "predicted", "rollouts", "time_s", "phases": {"linearize_s",
+//! "backward_s", "line_search_s"}}]}`, and for `solver = "ilqr"` also `"terms"`: the cost of
+//! each task of the weighted sum. Gains are row-major `nu x nx` with the library's sign:
+//! `u = u_bar - K (x - x_bar)`.
+
+use crate::output::write_atomic;
+use crate::problem_file::{self, FileError, Overrides, SolverKind, Spec, TaskSpec};
+use hddp::solver::Solution;
+use hddp::tasks::FrameReach;
+use hddp::{Error, Result};
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+
+/// Arguments of `hddp solve`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The problem file (TOML): robot, horizon, x0, initial controls, the task hierarchy and
+    /// solver settings; examples/test1.toml documents the format.
+    #[arg(value_name = "PROBLEM.toml")]
+    problem: PathBuf,
+    /// Write the problem as solved, the trajectory, the gains and the iteration log as JSON.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+    /// Iteration limit, overriding the file's settings.max_iterations.
+    #[arg(long, value_name = "N")]
+    max_iterations: Option<usize>,
+    /// Print one line per iteration to standard error.
+    #[arg(long)]
+    verbose: bool,
+}
+
+/// Reads, checks and solves the problem; prints a summary; writes the JSON.
+pub fn run(args: &Args) -> Result<()> {
+    let text = std::fs::read_to_string(&args.problem).map_err(|source| Error::Io { path: args.problem.clone(), source })?;
+    let invalid = |e: FileError| Error::invalid(format!("problem file {}", args.problem.display()), e.to_string());
+    let overrides = Overrides { max_iterations: args.max_iterations, verbose: args.verbose };
+    let spec = problem_file::parse(&text).and_then(|f| f.resolve(overrides)).map_err(invalid)?;
+    if let Some(out) = &args.out {
+        if same_file(out, &args.problem) {
+            return Err(Error::invalid("--out", format!("{} is the problem file itself; write the solution elsewhere", out.display())));
+        }
+    }
+    let solution = spec.solver()?.solve()?;
+    let terms = match spec.solver {
+        SolverKind::Ilqr => Some(term_costs(&spec, &solution)?),
+        _ => None,
+    };
+    let line = summary(&args.problem, &spec, &solution, terms.as_ref());
+    match &args.out {
+        Some(out) => {
+            let json = to_json(&spec, &solution, terms.as_ref())?;
+            let mut bytes = serde_json::to_vec(&json).map_err(|e| Error::invalid("JSON output", e.to_string()))?;
+            bytes.push(b'\n');
+            write_atomic(out, &bytes)?;
+            println!("{line}; wrote {}", out.display());
+        }
+        None => {
+            println!("{line}");
+            details(&spec, &solution, terms.as_ref())?;
+        }
+    }
+    Ok(())
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    matches!((std::fs::canonicalize(a), std::fs::canonicalize(b)), (Ok(a), Ok(b)) if a == b)
+}
+
+/// Task names and their costs on the solution, as the hierarchy would count them.
+struct Terms {
+    names: Vec<String>,
+    costs: Vec<f64>,
+}
+
+/// The cost of every task of the file on the solution (for iLQR, whose single task is their sum).
+fn term_costs(spec: &Spec, solution: &Solution) -> Result<Terms> {
+    let traj = &solution.trajectory;
+    let mut terms = Terms { names: Vec::new(), costs: Vec::new() };
+    for mut task in spec.build_tasks()? {
+        let mut cost = 0.0;
+        if task.timing().running() {
+            for (i, (x, u)) in traj.states.iter().zip(&traj.controls).enumerate() {
+                cost += task.running_cost(i, x.as_slice(), u.as_slice())?;
+            }
+        }
+        if task.timing().final_() {
+            cost += task.final_cost(traj.states[traj.controls.len()].as_slice())?;
+        }
+        terms.names.push(task.name().to_string());
+        terms.costs.push(cost);
+    }
+    Ok(terms)
+}
+
+fn list(names: &[String], costs: &[f64]) -> String {
+    names.iter().zip(costs).map(|(n, c)| format!("{n} {c:.3e}")).collect::<Vec<_>>().join(", ")
+}
+
+/// The one-line summary: status, iterations, time, final cost of each task.
+fn summary(file: &Path, spec: &Spec, s: &Solution, terms: Option<&Terms>) -> String {
+    let mut line = format!(
+        "{}: {} {} after {} iterations in {:.3} s; final costs: {}",
+        file.display(),
+        spec.solver.name(),
+        s.status,
+        s.iterations,
+        s.solve_time.as_secs_f64(),
+        list(&s.task_names, &s.costs)
+    );
+    if let Some(t) = terms {
+        line.push_str(&format!(" ({})", list(&t.names, &t.costs)));
+    }
+    line
+}
+
+/// The human summary without `--out`: each task's cost, and where each reaching frame ended.
+fn details(spec: &Spec, s: &Solution, terms: Option<&Terms>) -> Result<()> {
+    let (names, costs) = match terms {
+        Some(t) => (&t.names, &t.costs),
+        None => (&s.task_names, &s.costs),
+    };
+    let nv = spec.robot.nv();
+    let q_final = &s.trajectory.states[spec.horizon].as_slice()[..nv];
+    for (k, (task, (name, cost))) in spec.tasks.iter().zip(names.iter().zip(costs)).enumerate() {
+        let mut line = format!("  task {}: {name:<20} cost {cost:.4e}", k + 1);
+        if let TaskSpec::Reach { frame, target, timing, weight } = task {
+            let p = FrameReach::generated(spec.robot, frame, *target, *timing, *weight)?.position(q_final)?;
+            let d = (p - nalgebra::Vector3::from(*target)).norm();
+            line.push_str(&format!("  (x_N at [{:+.4}, {:+.4}, {:+.4}] m, {:.2} mm from the target)", p.x, p.y, p.z, d * 1e3));
+        }
+        println!("{line}");
+    }
+    println!("  (--out FILE writes the trajectory, gains and log as JSON)");
+    Ok(())
+}
+
+fn to_json(spec: &Spec, s: &Solution, terms: Option<&Terms>) -> Result<Value> {
+    let problem = serde_json::to_value(&spec.resolved).map_err(|e| Error::invalid("JSON output", e.to_string()))?;
+    let vectors = |v: &[nalgebra::DVector<f64>]| v.iter().map(|x| x.as_slice().to_vec()).collect::<Vec<_>>();
+    let gains: Vec<Vec<Vec<f64>>> = s.gains.iter().map(|k| k.row_iter().map(|r| r.iter().copied().collect()).collect()).collect();
+    let log: Vec<Value> = s
+        .log
+        .iter()
+        .map(|e| {
+            json!({
+                "iteration": e.iteration,
+                "accepted": e.accepted,
+                "costs": e.costs,
+                "steps": e.steps,
+                "lambda": e.lambda,
+                "mu": e.mu,
+                "predicted": e.predicted,
+                "rollouts": e.rollouts,
+                "time_s": e.time.as_secs_f64(),
+                "phases": {
+                    "linearize_s": e.phases.linearize.as_secs_f64(),
+                    "backward_s": e.phases.backward.as_secs_f64(),
+                    "line_search_s": e.phases.line_search.as_secs_f64(),
+                },
+            })
+        })
+        .collect();
+    let mut out = json!({
+        "problem": problem,
+        "status": s.status.to_string(),
+        "iterations": s.iterations,
+        "solve_time_s": s.solve_time.as_secs_f64(),
+        "task_names": s.task_names,
+        "costs": s.costs,
+        "states": vectors(&s.trajectory.states),
+        "controls": vectors(&s.trajectory.controls),
+        "gains": gains,
+        "gain_convention": "gains[i] is K_i, row-major nu x nx: u_i = u_bar_i - K_i (x_i - x_bar_i)",
+        "log": log,
+    });
+    if let Some(t) = terms {
+        out["terms"] = json!({ "task_names": t.names, "costs": t.costs });
+    }
+    Ok(out)
+}

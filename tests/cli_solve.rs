@@ -1,0 +1,258 @@
+//! `hddp solve PROBLEM.toml`: the example problem files solve and match the paper's tests as
+//! the library builds them, the JSON output has the documented shapes, and bad problem files
+//! fail with one line naming the field, without writing an output file.
+
+use hddp::generated;
+use hddp::paper::{self, Ending};
+use hddp::solver::{Hddp, Settings};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn hddp(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_hddp")).args(args).output().expect("run the hddp binary")
+}
+
+fn text(bytes: &[u8]) -> String {
+    String::from_utf8_lossy(bytes).into_owned()
+}
+
+/// An empty scratch folder for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli_solve").join(name);
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn example(n: u8) -> String {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("examples/test{n}.toml"));
+    std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// Runs `hddp solve` on `problem` with `--out` and `extra` arguments; returns stdout and the JSON.
+fn solve(dir: &Path, problem: &str, extra: &[&str]) -> (String, Value) {
+    let (file, out) = (dir.join("problem.toml"), dir.join("solution.json"));
+    std::fs::write(&file, problem).unwrap();
+    let mut args = vec!["solve", s(&file), "--out", s(&out)];
+    args.extend_from_slice(extra);
+    let run = hddp(&args);
+    assert!(run.status.success(), "hddp {args:?} failed:\n{}", text(&run.stderr));
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).expect("the output is JSON");
+    (text(&run.stdout), json)
+}
+
+fn numbers(v: &Value, what: &str) -> Vec<f64> {
+    v.as_array().unwrap_or_else(|| panic!("{what} is not a list")).iter().map(|x| x.as_f64().unwrap_or_else(|| panic!("{what}: {x} is not a number"))).collect()
+}
+
+fn rows(v: &Value, count: usize, len: usize, what: &str) -> Vec<Vec<f64>> {
+    let list = v.as_array().unwrap_or_else(|| panic!("{what} is not a list"));
+    assert_eq!(list.len(), count, "{what}: count");
+    list.iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let r = numbers(r, &format!("{what}[{i}]"));
+            assert_eq!(r.len(), len, "{what}[{i}]: length");
+            r
+        })
+        .collect()
+}
+
+fn close(a: f64, b: f64, rel: f64) -> bool {
+    (a - b).abs() <= rel * a.abs().max(b.abs()).max(1e-300)
+}
+
+/// Checks the documented shapes and invariants of a solution file of a coman problem.
+fn check_solution(json: &Value, horizon: usize, tasks: usize) {
+    let robot = generated::robot("coman").unwrap();
+    let (nx, nu) = (robot.nx(), robot.nv());
+    let states = rows(&json["states"], horizon + 1, nx, "states");
+    rows(&json["controls"], horizon, nu, "controls");
+    let gains = json["gains"].as_array().expect("gains");
+    assert_eq!(gains.len(), horizon, "one gain matrix per step");
+    for (i, k) in gains.iter().enumerate() {
+        rows(k, nu, nx, &format!("gains[{i}]"));
+    }
+    let x0 = numbers(&json["problem"]["x0"], "problem.x0");
+    assert_eq!(states[0], x0, "the first state is x0");
+    let costs = numbers(&json["costs"], "costs");
+    assert_eq!(costs.len(), tasks);
+    assert_eq!(json["task_names"].as_array().unwrap().len(), tasks);
+    assert!(costs.iter().all(|c| c.is_finite() && *c >= 0.0), "{costs:?}");
+    let log = json["log"].as_array().expect("log");
+    assert_eq!(json["iterations"].as_u64().unwrap() as usize, log.len());
+    assert!(json["solve_time_s"].as_f64().unwrap() > 0.0);
+    let last = log.iter().rev().find(|e| e["accepted"].as_bool().unwrap()).expect("some iteration was accepted");
+    assert_eq!(numbers(&last["costs"], "log costs"), costs, "costs are those of the last accepted iteration");
+    for e in log {
+        for key in ["costs", "steps", "lambda", "mu", "predicted"] {
+            assert_eq!(numbers(&e[key], key).len(), tasks, "log.{key}");
+        }
+        assert!(e["rollouts"].is_u64() && e["time_s"].as_f64().unwrap() >= 0.0);
+        for key in ["linearize_s", "backward_s", "line_search_s"] {
+            assert!(e["phases"][key].as_f64().unwrap() >= 0.0, "phases.{key}");
+        }
+    }
+}
+
+#[test]
+fn examples_solve_as_the_papers_tests_with_the_documented_json() {
+    let robot = generated::robot("coman").unwrap();
+    let iterations = 8;
+    for n in 1..=3u8 {
+        let dir = scratch(&format!("example{n}"));
+        let problem = format!("{}\n[settings]\nmax_iterations = {iterations}\n", example(n));
+        let (stdout, json) = solve(&dir, &problem, &[]);
+        assert_eq!(stdout.lines().count(), 1, "one summary line:\n{stdout}");
+        assert!(stdout.contains(&format!("after {iterations} iterations")) && stdout.contains("final costs: reach l_wrist"), "{stdout}");
+        let test = paper::test(n).unwrap();
+        let tasks = test.reaches.len() + 1;
+        check_solution(&json, paper::HORIZON, tasks);
+        assert_eq!(json["problem"]["settings"]["max_iterations"], iterations);
+        assert_eq!(json["problem"]["dt"].as_f64().unwrap(), robot.dt());
+
+        // The same problem built by the library: the same iterates.
+        let hierarchy = paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap();
+        let settings = Settings::builder().max_iterations(iterations).build().unwrap();
+        let reference = Hddp::new(paper::problem(robot, hierarchy).unwrap(), settings).unwrap().solve().unwrap();
+        let names: Vec<&str> = json["task_names"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+        assert_eq!(names, reference.task_names, "test {n}");
+        assert_eq!(json["status"].as_str().unwrap(), reference.status.to_string());
+        let costs = numbers(&json["costs"], "costs");
+        for (k, (a, b)) in costs.iter().zip(&reference.costs).enumerate() {
+            assert!(close(*a, *b, 1e-12), "test {n} task {}: file {a:e}, library {b:e}", k + 1);
+        }
+        let last = numbers(&json["states"][paper::HORIZON], "x_N");
+        for (a, b) in last.iter().zip(reference.trajectory.states[paper::HORIZON].iter()) {
+            assert!(close(*a, *b, 1e-12) || (a - b).abs() < 1e-14, "test {n} x_N: {a} vs {b}");
+        }
+    }
+}
+
+#[test]
+fn test3_reaches_its_compatible_targets_and_the_flag_overrides_the_limit() {
+    let dir = scratch("test3_80");
+    let (_, json) = solve(&dir, &example(3), &["--max-iterations", "80"]);
+    check_solution(&json, paper::HORIZON, 3);
+    assert_eq!(json["problem"]["settings"]["max_iterations"], 80);
+    assert!(json["iterations"].as_u64().unwrap() <= 80);
+    let costs = numbers(&json["costs"], "costs");
+    assert!(costs[0] < 1e-8, "task 1 of test 3 cost {:e}", costs[0]);
+    assert!(costs[1] < 1e-6, "task 2 of test 3 (compatible with task 1) cost {:e}", costs[1]);
+}
+
+#[test]
+fn without_out_a_human_summary_and_with_verbose_a_line_per_iteration() {
+    let dir = scratch("summary");
+    let file = dir.join("problem.toml");
+    std::fs::write(&file, example(2)).unwrap();
+    let run = hddp(&["solve", s(&file), "--max-iterations", "3", "--verbose"]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let out = text(&run.stdout);
+    let first = out.lines().next().unwrap();
+    assert!(first.starts_with(s(&file)) && first.contains("hddp iteration limit after 3 iterations in "), "{out}");
+    for name in ["reach l_wrist", "reach r_wrist", "reach torso", "effort"] {
+        assert!(first.contains(name) && out.lines().skip(1).any(|l| l.contains(name)), "{name}:\n{out}");
+    }
+    assert_eq!(text(&run.stderr).lines().count(), 3, "verbose: one line per iteration:\n{}", text(&run.stderr));
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "nothing written without --out");
+}
+
+#[test]
+fn ilqr_sums_the_tasks_and_poc_has_no_feedback() {
+    let dir = scratch("ilqr");
+    let problem = example(3).replace("solver = \"hddp\"", "solver = \"ilqr\"");
+    let (stdout, json) = solve(&dir, &problem, &["--max-iterations", "5"]);
+    check_solution(&json, paper::HORIZON, 1);
+    let terms = numbers(&json["terms"]["costs"], "terms");
+    assert_eq!(terms.len(), 3);
+    let total: f64 = terms.iter().sum();
+    let cost = json["costs"][0].as_f64().unwrap();
+    assert!(close(total, cost, 1e-9), "terms sum to {total:e}, the weighted cost is {cost:e}");
+    assert!(stdout.contains("ilqr") && stdout.contains("weighted sum"), "{stdout}");
+
+    let dir = scratch("poc");
+    let problem = example(3).replace("solver = \"hddp\"", "solver = \"poc\"").replace("horizon = 50", "horizon = 10");
+    let (_, json) = solve(&dir, &problem, &["--max-iterations", "2"]);
+    check_solution(&json, 10, 3);
+    let gains = json["gains"].as_array().unwrap();
+    assert!(gains.iter().flat_map(|k| k.as_array().unwrap()).flat_map(|r| numbers(r, "gain row")).all(|g| g == 0.0), "POC is open loop");
+}
+
+/// The single line an invocation that must fail wrote to stderr.
+fn error_line(out: &Output) -> String {
+    assert!(!out.status.success(), "expected a failure, got stdout {}", text(&out.stdout));
+    let err = text(&out.stderr).trim().to_string();
+    assert_eq!(err.lines().count(), 1, "one-line error expected, got:\n{err}");
+    assert!(err.starts_with("error: ") && !err.contains("panicked"), "{err}");
+    err
+}
+
+#[test]
+fn bad_problem_files_fail_with_one_line_naming_the_field_and_write_nothing() {
+    let good = example(3);
+    let edit = |from: &str, to: &str| {
+        assert!(good.contains(from), "{from}");
+        good.replacen(from, to, 1)
+    };
+    let target2 = "target = [0.25, -0.20, 0.10]";
+    let v_line = "    0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,  # v";
+    let cases: Vec<(&str, String, &str, &str)> = vec![
+        // (case, file, field the error names, words it must contain)
+        ("unknown robot", edit("robot = \"coman\"", "robot = \"comen\""), "robot", "coman"),
+        ("missing robot", edit("robot = \"coman\"", ""), "robot", "missing"),
+        ("unknown frame", edit("frame = \"l_wrist\"", "frame = \"l_wirst\""), "tasks[0].frame", "l_wrist, r_wrist, torso"),
+        ("unknown task kind", edit("kind = \"effort\"", "kind = \"efort\""), "tasks[2].kind", "final_velocity"),
+        ("missing kind", edit("kind = \"effort\"", ""), "tasks[2].kind", "missing"),
+        ("missing target", edit(target2, ""), "tasks[1].target", "missing"),
+        ("target of length 2", edit(target2, "target = [0.25, -0.20]"), "tasks[1].target", "[x, y, z]"),
+        ("target not a list", edit(target2, "target = 0.25"), "tasks[1].target", "sequence"),
+        ("field of another kind", edit("kind = \"effort\"", "kind = \"effort\"\nframe = \"torso\""), "tasks[2].frame", "weight, reference"),
+        ("horizon = 0", edit("horizon = 50", "horizon = 0"), "horizon", "1..="),
+        ("negative horizon", edit("horizon = 50", "horizon = -3"), "horizon", "-3"),
+        ("missing horizon", edit("horizon = 50", ""), "horizon", "missing"),
+        ("dt = 0", edit("dt = 0.005", "dt = 0.0"), "dt", "> 0"),
+        ("dt < 0", edit("dt = 0.005", "dt = -0.005"), "dt", "> 0"),
+        ("dt not matching", edit("dt = 0.005", "dt = 0.01"), "dt", "generated with dt = 0.005 s"),
+        ("NaN in x0", edit(v_line, &v_line.replacen("0.0", "nan", 1)), "x0[11]", "finite"),
+        ("x0 too short", edit(v_line, "    #"), "x0", "22"),
+        ("initial controls too short", edit("initial_controls = \"gravity\"", "initial_controls = [1.0, 2.0]"), "initial_controls", "11"),
+        ("unknown initial controls", edit("initial_controls = \"gravity\"", "initial_controls = \"zero\""), "initial_controls", "gravity"),
+        ("weight = 0", edit("weight = 1e-3", "weight = 0"), "tasks[2].weight", "> 0"),
+        ("negative weight", edit("weight = 1.0", "weight = -1.0"), "tasks[0].weight", "> 0"),
+        ("unknown top-level field", format!("colour = \"blue\"\n{good}"), "colour", "unknown field"),
+        ("unknown solver", edit("solver = \"hddp\"", "solver = \"ddp\""), "solver", "ilqr"),
+        ("invalid TOML syntax", edit("horizon = 50", "horizon = = 50"), "line ", "invalid TOML"),
+        ("max_iterations = 0", format!("{good}\n[settings]\nmax_iterations = 0\n"), "settings.max_iterations", "at least one"),
+        ("unknown setting", format!("{good}\n[settings]\ntolerance = 1e-3\n"), "settings.tolerance", "tol_abs"),
+        ("NaN setting", format!("{good}\n[settings]\ntol_rel = nan\n"), "settings.tol_rel", "finite"),
+        ("no task", good.split("[[tasks]]").next().unwrap().to_string(), "tasks", "at least one"),
+    ];
+    let dir = scratch("bad");
+    let (file, out) = (dir.join("problem.toml"), dir.join("solution.json"));
+    for (case, problem, field, words) in &cases {
+        std::fs::write(&file, problem).unwrap();
+        let err = error_line(&hddp(&["solve", s(&file), "--out", s(&out)]));
+        let prefix = format!("error: invalid problem file {}: {field}", file.display());
+        assert!(err.starts_with(&prefix), "{case}: expected the field {field}, got\n{err}");
+        assert!(err.contains(words), "{case}: '{words}' missing from\n{err}");
+        assert!(!out.exists(), "{case}: an output file was written");
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "{case}: a stray file was written");
+    }
+
+    std::fs::write(&file, &good).unwrap();
+    let err = error_line(&hddp(&["solve", s(&file), "--out", s(&out), "--max-iterations", "0"]));
+    assert!(err.contains("--max-iterations: 0"), "{err}");
+    let err = error_line(&hddp(&["solve", s(&file), "--out", s(&file)]));
+    assert!(err.contains("--out") && err.contains("problem file itself"), "{err}");
+    assert_eq!(std::fs::read_to_string(&file).unwrap(), good, "the problem file is untouched");
+    let missing = dir.join("none.toml");
+    let err = error_line(&hddp(&["solve", s(&missing), "--out", s(&out)]));
+    assert!(err.contains(s(&missing)), "{err}");
+    assert!(!out.exists());
+}
