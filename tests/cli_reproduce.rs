@@ -1,0 +1,115 @@
+//! `hddp reproduce` on small cases: the JSON's structure and the invariants of the paper's
+//! tables (strict priorities order the errors; the compatible test reaches task 1; HDDP and
+//! dense POC agree on it), determinism, and the CSV and SVG outputs.
+
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command;
+
+fn reproduce(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_hddp")).arg("reproduce").args(args).output().expect("run hddp")
+}
+
+fn json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).expect("JSON written")).expect("valid JSON")
+}
+
+fn numbers(v: &Value) -> Vec<f64> {
+    v.as_array().expect("array").iter().map(|x| x.as_f64().expect("number")).collect()
+}
+
+#[test]
+fn compatible_test_reaches_task_one_with_hddp_and_poc() {
+    let dir = tempdir("compatible");
+    let out = dir.join("r.json");
+    let o = reproduce(&["--test", "3", "--table", "1", "--trials", "2", "--poc-trials", "1", "--max-iterations", "80", "--poc-max-iterations", "80", "--json", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = json(&out);
+    assert_eq!(r["config"]["trials"], 2);
+    let t = &r["table1"][0];
+    assert_eq!(t["test"], 3);
+    assert_eq!(t["offsets"].as_array().unwrap().len(), 2);
+    let hddp = &t["hddp"];
+    assert_eq!(hddp["runs"].as_array().unwrap().len(), 2);
+    let tol = r["config"]["tol_abs"].as_f64().unwrap();
+    for run in hddp["runs"].as_array().unwrap() {
+        let e = numbers(&run["errors"]);
+        assert_eq!(e.len(), 2);
+        assert!(e[0] < tol, "task 1 of the compatible test: {e:?}");
+        // The offsets are within [0, 5 cm]: the mean of the runs is what the table shows.
+    }
+    let mean = numbers(&hddp["mean_errors"]);
+    let runs: Vec<Vec<f64>> = hddp["runs"].as_array().unwrap().iter().map(|r| numbers(&r["errors"])).collect();
+    assert!((mean[0] - (runs[0][0] + runs[1][0]) / 2.0).abs() <= 1e-15 * mean[0].abs().max(1e-300));
+    let poc = numbers(&t["poc"]["runs"][0]["errors"]);
+    assert!(poc[0] < tol, "POC task 1 {poc:?}: HDDP and POC must agree that task 1 is reached");
+    for off in t["offsets"].as_array().unwrap().iter().flat_map(|trial| trial.as_array().unwrap()) {
+        assert!(numbers(off).iter().all(|x| (0.0..=0.05).contains(x)), "offset {off}");
+    }
+}
+
+#[test]
+fn conflicting_tests_order_the_errors_as_the_hierarchy_implies() {
+    let dir = tempdir("conflicting");
+    let out = dir.join("r.json");
+    let o = reproduce(&["--test", "1", "--test", "2", "--table", "1", "--trials", "1", "--poc-trials", "0", "--max-iterations", "120", "--json", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = json(&out);
+    let tol = r["config"]["tol_abs"].as_f64().unwrap();
+    for t in r["table1"].as_array().unwrap() {
+        assert!(t["poc"].is_null());
+        let e = numbers(&t["hddp"]["runs"][0]["errors"]);
+        assert!(e[0] < tol, "test {}: task 1 {e:?}", t["test"]);
+        // The lower reaches conflict with task 1: they pay, task 1 does not.
+        assert!(e[1] > 1e3 * tol, "test {}: task 2 {e:?}", t["test"]);
+        assert!(e.iter().all(|x| x.is_finite()));
+    }
+}
+
+#[test]
+fn same_seed_same_numbers_and_every_output_is_written() {
+    let dir = tempdir("outputs");
+    let run = |name: &str| {
+        let out = dir.join(name);
+        let o = reproduce(&[
+            "--test", "2", "--trials", "1", "--poc-trials", "0", "--max-iterations", "15", "--seed", "7",
+            "--json", out.to_str().unwrap(), "--csv", dir.join("csv").to_str().unwrap(), "--plots", dir.join("plots").to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        (json(&out), String::from_utf8_lossy(&o.stdout).into_owned())
+    };
+    let (a, stdout) = run("a.json");
+    let (b, _) = run("b.json");
+    assert_eq!(a["table1"][0]["offsets"], b["table1"][0]["offsets"]);
+    assert_eq!(a["table1"][0]["hddp"]["runs"][0]["errors"], b["table1"][0]["hddp"]["runs"][0]["errors"]);
+    let rows = |r: &Value| -> Vec<(Value, Value, Value)> {
+        r["table2"].as_array().unwrap().iter().map(|w| (w["w"].clone(), w["weighted_hddp"]["errors"].clone(), w["weighted_ilqr"]["errors"].clone())).collect()
+    };
+    assert_eq!(rows(&a), rows(&b), "Table II differs between two runs with the same seed");
+    assert_eq!(rows(&a).len(), 6, "six weights");
+    assert!(stdout.contains("Table I") && stdout.contains("Table II"), "{stdout}");
+    for f in ["table1.csv", "table2.csv", "scaling.csv"] {
+        assert!(std::fs::read_to_string(dir.join("csv").join(f)).unwrap().lines().count() >= 1, "{f}");
+    }
+    for f in ["convergence.svg", "table2_weights.svg", "paths.svg"] {
+        let svg = std::fs::read_to_string(dir.join("plots").join(f)).unwrap();
+        assert!(svg.starts_with("<svg") && svg.contains("polyline"), "{f} is not a drawn SVG");
+    }
+}
+
+#[test]
+fn bad_arguments_are_clear_errors() {
+    let o = reproduce(&["--trials", "0"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--trials"), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = reproduce(&["--test", "4"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("4"));
+}
+
+fn tempdir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("hddp-reproduce-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
