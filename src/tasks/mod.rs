@@ -11,6 +11,41 @@
 //! [`WeightedSum`] (the weighted baselines).
 //! Implement [`Task`] for anything else.
 
+/// Implements [`Task`] for a type whose cost depends on the state only and is the same
+/// function at every step and at the end; the type provides `name: String`, `timing: Timing`
+/// and the methods `cost(&mut self, x) -> Result<f64>` and
+/// `add(&mut self, x, scale, out) -> Result<()>`.
+macro_rules! state_task {
+    ($ty:ty) => {
+        impl $crate::tasks::Task for $ty {
+            fn name(&self) -> &str {
+                &self.name
+            }
+
+            fn timing(&self) -> $crate::tasks::Timing {
+                self.timing
+            }
+
+            fn running_cost(&mut self, _i: usize, x: &[f64], _u: &[f64]) -> $crate::Result<f64> {
+                self.cost(x)
+            }
+
+            fn add_running_derivatives(&mut self, _i: usize, x: &[f64], _u: &[f64], scale: f64, out: &mut $crate::tasks::Quadratic) -> $crate::Result<()> {
+                self.add(x, scale, out)
+            }
+
+            fn final_cost(&mut self, x: &[f64]) -> $crate::Result<f64> {
+                self.cost(x)
+            }
+
+            fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut $crate::tasks::Quadratic) -> $crate::Result<()> {
+                self.add(x, scale, out)
+            }
+        }
+    };
+}
+pub(crate) use state_task;
+
 mod effort;
 mod posture;
 mod reach;
@@ -110,6 +145,7 @@ pub trait Task: Send {
     /// Adds `scale *` the derivatives of `phi_N(x_N)` into `out` (its `u` parts untouched).
     fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()>;
 }
+
 
 /// Checks a task weight: finite and positive.
 pub(crate) fn check_weight(what: &str, w: f64) -> Result<()> {

@@ -1,6 +1,6 @@
 //! Joint-space posture: `phi(x) = sum_j w_j (x_j - x_ref_j)^2` over chosen state coordinates.
 
-use super::{Quadratic, Task, Timing};
+use super::{Quadratic, Timing};
 use crate::error::{check_vector, Error, Result};
 
 /// Squared joint-space error of the state `x = (q, v)` to a reference, with one weight per
@@ -32,12 +32,12 @@ impl StatePosture {
         Self::new("final velocity", Timing::Final, vec![0.0; 2 * nv], weights)
     }
 
-    fn cost(&self, x: &[f64]) -> Result<f64> {
+    fn cost(&mut self, x: &[f64]) -> Result<f64> {
         check_vector("x", x, self.reference.len())?;
         Ok(x.iter().zip(&self.reference).zip(&self.weights).map(|((a, b), w)| w * (a - b) * (a - b)).sum())
     }
 
-    fn add(&self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+    fn add(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
         check_vector("x", x, self.reference.len())?;
         for (k, ((a, b), w)) in x.iter().zip(&self.reference).zip(&self.weights).enumerate() {
             out.lx[k] += 2.0 * scale * w * (a - b);
@@ -47,28 +47,4 @@ impl StatePosture {
     }
 }
 
-impl Task for StatePosture {
-    fn name(&self) -> &str {
-        &self.name
-    }
-
-    fn timing(&self) -> Timing {
-        self.timing
-    }
-
-    fn running_cost(&mut self, _i: usize, x: &[f64], _u: &[f64]) -> Result<f64> {
-        self.cost(x)
-    }
-
-    fn add_running_derivatives(&mut self, _i: usize, x: &[f64], _u: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
-        self.add(x, scale, out)
-    }
-
-    fn final_cost(&mut self, x: &[f64]) -> Result<f64> {
-        self.cost(x)
-    }
-
-    fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
-        self.add(x, scale, out)
-    }
-}
+super::state_task!(StatePosture);

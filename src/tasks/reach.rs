@@ -4,7 +4,7 @@
 //! and `J = dh/dq`. The Hessian is positive semidefinite and of rank 3 at most, which keeps the
 //! null spaces of a task hierarchy exact; the exact Hessian adds `2 w sum_a r_a d2h_a/dq2`.
 
-use super::{check_weight, Quadratic, Task, Timing};
+use super::{check_weight, Quadratic, Timing};
 use crate::dynamics;
 use crate::error::{check_vector, Result};
 use crate::generated::{FrameFunctions, FrameWorkspace, GeneratedRobot};
@@ -123,28 +123,4 @@ impl FrameReach {
     }
 }
 
-impl Task for FrameReach {
-    fn name(&self) -> &str {
-        &self.name
-    }
-
-    fn timing(&self) -> Timing {
-        self.timing
-    }
-
-    fn running_cost(&mut self, _i: usize, x: &[f64], _u: &[f64]) -> Result<f64> {
-        self.cost(x)
-    }
-
-    fn add_running_derivatives(&mut self, _i: usize, x: &[f64], _u: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
-        self.add(x, scale, out)
-    }
-
-    fn final_cost(&mut self, x: &[f64]) -> Result<f64> {
-        self.cost(x)
-    }
-
-    fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
-        self.add(x, scale, out)
-    }
-}
+super::state_task!(FrameReach);
