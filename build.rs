@@ -25,6 +25,21 @@ struct Manifest {
     functions: Vec<Function>,
     files: Vec<FileEntry>,
     made_by: String,
+    #[serde(default)]
+    input: Option<Input>,
+    #[serde(default)]
+    versions: Option<Versions>,
+}
+
+#[derive(Deserialize)]
+struct Input {
+    urdf: String,
+    sha256: String,
+}
+
+#[derive(Deserialize)]
+struct Versions {
+    hddp_codegen: String,
 }
 
 #[derive(Deserialize)]
@@ -68,11 +83,27 @@ fn sha256_hex(bytes: &[u8]) -> String {
     })
 }
 
-fn load(dir: &Path) -> Manifest {
+/// The `CODEGEN_VERSION` of the codegen stage beside this crate (`codegen/hddp_codegen`), if
+/// it is there (a crate used from a registry has none).
+fn codegen_version(root: &Path) -> Option<String> {
+    let init = root.join("codegen").join("hddp_codegen").join("__init__.py");
+    let text = std::fs::read_to_string(&init).ok()?;
+    println!("cargo::rerun-if-changed={}", init.display());
+    let line = text.lines().find(|l| l.trim_start().starts_with("CODEGEN_VERSION"))?;
+    let value = line.split_once('=')?.1.trim().trim_matches(|c| c == '"' || c == '\'');
+    Some(value.to_string())
+}
+
+fn load(root: &Path, dir: &Path, codegen: Option<&str>) -> Manifest {
     let path = dir.join("manifest.json");
+    let folder = dir.file_name().and_then(|n| n.to_str()).unwrap_or_default();
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| fail(format!("{}: {e}", path.display())));
-    let manifest: Manifest =
-        serde_json::from_str(&text).unwrap_or_else(|e| fail(format!("{}: not a valid manifest: {e}", path.display())));
+    let manifest: Manifest = serde_json::from_str(&text).unwrap_or_else(|e| {
+        fail(format!(
+            "{}: not a valid manifest: {e}; regenerate the robot with `scripts/codegen generate {folder}` (with the options it was made with)",
+            path.display()
+        ))
+    });
     let regenerate = format!("regenerate it with `{}`", manifest.made_by);
     if manifest.format != CODEGEN_FORMAT {
         fail(format!(
@@ -81,7 +112,25 @@ fn load(dir: &Path) -> Manifest {
             manifest.format
         ));
     }
-    let folder = dir.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+    if let Some(v) = &manifest.versions {
+        if v.hddp_codegen != manifest.format {
+            fail(format!(
+                "{}: \"format\" is {} but \"versions\".\"hddp_codegen\" is {}: the manifest was edited by hand; {regenerate}",
+                path.display(),
+                manifest.format,
+                v.hddp_codegen
+            ));
+        }
+    }
+    if let Some(version) = codegen {
+        if version != manifest.format {
+            fail(format!(
+                "{}: generated with codegen format {} but the codegen stage in codegen/ is at format {version}: the generated code is older than its generator; {regenerate}",
+                path.display(),
+                manifest.format
+            ));
+        }
+    }
     if manifest.name != folder || !is_identifier(&manifest.name) {
         fail(format!("{}: robot name '{}' must be a C identifier equal to its folder name '{folder}'", path.display(), manifest.name));
     }
@@ -109,11 +158,58 @@ fn load(dir: &Path) -> Manifest {
     for frame in &manifest.frames {
         for symbol in [&frame.position, &frame.reach] {
             if !manifest.functions.iter().any(|f| &f.symbol == symbol) {
-                fail(format!("{}: frame '{}' refers to unknown function {symbol}", path.display(), frame.name));
+                fail(format!("{}: frame '{}' refers to unknown function {symbol}; {regenerate}", path.display(), frame.name));
+            }
+        }
+    }
+    // The input URDF, when it is a file of this project, must be the one the code was made from.
+    if let Some(input) = &manifest.input {
+        let source = Path::new(&input.urdf);
+        if !input.urdf.contains(':') && source.is_relative() {
+            let source = root.join(source);
+            if let Ok(bytes) = std::fs::read(&source) {
+                println!("cargo::rerun-if-changed={}", source.display());
+                if sha256_hex(&bytes) != input.sha256 {
+                    fail(format!(
+                        "{}: {} changed after generated/{folder} was made from it (the generated code is older than its input); {regenerate}",
+                        path.display(),
+                        input.urdf
+                    ));
+                }
             }
         }
     }
     manifest
+}
+
+/// The robot folders of `generated/`. Hidden folders are what an interrupted codegen run can
+/// leave behind (`.<name>.new.*` while writing, `.<name>.old` while swapping): they are skipped,
+/// and an old folder whose robot is missing (the run stopped between its two renames) fails the
+/// build with the command that repairs it.
+fn robot_dirs(generated: &Path) -> Vec<PathBuf> {
+    let mut dirs = Vec::new();
+    let Ok(entries) = std::fs::read_dir(generated) else { return dirs };
+    for path in entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.is_dir()) {
+        let name = path.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
+        if let Some(hidden) = name.strip_prefix('.') {
+            if let Some(robot) = hidden.strip_suffix(".old") {
+                if !generated.join(robot).join("manifest.json").is_file() {
+                    fail(format!(
+                        "{}: generated/{robot} is missing and its previous version is here: a codegen run was interrupted while replacing it; rename {} back to generated/{robot}, or regenerate the robot",
+                        path.display(),
+                        path.display()
+                    ));
+                }
+            }
+            println!("cargo::warning={}: left by an interrupted codegen run and ignored; delete it", path.display());
+            continue;
+        }
+        if path.join("manifest.json").is_file() {
+            dirs.push(path);
+        }
+    }
+    dirs.sort();
+    dirs
 }
 
 fn is_identifier(s: &str) -> bool {
@@ -146,12 +242,9 @@ fn main() {
     let root = PathBuf::from(std::env::var("CARGO_MANIFEST_DIR").expect("cargo sets CARGO_MANIFEST_DIR"));
     let generated = root.join("generated");
     println!("cargo::rerun-if-changed={}", generated.display());
-    let mut dirs: Vec<PathBuf> = match std::fs::read_dir(&generated) {
-        Ok(entries) => entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| p.join("manifest.json").is_file()).collect(),
-        Err(_) => Vec::new(),
-    };
-    dirs.sort();
-    let manifests: Vec<Manifest> = dirs.iter().map(|d| load(d)).collect();
+    let dirs = robot_dirs(&generated);
+    let codegen = codegen_version(&root);
+    let manifests: Vec<Manifest> = dirs.iter().map(|d| load(&root, d, codegen.as_deref())).collect();
 
     let mut out = String::from("// Written by build.rs from generated/*/manifest.json; do not edit.\n\n");
     let mut registry = Vec::new();
@@ -195,7 +288,12 @@ fn main() {
     }
     let _ = writeln!(out, "/// Every robot of `generated/`, by name order.\npub static ROBOTS: &[RobotSpec] = &[\n{}\n];", registry.join(",\n"));
     let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
-    std::fs::write(out_dir.join("generated_robots.rs"), out).unwrap_or_else(|e| fail(format!("cannot write OUT_DIR: {e}")));
+    // Written beside and renamed into place: an interrupted build never leaves half a file.
+    let target = out_dir.join("generated_robots.rs");
+    let partial = out_dir.join("generated_robots.rs.partial");
+    std::fs::write(&partial, out)
+        .and_then(|()| std::fs::rename(&partial, &target))
+        .unwrap_or_else(|e| fail(format!("cannot write {}: {e}", target.display())));
 
     if !sources.is_empty() {
         cc::Build::new()

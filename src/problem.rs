@@ -35,14 +35,24 @@ impl<D: DiscreteDynamics> Problem<D> {
 
     /// Replaces the initial controls by a whole trajectory (`N` vectors of length `nu`).
     pub fn with_initial_controls(mut self, controls: Vec<Vec<f64>>) -> Result<Self> {
+        let controls: Vec<DVector<f64>> = controls.into_iter().map(DVector::from_vec).collect();
+        self.set_initial_controls(&controls)?;
+        Ok(self)
+    }
+
+    /// Sets the initial controls of the next solve (for instance to warm-start from a
+    /// previous solution's controls).
+    pub fn set_initial_controls(&mut self, controls: &[DVector<f64>]) -> Result<()> {
         if controls.len() != self.horizon {
             return Err(Error::Dimension { what: "initial controls".into(), expected: self.horizon, got: controls.len() });
         }
         for (i, u) in controls.iter().enumerate() {
-            check_vector(&format!("initial control {i}"), u, self.dynamics.nu())?;
+            check_vector(&format!("initial control {i}"), u.as_slice(), self.dynamics.nu())?;
         }
-        self.initial_controls = controls.into_iter().map(DVector::from_vec).collect();
-        Ok(self)
+        for (dst, src) in self.initial_controls.iter_mut().zip(controls) {
+            dst.copy_from(src);
+        }
+        Ok(())
     }
 
     /// The dynamics.

@@ -87,7 +87,10 @@ fn settings(max_iterations: usize) -> Settings {
     Settings::builder().max_iterations(max_iterations).build().unwrap()
 }
 
+/// `n` cases (`HDDP_PROPTEST_CASES` overrides it, for a thorough run); failures are reported
+/// with their input, not written to a regressions file.
 fn cases(n: u32) -> Config {
+    let n = std::env::var("HDDP_PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(n);
     Config { cases: n, failure_persistence: Some(Box::new(FileFailurePersistence::Off)), ..Config::default() }
 }
 
@@ -168,16 +171,13 @@ fn an_unreachable_target_ends_with_a_status_and_finite_costs() {
     // Linear: task 1 asks for a state the controls cannot move (an uncontrollable, autonomous
     // mode), so its cost cannot decrease; task 2 is reachable and must still be solved.
     let joints = 2;
-    let mut a = double_integrator(joints, 0.05).a().clone();
-    let b = double_integrator(joints, 0.05).b().clone();
-    let mut a_ext = DMatrix::identity(2 * joints + 1, 2 * joints + 1);
-    a_ext.view_mut((0, 0), (2 * joints, 2 * joints)).copy_from(&a);
-    a_ext[(2 * joints, 2 * joints)] = 1.0; // the uncontrollable coordinate stays put
-    a = a_ext;
-    let mut b_ext = DMatrix::zeros(2 * joints + 1, joints);
-    b_ext.view_mut((0, 0), (2 * joints, joints)).copy_from(&b);
-    let system = LinearSystem::new(a, b_ext, DVector::zeros(2 * joints + 1)).unwrap();
-    let nx = system.nx();
+    let plant = double_integrator(joints, 0.05);
+    let nx = 2 * joints + 1; // the last coordinate stays put whatever the controls
+    let mut a = DMatrix::identity(nx, nx);
+    a.view_mut((0, 0), (2 * joints, 2 * joints)).copy_from(plant.a());
+    let mut b = DMatrix::zeros(nx, joints);
+    b.view_mut((0, 0), (2 * joints, joints)).copy_from(plant.b());
+    let system = LinearSystem::new(a, b, DVector::zeros(nx)).unwrap();
     let mut c = DMatrix::zeros(1, nx);
     c[(0, nx - 1)] = 1.0;
     let unreachable = LinearResidual::new("unreachable", Timing::Final, c, DMatrix::zeros(1, joints), DVector::from_element(1, 5.0), 1.0).unwrap();
@@ -278,7 +278,12 @@ proptest! {
             }
             Singular::ZeroCurvature | Singular::Constant => {
                 prop_assert!(s.log.iter().all(|e| e.steps[0] == 0.0), "{}: a task without curvature takes no step", what);
-                prop_assert!(s.costs[0] <= s.log[0].costs_before[0] * (1.0 + 1e-9), "{}: and is never made worse", what);
+                // Never made worse than the round-off slack of `higher_bound` per accepted
+                // iteration: the lower tasks may use that slack, and a task without curvature
+                // takes no step to win it back, so it can drift by COST_ROUNDOFF per iteration.
+                let accepted = s.log.iter().filter(|e| e.accepted).count() as i32;
+                let drift = (1.0 + hddp::solver::COST_ROUNDOFF).powi(accepted);
+                prop_assert!(s.costs[0] <= s.log[0].costs_before[0] * drift, "{}: and is never made worse: {} -> {}", what, s.log[0].costs_before[0], s.costs[0]);
             }
         }
         prop_assert!(matches!(s.status, Status::Converged | Status::IterationLimit | Status::NoProgress));
@@ -326,7 +331,7 @@ fn a_horizon_of_2000_steps_on_coman_is_solved_or_refused_with_the_reason() {
     let st = settings(3);
     let err = Hddp::new(coman_problem(&paper::test1(), 2000), st.clone()).unwrap().solve().unwrap_err();
     assert!(matches!(&err, Error::Numerical { what, .. } if what == "initial rollout"), "{err}");
-    assert!(err.to_string().contains("the initial controls drive the state beyond 1e8"), "{err}");
+    assert!(err.to_string().contains("the initial controls drive the state beyond 1e8") && err.to_string().contains("the open-loop guess is unstable over this horizon"), "{err}");
 
     // Hanging down (torso and arms below their joints) the posture is stable: N = 2000 solves.
     let robot = coman();
@@ -614,4 +619,86 @@ fn a_diverging_initial_guess_is_an_error_that_says_so() {
     let p = fragile_problem(0.5, f64::NAN).with_initial_controls(vec![vec![1.0, 1.0]; 10]).unwrap();
     let err = Hddp::new(p, settings(5)).unwrap().solve().unwrap_err();
     assert!(err.to_string().starts_with("numerical failure in initial rollout: the initial controls drive the state beyond 1e8"), "{err}");
+}
+
+// ---------------------------------------------------------------------------------------------
+// Non-finite derivatives (a bug in a user's task or dynamics).
+
+/// Final cost `(x_1 - 1)^2` whose derivative code is broken: NaN gradient, and optionally NaN
+/// curvature.
+struct BrokenDerivatives {
+    nan_hessian: bool,
+}
+
+impl Task for BrokenDerivatives {
+    fn name(&self) -> &str {
+        "broken derivatives"
+    }
+    fn timing(&self) -> Timing {
+        Timing::Final
+    }
+    fn running_cost(&mut self, _i: usize, _x: &[f64], _u: &[f64]) -> hddp::Result<f64> {
+        Ok(0.0)
+    }
+    fn add_running_derivatives(&mut self, _i: usize, _x: &[f64], _u: &[f64], _scale: f64, _out: &mut Quadratic) -> hddp::Result<()> {
+        Ok(())
+    }
+    fn final_cost(&mut self, x: &[f64]) -> hddp::Result<f64> {
+        Ok((x[0] - 1.0).powi(2))
+    }
+    fn add_final_derivatives(&mut self, _x: &[f64], scale: f64, out: &mut Quadratic) -> hddp::Result<()> {
+        out.lx[0] += f64::NAN;
+        out.lxx[(0, 0)] += if self.nan_hessian { f64::NAN } else { 2.0 * scale };
+        Ok(())
+    }
+}
+
+/// A linear plant whose Jacobian `fx` has a NaN entry (its step is fine).
+struct BrokenJacobian(LinearSystem);
+
+impl DiscreteDynamics for BrokenJacobian {
+    type Workspace = ();
+    fn nx(&self) -> usize {
+        self.0.nx()
+    }
+    fn nu(&self) -> usize {
+        self.0.nu()
+    }
+    fn workspace(&self) -> hddp::Result<()> {
+        Ok(())
+    }
+    fn step(&self, ws: &mut (), x: &[f64], u: &[f64], x_next: &mut [f64]) -> hddp::Result<()> {
+        self.0.step(ws, x, u, x_next)
+    }
+    fn derivatives(&self, ws: &mut (), x: &[f64], u: &[f64], x_next: &mut [f64], fx: &mut DMatrix<f64>, fu: &mut DMatrix<f64>) -> hddp::Result<()> {
+        self.0.derivatives(ws, x, u, x_next, fx, fu)?;
+        fx[(0, 0)] = f64::NAN;
+        Ok(())
+    }
+}
+
+/// What a solve with broken derivatives must give: an error that says which derivatives are
+/// not finite, or (at the least) a solution without NaN that does not claim convergence.
+fn assert_broken_derivatives_reported(what: &str, r: hddp::Result<Solution>, st: &Settings) {
+    match r {
+        Err(Error::Numerical { message, .. }) => assert!(message.contains("finite"), "{what}: {message}"),
+        Err(e) => panic!("{what}: unexpected error {e}"),
+        Ok(s) => {
+            assert_sane(what, &s, st);
+            assert_ne!(s.status, Status::Converged, "{what}: a solve whose derivatives are NaN did not converge (costs {:?})", s.costs);
+        }
+    }
+}
+
+#[test]
+fn non_finite_derivatives_are_reported_not_taken_for_convergence() {
+    let st = settings(30);
+    for nan_hessian in [false, true] {
+        let tasks = vec![boxed(BrokenDerivatives { nan_hessian }), boxed(Effort::new(2, 1e-3).unwrap())];
+        let r = Hddp::new(lq_problem(double_integrator(2, 0.05), 10, tasks), st.clone()).unwrap().solve();
+        assert_broken_derivatives_reported(&format!("task derivatives (NaN Hessian: {nan_hessian})"), r, &st);
+    }
+    let tasks = vec![boxed(final_reach("reach", 2, 1, 0, 0.5, 1.0)), boxed(Effort::new(2, 1e-3).unwrap())];
+    let p = Problem::new(BrokenJacobian(double_integrator(2, 0.05)), vec![0.1; 4], 10, tasks, vec![0.0; 2]).unwrap();
+    assert_broken_derivatives_reported("dynamics Jacobian", Hddp::new(p, st.clone()).unwrap().solve(), &st);
 }

@@ -36,22 +36,35 @@ fn problem(robot: GeneratedRobot, tasks: Vec<Box<dyn Task>>) -> Problem<hddp::ge
 
 #[test]
 fn with_one_task_hddp_and_ilqr_give_the_same_iterates() {
+    // The paper: for a single task the hierarchical pass coincides with DDP. Here: from the
+    // same trajectory, one HDDP iteration and one iLQR iteration (Cholesky instead of the
+    // projected pseudoinverse) choose the same step sizes and reach the same cost. Checked at
+    // several points of a solve; comparing from one point at a time keeps round-off from
+    // accumulating along two separate runs.
     let robot = coman();
     let weighted = || -> Vec<Box<dyn Task>> {
         let mut t = test2_tasks(robot);
         let effort = t.pop().unwrap();
         vec![Box::new(WeightedSum::of_hierarchy(10.0, t, effort).unwrap())]
     };
-    let settings = Settings::builder().max_iterations(25).build().unwrap();
-    let h = Hddp::new(problem(robot, weighted()), settings.clone()).unwrap().solve().unwrap();
-    let i = Ilqr::new(problem(robot, weighted()), settings).unwrap().solve().unwrap();
-    assert_eq!(h.log.len(), i.log.len());
-    for (a, b) in h.log.iter().zip(&i.log) {
-        assert_eq!((a.accepted, &a.steps), (b.accepted, &b.steps), "iteration {}", a.iteration);
+    let one = Settings::builder().max_iterations(1).tol_abs(0.0).tol_rel(0.0).build().unwrap();
+    let (mut hddp, mut ilqr) = (Hddp::new(problem(robot, weighted()), one.clone()).unwrap(), Ilqr::new(problem(robot, weighted()), one).unwrap());
+    hddp.reset().unwrap();
+    let mut controls = hddp.current().0.controls.clone();
+    let mut accepted = 0;
+    for point in 0..12 {
+        hddp.problem_mut().set_initial_controls(&controls).unwrap();
+        ilqr.problem_mut().set_initial_controls(&controls).unwrap();
+        let (h, i) = (hddp.solve().unwrap(), ilqr.solve().unwrap());
+        let (a, b) = (&h.log[0], &i.log[0]);
+        assert_eq!((a.accepted, &a.steps), (b.accepted, &b.steps), "point {point}");
         let rel = (a.costs[0] - b.costs[0]).abs() / b.costs[0];
-        assert!(rel < 1e-9, "iteration {}: HDDP {:e} vs iLQR {:e}", a.iteration, a.costs[0], b.costs[0]);
+        assert!(rel < 1e-9, "point {point}: HDDP {:e} vs iLQR {:e}", a.costs[0], b.costs[0]);
+        accepted += usize::from(a.accepted);
+        // The next point: where this HDDP iteration went.
+        controls = h.trajectory.controls;
     }
-    assert!(h.log.iter().filter(|e| e.accepted).count() > 5, "a real run, not a single step");
+    assert!(accepted > 5, "a real path, not a stationary point: {accepted} accepted steps");
 }
 
 #[test]

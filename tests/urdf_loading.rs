@@ -176,10 +176,11 @@ fn bad_vectors_are_errors_not_panics_or_nan() {
 }
 
 #[test]
-fn a_joint_moving_nothing_is_a_numerical_error_in_aba() {
+fn a_joint_moving_nothing_is_rejected_when_loading() {
+    // (ABA's own check of a singular mass matrix is tested on a hand-built model in
+    // tests/robustness_urdf.rs.)
     let text = r#"<robot><link name="a"/><link name="b"/>
       <joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 1"/></joint></robot>"#;
-    let model = Model::from_urdf_str(text, &LoadOptions::default()).unwrap();
-    let e = dynamics::aba(&model, &mut model.create_data(), &[0.0], &[0.0], &[1.0]).unwrap_err().to_string();
-    assert!(e.contains("joint 'j' moves a subtree with no inertia"), "{e}");
+    let e = urdf_error(text, &LoadOptions::default());
+    assert!(e.contains("revolute joint 'j' moves link 'b', but nothing it moves has mass"), "{e}");
 }

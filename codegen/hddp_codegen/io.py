@@ -30,18 +30,21 @@ def replace_dir_atomic(target: Path, files: dict[str, str]) -> None:
     target.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.new.", dir=target.parent))
     staging.chmod(0o755)
+    old = target.with_name(f".{target.name}.old")
+    if old.exists():
+        shutil.rmtree(old)
+    moved = False
     try:
         for name, text in files.items():
             (staging / name).write_text(text, newline="\n")
-        old = None
         if target.exists():
-            old = target.with_name(f".{target.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
             os.replace(target, old)
+            moved = True
         os.replace(staging, target)
-        if old is not None:
-            shutil.rmtree(old)
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
+        if moved and not target.exists():
+            os.replace(old, target)  # the swap failed halfway: put the old folder back
         raise
+    if moved:
+        shutil.rmtree(old)

@@ -35,7 +35,7 @@ def test_a_new_urdf_is_generated_built_and_checked(tmp_path):
         if rel.startswith("generated/synth/"):
             continue
         (copy / rel).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(ROOT / rel, copy / rel)
+        shutil.copy(ROOT / rel, copy / rel)  # fresh times: cargo must not reuse another copy's build script
     assert not (copy / "generated" / "synth").exists()
     _step(f"copied the project to {copy}", start)
 

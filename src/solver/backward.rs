@@ -12,7 +12,7 @@
 //! uses, and the others stay free for the tasks below. The step uses the Levenberg-regularised
 //! curvature (lambda, section IV.A) and the damped pseudoinverse (mu).
 
-use super::linalg::{cholesky_in_place, cholesky_solve, range_basis, RangeWorkspace};
+use super::linalg::{cholesky_in_place, cholesky_solve, matmul, range_basis, RangeWorkspace};
 use super::linearize::Linearization;
 use super::trajectory::Policy;
 use crate::error::{Error, Result};
@@ -207,8 +207,8 @@ impl Backward {
             self.quu_scale[k] = self.quu_scale[k].max(self.q[k].quu.trace());
         }
         if self.lambda_eff.iter().any(|&l| l > 0.0) {
-            self.fut_fu.gemm(1.0, self.scratch.fut_view(), fu, 0.0);
-            self.fut_fx.gemm(1.0, self.scratch.fut_view(), fx, 0.0);
+            matmul(1.0, self.scratch.fut_view(), fu, 0.0, &mut self.fut_fu);
+            matmul(1.0, self.scratch.fut_view(), fx, 0.0, &mut self.fut_fx);
         }
 
         // The sweep over the hierarchy, highest priority first.
@@ -254,9 +254,9 @@ impl Backward {
         let l = self.vxx[k].columns(0, r);
         let (fxt, fut) = (&self.scratch.fxt, &self.scratch.fut);
         let mut m = self.factor_m[k].columns_mut(0, r);
-        m.gemm(1.0, fxt, &l, 0.0);
+        matmul(1.0, fxt, &l, 0.0, &mut m);
         let mut g = self.factor_g[k].columns_mut(0, r);
-        g.gemm(1.0, fut, &l, 0.0);
+        matmul(1.0, fut, &l, 0.0, &mut g);
         let q = &mut self.q[k];
         q.qx.gemv(1.0, fxt, &self.vx[k], 0.0);
         q.qu.gemv(1.0, fut, &self.vx[k], 0.0);
@@ -288,7 +288,7 @@ impl Backward {
         // Projected undamped curvature Z^T Quu Z: its range is what task k can use.
         let z = self.z.columns(0, free);
         let mut quu_z = self.quu_z.columns_mut(0, free);
-        quu_z.gemm(1.0, &q.quu, &z, 0.0);
+        matmul(1.0, &q.quu, &z, 0.0, &mut quu_z);
         let mut h = self.h_proj.view_mut((0, 0), (free, free));
         h.gemm_tr(1.0, &z, &quu_z, 0.0);
         // Relative to the largest curvature the task showed at this or any later step (see
@@ -301,9 +301,9 @@ impl Backward {
         }
         // Directions used by task k (P) and those left below (the new Z).
         let z = self.z.columns(0, free);
-        self.p.columns_mut(0, rank).gemm(1.0, &z, &self.basis.view((0, 0), (free, rank)), 0.0);
+        matmul(1.0, &z, &self.basis.view((0, 0), (free, rank)), 0.0, &mut self.p.columns_mut(0, rank));
         if rank < free {
-            self.z_next.columns_mut(0, free - rank).gemm(1.0, &z, &self.basis.view((0, rank), (free, free - rank)), 0.0);
+            matmul(1.0, &z, &self.basis.view((0, rank), (free, free - rank)), 0.0, &mut self.z_next.columns_mut(0, free - rank));
         }
         // Regularised model: Quu + lambda fu^T fu, Qux + lambda fu^T fx (Levenberg on x_{i+1}).
         self.quu_reg.copy_from(&q.quu);
@@ -314,7 +314,7 @@ impl Backward {
         }
         let p = self.p.columns(0, rank);
         let mut quu_reg_p = self.quu_reg_p.columns_mut(0, rank);
-        quu_reg_p.gemm(1.0, &self.quu_reg, &p, 0.0);
+        matmul(1.0, &self.quu_reg, &p, 0.0, &mut quu_reg_p);
         let mut hr = self.hr.view_mut((0, 0), (rank, rank));
         hr.gemm_tr(1.0, &p, &quu_reg_p, 0.0);
         if mu > 0.0 {
@@ -327,7 +327,7 @@ impl Backward {
         self.grad.copy_from(&q.qu);
         self.grad.gemv(1.0, &self.quu_reg, &self.a, 1.0);
         self.gx.copy_from(&self.qux_reg);
-        self.gx.gemm(1.0, &self.quu_reg, &self.b, 1.0);
+        matmul(1.0, &self.quu_reg, &self.b, 1.0, &mut self.gx);
         self.rhs.column_mut(0).rows_mut(0, rank).gemv_tr(1.0, &p, &self.grad, 0.0);
         self.rhs.view_mut((0, 1), (rank, nx)).gemm_tr(1.0, &p, &self.gx, 0.0);
         if !cholesky_in_place(&mut self.hr, rank) {
@@ -339,7 +339,7 @@ impl Backward {
         cholesky_solve(&self.hr, rank, &mut self.rhs, nx + 1);
         // d = -P y (eq. 8, feed-forward), B -= P Y (feedback), a += d.
         self.d.gemv(-1.0, &p, &self.rhs.view((0, 0), (rank, 1)).column(0), 0.0);
-        self.b.gemm(-1.0, &p, &self.rhs.view((0, 1), (rank, nx)), 1.0);
+        matmul(-1.0, &p, &self.rhs.view((0, 1), (rank, nx)), 1.0, &mut self.b);
         // Predicted change of task k along its own step (undamped model).
         self.tmp_u.copy_from(&q.qu);
         self.tmp_u.gemv(1.0, &q.quu, &self.a, 1.0);
@@ -413,13 +413,13 @@ pub(crate) fn q_terms(
     running: Option<&crate::tasks::Quadratic>,
     sc: &mut Scratch,
 ) {
-    sc.vxx_fx.gemm(1.0, vxx, fx, 0.0);
-    sc.vxx_fu.gemm(1.0, vxx, fu, 0.0);
+    matmul(1.0, vxx, fx, 0.0, &mut sc.vxx_fx);
+    matmul(1.0, vxx, fu, 0.0, &mut sc.vxx_fu);
     q.qx.gemv(1.0, &sc.fxt, vx, 0.0);
     q.qu.gemv(1.0, &sc.fut, vx, 0.0);
-    q.qxx.gemm(1.0, &sc.fxt, &sc.vxx_fx, 0.0);
-    q.quu.gemm(1.0, &sc.fut, &sc.vxx_fu, 0.0);
-    q.qux.gemm(1.0, &sc.fut, &sc.vxx_fx, 0.0);
+    matmul(1.0, &sc.fxt, &sc.vxx_fx, 0.0, &mut q.qxx);
+    matmul(1.0, &sc.fut, &sc.vxx_fu, 0.0, &mut q.quu);
+    matmul(1.0, &sc.fut, &sc.vxx_fx, 0.0, &mut q.qux);
     if let Some(l) = running {
         q.qx += &l.lx;
         q.qu += &l.lu;
@@ -494,7 +494,7 @@ fn factored_value_update(
     vx.gemv(1.0, &sc.bt, &sc.tmp_u, 1.0);
     let mut l = l.columns_mut(0, r);
     l.copy_from(&m);
-    l.gemm(1.0, &sc.bt, &g, 1.0);
+    matmul(1.0, &sc.bt, &g, 1.0, &mut l);
 }
 
 /// The scale `s = tr(V_xx) / n` that makes the Levenberg parameter dimensionless.
@@ -513,9 +513,9 @@ pub(crate) fn value_update(q: &QTerms, a: &DVector<f64>, b: &DMatrix<f64>, vx: &
     vx.gemv(1.0, &sc.bt, &sc.tmp_u, 1.0);
     // V_xx = Q_xx + B^T Q_uu B + T + T^T with T = B^T Q_ux, symmetrised against round-off.
     vxx.copy_from(&q.qxx);
-    sc.quu_b.gemm(1.0, &q.quu, b, 0.0);
-    vxx.gemm(1.0, &sc.bt, &sc.quu_b, 1.0);
-    sc.tmp_xx.gemm(1.0, &sc.bt, &q.qux, 0.0);
+    matmul(1.0, &q.quu, b, 0.0, &mut sc.quu_b);
+    matmul(1.0, &sc.bt, &sc.quu_b, 1.0, vxx);
+    matmul(1.0, &sc.bt, &q.qux, 0.0, &mut sc.tmp_xx);
     let n = vxx.nrows();
     for c in 0..n {
         for r in c..n {

@@ -13,6 +13,9 @@ use crate::problem::Problem;
 use nalgebra::DVector;
 use std::time::{Duration, Instant};
 
+/// Log entries allocated up front (an iteration beyond them allocates its entry).
+const LOG_PREALLOCATED: usize = 1024;
+
 /// Regularization small enough for the predicted decrease to measure stationarity.
 const TRUSTED_REGULARIZATION: f64 = 1e-6;
 
@@ -79,6 +82,8 @@ pub(crate) struct Engine<D: DiscreteDynamics, B: BackwardPass> {
     dx: DVector<f64>,
     linearized: bool,
     log: Vec<IterationLog>,
+    /// Preallocated log entries, so that an iteration allocates nothing while they last.
+    spare: Vec<IterationLog>,
     start: Instant,
 }
 
@@ -102,7 +107,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
             reg: vec![TaskRegularization::default(); tasks],
             dx: DVector::zeros(nx),
             linearized: false,
-            log: Vec::with_capacity(settings.max_iterations.min(1024)),
+            log: Vec::with_capacity(settings.max_iterations.min(LOG_PREALLOCATED)),
+            spare: (0..settings.max_iterations.min(LOG_PREALLOCATED)).map(|_| IterationLog::zeros(tasks)).collect(),
             start: Instant::now(),
         })
     }
@@ -110,7 +116,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
     /// Starts a solve: rolls out the problem's initial controls, resets regularization and log.
     pub(crate) fn reset(&mut self, problem: &mut Problem<D>, settings: &Settings) -> Result<()> {
         self.start = Instant::now();
-        self.log.clear();
+        self.spare.append(&mut self.log);
         self.linearized = false;
         self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init));
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init));
@@ -119,10 +125,13 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
             u.copy_from(u0);
         }
         self.nominal.copy_from(initial);
-        if rollout(problem, &mut self.ws, initial, None, settings.state_bound, &mut self.dx, &mut self.nominal)? == Rollout::Diverged {
+        if let Rollout::Diverged(step) = rollout(problem, &mut self.ws, initial, None, settings.state_bound, &mut self.dx, &mut self.nominal)? {
             return Err(Error::Numerical {
                 what: "initial rollout".into(),
-                message: format!("the initial controls drive the state beyond {:e}; start from gravity compensation or smaller torques", settings.state_bound),
+                message: format!(
+                    "the initial controls drive the state beyond {:e} (or to a non-finite value) at step {step} of {}: the open-loop guess is unstable over this horizon; shorten the horizon or start from a trajectory that stays bounded",
+                    settings.state_bound, problem.horizon
+                ),
             });
         }
         task_costs(&mut problem.tasks, &self.nominal, &mut self.costs)?;
@@ -157,7 +166,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
         let out = &mut self.search.trial;
         match rollout(problem, &mut self.ws, &self.nominal, Some((&self.policy, steps)), settings.state_bound, &mut self.dx, out)? {
             Rollout::Finite => task_costs(&mut problem.tasks, out, &mut self.search.costs)?,
-            Rollout::Diverged => self.search.costs.fill(f64::INFINITY),
+            Rollout::Diverged(_) => self.search.costs.fill(f64::INFINITY),
         }
         Ok(&self.search.costs)
     }
@@ -179,21 +188,22 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
         let t1 = Instant::now();
         let ok = self.backward_pass(settings)?;
         times.backward = t1.elapsed();
-        let costs = self.costs.clone();
-        let mut entry = IterationLog {
-            iteration: self.log.len() + 1,
-            accepted: false,
-            costs_before: costs.clone(),
-            costs: costs.clone(),
-            after_task: vec![costs; tasks],
-            steps: vec![0.0; tasks],
-            lambda: self.reg.iter().map(|r| r.lambda).collect(),
-            mu: self.reg.iter().map(|r| r.mu).collect(),
-            predicted: vec![0.0; tasks],
-            rollouts: 0,
-            time: Duration::ZERO,
-            phases: times,
-        };
+        let mut entry = self.spare.pop().unwrap_or_else(|| IterationLog::zeros(tasks));
+        entry.iteration = self.log.len() + 1;
+        entry.accepted = false;
+        entry.costs_before.copy_from_slice(&self.costs);
+        entry.costs.copy_from_slice(&self.costs);
+        for row in &mut entry.after_task {
+            row.copy_from_slice(&self.costs);
+        }
+        entry.steps.fill(0.0);
+        for (k, r) in self.reg.iter().enumerate() {
+            entry.lambda[k] = r.lambda;
+            entry.mu[k] = r.mu;
+        }
+        entry.predicted.fill(0.0);
+        entry.rollouts = 0;
+        entry.phases = times;
         let status = if !ok {
             self.raise_all(settings).then_some(Status::NoProgress)
         } else {
@@ -271,7 +281,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
             costs: self.costs.clone(),
             task_names: problem.task_names(),
             iterations: self.log.len(),
-            log: std::mem::take(&mut self.log),
+            log: self.log.clone(),
             solve_time: self.start.elapsed(),
         })
     }

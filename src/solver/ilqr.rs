@@ -5,7 +5,7 @@
 
 use super::backward::{levenberg_scale, q_terms, value_update, QTerms, Scratch, TaskRegularization, TaskStats};
 use super::driver::{solver_api, BackwardPass, Engine};
-use super::linalg::{cholesky_in_place, cholesky_solve};
+use super::linalg::{cholesky_in_place, cholesky_solve, matmul};
 use super::linearize::Linearization;
 use super::settings::Settings;
 use super::solution::{Solution, Status};
@@ -69,8 +69,8 @@ impl BackwardPass for Riccati {
             self.quu_reg.copy_from(&self.q.quu);
             self.qux_reg.copy_from(&self.q.qux);
             if lambda > 0.0 {
-                self.fut_fu.gemm(1.0, self.scratch.fut_view(), fu, 0.0);
-                self.fut_fx.gemm(1.0, self.scratch.fut_view(), fx, 0.0);
+                matmul(1.0, self.scratch.fut_view(), fu, 0.0, &mut self.fut_fu);
+                matmul(1.0, self.scratch.fut_view(), fx, 0.0, &mut self.fut_fx);
                 self.quu_reg.zip_apply(&self.fut_fu, |a, b| *a += lambda * b);
                 self.qux_reg.zip_apply(&self.fut_fx, |a, b| *a += lambda * b);
             }

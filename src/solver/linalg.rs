@@ -6,7 +6,55 @@
 //! the basis with a rank-revealing *pivoted Cholesky* factorisation followed by a Householder
 //! QR (LAPACK's `dpstrf` route): `O(m^2 r)` for rank `r` instead of the SVD's `O(m^3)`.
 
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, DVector, Dim, Matrix, Storage, StorageMut, U1};
+
+/// `C = alpha A B + beta C` on column-major storage (unit row stride), as column axpys over
+/// contiguous slices. The same product as nalgebra's `gemm`, which for matrices larger than
+/// 5x5 hands it to `matrixmultiply`, whose packing buffers are allocated on every call; for
+/// the solver's small matrices this loop is as fast.
+pub(crate) fn matmul<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>(
+    alpha: f64,
+    a: &Matrix<f64, R1, C1, SA>,
+    b: &Matrix<f64, R2, C2, SB>,
+    beta: f64,
+    c: &mut Matrix<f64, R3, C3, SC>,
+) where
+    SA: Storage<f64, R1, C1, RStride = U1>,
+    SB: Storage<f64, R2, C2>,
+    SC: StorageMut<f64, R3, C3, RStride = U1>,
+    nalgebra::base::constraint::ShapeConstraint: nalgebra::base::constraint::SameNumberOfRows<R3, R1>
+        + nalgebra::base::constraint::AreMultipliable<R1, C1, R2, U1>
+        + nalgebra::base::constraint::DimEq<C1, R2>,
+{
+    assert_eq!((a.nrows(), b.ncols()), c.shape(), "matmul: shapes of C and A B differ");
+    assert_eq!(a.ncols(), b.nrows(), "matmul: inner dimensions differ");
+    for j in 0..c.ncols() {
+        let mut cj = c.column_mut(j);
+        let cj = cj.as_mut_slice();
+        if beta == 0.0 {
+            cj.fill(0.0);
+        } else if beta != 1.0 {
+            cj.iter_mut().for_each(|v| *v *= beta);
+        }
+        // Two columns of A per pass over the column of C: half the loads and stores of C.
+        let inner = a.ncols();
+        let mut k = 0;
+        while k + 1 < inner {
+            let (s0, s1) = (alpha * b[(k, j)], alpha * b[(k + 1, j)]);
+            let (a0, a1) = (a.column(k), a.column(k + 1));
+            for ((ci, x), y) in cj.iter_mut().zip(a0.as_slice()).zip(a1.as_slice()) {
+                *ci += s0 * x + s1 * y;
+            }
+            k += 2;
+        }
+        if k < inner {
+            let s0 = alpha * b[(k, j)];
+            for (ci, x) in cj.iter_mut().zip(a.column(k).as_slice()) {
+                *ci += s0 * x;
+            }
+        }
+    }
+}
 
 /// Scratch for [`range_basis`] on matrices up to `m x m`.
 #[derive(Clone, Debug)]

@@ -56,6 +56,26 @@ pub struct IterationLog {
     pub phases: PhaseTimes,
 }
 
+impl IterationLog {
+    /// An entry for `tasks` tasks, all zero.
+    pub(crate) fn zeros(tasks: usize) -> Self {
+        IterationLog {
+            iteration: 0,
+            accepted: false,
+            costs_before: vec![0.0; tasks],
+            costs: vec![0.0; tasks],
+            after_task: vec![vec![0.0; tasks]; tasks],
+            steps: vec![0.0; tasks],
+            lambda: vec![0.0; tasks],
+            mu: vec![0.0; tasks],
+            predicted: vec![0.0; tasks],
+            rollouts: 0,
+            time: Duration::ZERO,
+            phases: PhaseTimes::default(),
+        }
+    }
+}
+
 /// The result of a solve.
 #[derive(Clone, Debug)]
 pub struct Solution {

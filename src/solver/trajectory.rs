@@ -52,8 +52,8 @@ impl Policy {
 pub(crate) enum Rollout {
     /// Every state finite and within bounds.
     Finite,
-    /// A state left the bound or became non-finite: the step is rejected.
-    Diverged,
+    /// A state left the bound or became non-finite at this step: the step is rejected.
+    Diverged(usize),
 }
 
 /// Integrates `policy` with step sizes `steps` around `nominal` into `out` (feedback on the
@@ -84,11 +84,11 @@ pub(crate) fn rollout<D: DiscreteDynamics>(
         let (head, tail) = out.states.split_at_mut(i + 1);
         match problem.dynamics.step(ws, head[i].as_slice(), out.controls[i].as_slice(), tail[0].as_mut_slice()) {
             Ok(()) => {}
-            Err(Error::NonFinite { .. }) => return Ok(Rollout::Diverged),
+            Err(Error::NonFinite { .. }) => return Ok(Rollout::Diverged(i)),
             Err(e) => return Err(e),
         }
         if tail[0].iter().any(|v| !(v.abs() <= state_bound)) {
-            return Ok(Rollout::Diverged);
+            return Ok(Rollout::Diverged(i + 1));
         }
     }
     Ok(Rollout::Finite)
