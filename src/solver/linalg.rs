@@ -36,22 +36,25 @@ pub(crate) fn matmul<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, S
         } else if beta != 1.0 {
             cj.iter_mut().for_each(|v| *v *= beta);
         }
-        // Two columns of A per pass over the column of C: half the loads and stores of C.
+        // Four columns of A per pass over the column of C.
         let inner = a.ncols();
         let mut k = 0;
-        while k + 1 < inner {
-            let (s0, s1) = (alpha * b[(k, j)], alpha * b[(k + 1, j)]);
-            let (a0, a1) = (a.column(k), a.column(k + 1));
-            for ((ci, x), y) in cj.iter_mut().zip(a0.as_slice()).zip(a1.as_slice()) {
-                *ci += s0 * x + s1 * y;
+        while k + 3 < inner {
+            let s = [alpha * b[(k, j)], alpha * b[(k + 1, j)], alpha * b[(k + 2, j)], alpha * b[(k + 3, j)]];
+            let (a0, a1, a2, a3) = (a.column(k), a.column(k + 1), a.column(k + 2), a.column(k + 3));
+            let n = cj.len();
+            let (a0, a1, a2, a3) = (&a0.as_slice()[..n], &a1.as_slice()[..n], &a2.as_slice()[..n], &a3.as_slice()[..n]);
+            for i in 0..n {
+                cj[i] += s[0] * a0[i] + s[1] * a1[i] + s[2] * a2[i] + s[3] * a3[i];
             }
-            k += 2;
+            k += 4;
         }
-        if k < inner {
+        while k < inner {
             let s0 = alpha * b[(k, j)];
             for (ci, x) in cj.iter_mut().zip(a.column(k).as_slice()) {
                 *ci += s0 * x;
             }
+            k += 1;
         }
     }
 }
