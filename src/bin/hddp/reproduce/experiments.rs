@@ -22,6 +22,8 @@ pub struct Run {
     pub status: String,
     /// Final cost of every task of the hierarchy (reaches, then rest/effort).
     pub costs: Vec<f64>,
+    /// Largest joint speed at the end of the motion, rad/s.
+    pub final_joint_speed: f64,
 }
 
 /// Several trials of one method on one test.
@@ -37,6 +39,8 @@ pub struct MethodResult {
     pub mean_iterations: f64,
     /// Mean wall time, s.
     pub mean_time_s: f64,
+    /// Mean of the largest final joint speed, rad/s.
+    pub mean_final_joint_speed: f64,
 }
 
 impl MethodResult {
@@ -46,7 +50,8 @@ impl MethodResult {
         let mean_errors = (0..reaches).map(|k| runs.iter().map(|r| r.errors[k]).sum::<f64>() / n).collect();
         let mean_iterations = runs.iter().map(|r| r.iterations as f64).sum::<f64>() / n;
         let mean_time_s = runs.iter().map(|r| r.time_s).sum::<f64>() / n;
-        MethodResult { method: method.to_string(), runs, mean_errors, mean_iterations, mean_time_s }
+        let mean_final_joint_speed = runs.iter().map(|r| r.final_joint_speed).sum::<f64>() / n;
+        MethodResult { method: method.to_string(), runs, mean_errors, mean_iterations, mean_time_s, mean_final_joint_speed }
     }
 }
 
@@ -125,7 +130,10 @@ pub fn offsets(seed: u64, test: u8, trials: usize, reaches: usize) -> Vec<Vec<[f
 }
 
 fn summarise(solution: &Solution, errors: Vec<f64>) -> Run {
+    let x_n = solution.trajectory.states.last().expect("N >= 1");
+    let nv = x_n.len() / 2;
     Run {
+        final_joint_speed: x_n.rows(nv, nv).amax(),
         errors,
         iterations: solution.iterations,
         time_s: solution.solve_time.as_secs_f64(),
@@ -182,10 +190,12 @@ pub fn ilqr_error_history(robot: GeneratedRobot, test: &PaperTest, w: f64, setti
     }
 }
 
-/// Mean time per iteration (and of its backward pass) over `iterations` iterations of `test`
-/// at horizon `n`, for HDDP and, if `with_poc`, dense POC.
-pub fn scaling_row(robot: GeneratedRobot, test: &PaperTest, n: usize, iterations: usize, with_poc: bool) -> Result<ScalingRow> {
-    let settings = Settings::builder().max_iterations(iterations).tol_abs(0.0).tol_rel(0.0).build()?;
+/// Mean time per iteration (and of its backward pass) of `test` at horizon `n`, for HDDP (20
+/// iterations) and, if `with_poc`, dense POC (3 iterations, 1 from N = 200 on: they take tens
+/// of seconds each there).
+pub fn scaling_row(robot: GeneratedRobot, test: &PaperTest, n: usize, with_poc: bool) -> Result<ScalingRow> {
+    let limit = |iterations| Settings::builder().max_iterations(iterations).tol_abs(0.0).tol_rel(0.0).build();
+    let settings = limit(20)?;
     let tasks = || paper::hierarchy(robot, test, &[], Ending::Paper);
     let mean = |s: &Solution| {
         let k = s.log.len().max(1) as f64;
@@ -194,7 +204,7 @@ pub fn scaling_row(robot: GeneratedRobot, test: &PaperTest, n: usize, iterations
     let h = Hddp::new(paper::problem_with_horizon(robot, tasks()?, n)?, settings.clone())?.solve()?;
     let (hddp_s, hddp_backward_s) = mean(&h);
     let (poc_s, poc_backward_s) = if with_poc {
-        let p = DensePoc::new(paper::problem_with_horizon(robot, tasks()?, n)?, settings)?.solve()?;
+        let p = DensePoc::new(paper::problem_with_horizon(robot, tasks()?, n)?, limit(if n < 200 { 3 } else { 1 })?)?.solve()?;
         let (a, b) = mean(&p);
         (Some(a), Some(b))
     } else {

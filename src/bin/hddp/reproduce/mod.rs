@@ -34,8 +34,9 @@ pub struct Args {
     /// Run only these tests of Table I (1, 2, 3; repeatable). Default: all.
     #[arg(long = "test", value_parser = clap::value_parser!(u8).range(1..=3))]
     tests: Vec<u8>,
-    /// Produce only these tables (1: HDDP vs POC, 2: weighted costs; repeatable). Default: both.
-    #[arg(long = "table", value_parser = clap::value_parser!(u8).range(1..=2))]
+    /// Produce only these parts (1: Table I, HDDP vs POC; 2: Table II, weighted costs;
+    /// 3: the scaling study alone; repeatable). Default: Tables I and II.
+    #[arg(long = "table", value_parser = clap::value_parser!(u8).range(1..=3))]
     tables: Vec<u8>,
     /// Trials per test, each with target offsets drawn uniformly in [0, 5 cm] per axis.
     #[arg(long, default_value_t = 100)]
@@ -55,7 +56,7 @@ pub struct Args {
     /// How hierarchies end: the paper's effort task alone, or a rest task above it.
     #[arg(long, value_enum, default_value = "paper")]
     ending: EndingArg,
-    /// Also measure the time per iteration against the horizon N.
+    /// Also measure the time per iteration against the horizon N (as `--table 3`).
     #[arg(long)]
     scaling: bool,
     /// Horizons of the scaling study (HDDP).
@@ -112,6 +113,7 @@ pub fn run(args: &Args) -> Result<()> {
     let poc_settings = Settings::builder().max_iterations(a.poc_max_iterations).verbose(a.verbose).build()?;
     let tests: Vec<u8> = if a.tests.is_empty() { vec![1, 2, 3] } else { a.tests.clone() };
     let tables: Vec<u8> = if a.tables.is_empty() { vec![1, 2] } else { a.tables.clone() };
+    a.scaling |= tables.contains(&3);
     let endings: Vec<Ending> = match a.ending {
         EndingArg::Paper => vec![Ending::Paper],
         EndingArg::AtRest => vec![Ending::AtRest],
@@ -212,7 +214,7 @@ pub fn run(args: &Args) -> Result<()> {
         let test = paper::test2();
         for &n in &a.scaling_n {
             bar.set_message(format!("scaling: N = {n}"));
-            report.scaling.push(experiments::scaling_row(robot, &test, n, 5, n <= a.poc_max_n)?);
+            report.scaling.push(experiments::scaling_row(robot, &test, n, n <= a.poc_max_n)?);
             bar.inc(1);
         }
         let hddp: Vec<(f64, f64)> = report.scaling.iter().map(|r| (r.horizon as f64, r.hddp_backward_s)).collect();
@@ -275,8 +277,8 @@ fn render(r: &Report) -> String {
     let c = &r.config;
     let _ = writeln!(out, "CoMan upper body, N = {}, dt = {} s, seed {}, tolerances {:e} abs / {:e} rel", c.horizon, c.dt, c.seed, c.tol_abs, c.tol_rel);
     if !r.table1.is_empty() {
-        let _ = writeln!(out, "\nTable I: final squared errors [m^2] (means), iterations, time; paper figures in brackets");
-        let _ = writeln!(out, "{:<14} {:<6} {:>9} {:>9} {:>9} {:>8} {:>10}   paper: task 1..3, iterations, time", "test", "method", "task 1", "task 2", "task 3", "iter.", "time [s]");
+        let _ = writeln!(out, "\nTable I: final squared errors [m^2] (means), iterations, time, largest final joint speed [rad/s]; paper figures in brackets");
+        let _ = writeln!(out, "{:<14} {:<6} {:>9} {:>9} {:>9} {:>8} {:>10} {:>9}   paper: task 1..3, iterations, time", "test", "method", "task 1", "task 2", "task 3", "iter.", "time [s]", "|v_N| max");
         for t in &r.table1 {
             let label = format!("Test {} {}", t.test, if t.ending == "paper" { "" } else { "(rest)" });
             for m in std::iter::once(&t.hddp).chain(&t.poc) {
@@ -285,12 +287,13 @@ fn render(r: &Report) -> String {
                     .unwrap_or_default();
                 let _ = writeln!(
                     out,
-                    "{:<14} {:<6} {} {:>8.1} {:>10.3}   {} ({} trials)",
+                    "{:<14} {:<6} {} {:>8.1} {:>10.3} {:>9.1}   {} ({} trials)",
                     label,
                     m.method,
                     errors_cell(&m.mean_errors, 3),
                     m.mean_iterations,
                     m.mean_time_s,
+                    m.mean_final_joint_speed,
                     paper,
                     m.runs.len()
                 );

@@ -44,6 +44,11 @@ pub fn write_all(
     Ok(written)
 }
 
+/// Axis labels of log scales: `1e-6` rather than `0.00000099999`.
+fn exponent(v: &f64) -> String {
+    format!("{v:.0e}")
+}
+
 fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     let (lo, hi) = values.filter(|v| *v > 0.0 && v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
     if lo > hi {
@@ -67,7 +72,7 @@ fn convergence(hddp: &[Vec<f64>], ilqr: &[Vec<f64>]) -> Result<String> {
             .y_label_area_size(70)
             .build_cartesian_2d(1..iterations, y.log_scale())
             .map_err(plot_error)?;
-        chart.configure_mesh().x_desc("iteration").y_desc("squared error [m^2]").draw().map_err(plot_error)?;
+        chart.configure_mesh().x_desc("iteration").y_desc("squared error [m^2]").y_label_formatter(&exponent).draw().map_err(plot_error)?;
         let tasks = hddp.first().map_or(0, Vec::len);
         for k in 0..tasks {
             let color = COLORS[k % COLORS.len()];
@@ -103,7 +108,7 @@ fn weights(report: &ReportView<'_>) -> Result<String> {
             .y_label_area_size(70)
             .build_cartesian_2d((wmin / 2.0..wmax * 2.0).log_scale(), y.log_scale())
             .map_err(plot_error)?;
-        chart.configure_mesh().x_desc("weight w").y_desc("final squared error [m^2]").draw().map_err(plot_error)?;
+        chart.configure_mesh().x_desc("weight w").y_desc("final squared error [m^2]").x_label_formatter(&exponent).y_label_formatter(&exponent).draw().map_err(plot_error)?;
         for k in 0..3 {
             let color = COLORS[k];
             let pts = |f: fn(&super::WeightResult) -> &Vec<f64>| rows.iter().filter_map(move |r| f(r).get(k).map(|e| (r.w, e.max(1e-32)))).collect::<Vec<_>>();
@@ -138,7 +143,7 @@ fn scaling(report: &ReportView<'_>) -> Result<String> {
             .y_label_area_size(70)
             .build_cartesian_2d((nmin / 1.5..nmax * 1.5).log_scale(), y.log_scale())
             .map_err(plot_error)?;
-        chart.configure_mesh().x_desc("horizon N").y_desc("time [s]").draw().map_err(plot_error)?;
+        chart.configure_mesh().x_desc("horizon N").y_desc("time [s]").x_label_formatter(&|v| format!("{v:.0}")).y_label_formatter(&exponent).draw().map_err(plot_error)?;
         let series: [(&str, RGBColor, Vec<(f64, f64)>); 2] = [
             ("HDDP", COLORS[3], rows.iter().map(|r| (r.horizon as f64, r.hddp_backward_s)).collect()),
             ("dense POC", COLORS[1], rows.iter().filter_map(|r| r.poc_backward_s.map(|t| (r.horizon as f64, t))).collect()),
