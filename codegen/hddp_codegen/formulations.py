@@ -215,7 +215,8 @@ def main():
     out_dir.mkdir(parents=True, exist_ok=True)
     print(f"generated files in {out_dir}")
 
-    model = coman_upper_body()
+    # The project's derived CoMan (the model generated/coman is made from): no reference needed.
+    model = pin.buildModelFromUrdf(str(Path(__file__).resolve().parents[2] / "models" / "coman.urdf"))
     sym = SymbolicModel(model)
     n = sym.nv
     rng = np.random.default_rng(0)

@@ -44,6 +44,9 @@ pub fn write_all(
     Ok(written)
 }
 
+/// Lowest error drawn in the convergence figure, m^2.
+const FLOOR: f64 = 1e-14;
+
 /// Axis labels of log scales: `1e-6` rather than `0.00000099999`.
 fn exponent(v: &f64) -> String {
     format!("{v:.0e}")
@@ -64,7 +67,8 @@ fn convergence(hddp: &[Vec<f64>], ilqr: &[Vec<f64>]) -> Result<String> {
         let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
         let iterations = hddp.len().max(ilqr.len()).max(2);
-        let y = log_range(hddp.iter().chain(ilqr).flatten().copied());
+        // Errors at round-off level (down to 1e-30) are drawn at the floor of 1e-14.
+        let y = log_range(hddp.iter().chain(ilqr).flatten().map(|e| e.max(FLOOR)));
         let mut chart = ChartBuilder::on(&root)
             .caption("Test 2: task errors per iteration (HDDP solid, weighted iLQR w = 1e3 dashed)", ("sans-serif", 18))
             .margin(15)
@@ -76,14 +80,18 @@ fn convergence(hddp: &[Vec<f64>], ilqr: &[Vec<f64>]) -> Result<String> {
         let tasks = hddp.first().map_or(0, Vec::len);
         for k in 0..tasks {
             let color = COLORS[k % COLORS.len()];
-            let series = |h: &[Vec<f64>]| h.iter().enumerate().map(move |(i, e)| (i + 1, e[k].max(1e-32))).collect::<Vec<_>>();
+            let series = |h: &[Vec<f64>]| h.iter().enumerate().map(move |(i, e)| (i + 1, e[k].max(FLOOR))).collect::<Vec<_>>();
             chart
                 .draw_series(LineSeries::new(series(hddp), color.stroke_width(2)))
                 .map_err(plot_error)?
                 .label(format!("task {} HDDP", k + 1))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
             let dashed = DashedLineSeries::new(series(ilqr), 6, 4, color.stroke_width(1));
-            chart.draw_series(dashed).map_err(plot_error)?.label(format!("task {} iLQR", k + 1));
+            chart
+                .draw_series(dashed)
+                .map_err(plot_error)?
+                .label(format!("task {} iLQR", k + 1))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], color.stroke_width(1)));
         }
         chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_error)?;
         root.present().map_err(plot_error)?;
