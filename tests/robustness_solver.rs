@@ -198,7 +198,7 @@ fn an_unreachable_target_ends_with_a_status_and_finite_costs() {
     let st = settings(40);
     let s = Hddp::new(coman_problem(&far, paper::HORIZON), st.clone()).unwrap().solve().unwrap();
     assert_sane("CoMan unreachable", &s, &st);
-    assert!(matches!(s.status, Status::Converged | Status::IterationLimit | Status::NoProgress));
+    assert!(matches!(s.status, Status::Converged | Status::IterationLimit | Status::NoProgress | Status::Diverged));
     assert!(s.costs[0] < s.log[0].costs_before[0], "task 1 moves toward its target");
     assert!(s.costs[0] > 1.0, "and cannot reach it: {}", s.costs[0]);
 }
@@ -286,7 +286,7 @@ proptest! {
                 prop_assert!(s.costs[0] <= s.log[0].costs_before[0] * drift, "{}: and is never made worse: {} -> {}", what, s.log[0].costs_before[0], s.costs[0]);
             }
         }
-        prop_assert!(matches!(s.status, Status::Converged | Status::IterationLimit | Status::NoProgress));
+        prop_assert!(matches!(s.status, Status::Converged | Status::IterationLimit | Status::NoProgress | Status::Diverged));
     }
 }
 
@@ -601,12 +601,13 @@ fn the_regularization_schedule_recovers_from_divergent_rollouts() {
 }
 
 #[test]
-fn a_plant_that_diverges_for_any_change_ends_with_no_progress() {
-    // Every control change blows up: the regularization climbs to reg_max and the solve stops.
+fn a_plant_that_diverges_for_any_change_ends_diverged() {
+    // Every control change blows up: the regularization climbs to reg_max and the solve stops,
+    // saying that every last rollout diverged.
     let st = short_line_search(200);
     let s = Hddp::new(fragile_problem(0.0, f64::NAN), st.clone()).unwrap().solve().unwrap();
     assert_sane("always divergent", &s, &st);
-    assert_eq!(s.status, Status::NoProgress);
+    assert_eq!(s.status, Status::Diverged);
     assert!(s.log.iter().all(|e| !e.accepted));
     assert!(s.log.windows(2).all(|w| w[1].lambda[0] > w[0].lambda[0]), "the regularization climbs at every rejection");
     assert!(s.iterations < 20, "and reaches reg_max quickly: {} iterations", s.iterations);

@@ -241,7 +241,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
             row.copy_from_slice(src);
         }
         if self.search.steps.iter().all(|&s| s == 0.0) {
-            return Ok(self.raise_all(settings).then_some(Status::NoProgress));
+            // Every trial diverged: the regularization could not tame the rollouts.
+            let why = if self.search.rollouts > 0 && self.search.diverged == self.search.rollouts { Status::Diverged } else { Status::NoProgress };
+            return Ok(self.raise_all(settings).then_some(why));
         }
         let converged = (0..tasks).all(|k| satisfied(k, (self.costs[k] - self.search.costs[k]).abs()) || self.search.costs[k] < settings.tol_abs);
         // Tasks that improved, or had nothing to improve, relax their regularization; tasks

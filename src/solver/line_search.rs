@@ -22,6 +22,8 @@ pub(crate) struct LineSearch {
     pub costs: Vec<f64>,
     pub after_task: Vec<Vec<f64>>,
     pub rollouts: usize,
+    /// How many of them diverged.
+    pub diverged: usize,
     pub trial: Trajectory,
     pub best: Trajectory,
     trial_costs: Vec<f64>,
@@ -40,6 +42,7 @@ impl LineSearch {
             costs: vec![0.0; tasks],
             after_task: vec![vec![0.0; tasks]; tasks],
             rollouts: 0,
+            diverged: 0,
             trial: Trajectory::zeros(nx, nu, horizon),
             best: Trajectory::zeros(nx, nu, horizon),
             trial_costs: vec![0.0; tasks],
@@ -64,6 +67,7 @@ impl LineSearch {
         self.steps.fill(0.0);
         self.costs.copy_from_slice(nominal_costs);
         self.rollouts = 0;
+        self.diverged = 0;
         let mut have_best = false;
         for k in 0..tasks {
             let full = predicted_decrease(&stats[k], 1.0);
@@ -73,6 +77,9 @@ impl LineSearch {
                     self.steps[k] = nu;
                     self.rollouts += 1;
                     let outcome = rollout(problem, ws, nominal, Some((policy, &self.steps)), settings.state_bound, &mut self.dx, &mut self.trial)?;
+                    if let Rollout::Diverged(_) = outcome {
+                        self.diverged += 1;
+                    }
                     if outcome == Rollout::Finite {
                         task_costs(&mut problem.tasks, &self.trial, &mut self.trial_costs)?;
                         let own = self.trial_costs[k] <= self.costs[k] - settings.armijo * predicted_decrease(&stats[k], nu)

@@ -25,7 +25,8 @@ pub struct Settings {
     pub mu_init: f64,
     /// Smallest non-zero regularization; below it, it is switched off.
     pub reg_min: f64,
-    /// Largest regularization; reaching it ends the solve with [`super::Status::NoProgress`].
+    /// Largest regularization; reaching it ends the solve with [`super::Status::NoProgress`]
+    /// (or [`super::Status::Diverged`] when every last trial diverged).
     pub reg_max: f64,
     /// Base factor of the regularization schedule (Tassa et al. 2012).
     pub reg_factor: f64,

@@ -15,6 +15,9 @@ pub enum Status {
     IterationLimit,
     /// No task could be improved even at the largest regularization.
     NoProgress,
+    /// Every forward simulation of the last line search left the state bound or became
+    /// non-finite, even at the largest regularization.
+    Diverged,
 }
 
 impl std::fmt::Display for Status {
@@ -23,6 +26,7 @@ impl std::fmt::Display for Status {
             Status::Converged => "converged",
             Status::IterationLimit => "iteration limit",
             Status::NoProgress => "no progress",
+            Status::Diverged => "diverged",
         })
     }
 }
