@@ -142,12 +142,6 @@ impl Task for LinearCost {
         }
         Ok(())
     }
-    fn final_cost(&mut self, _x: &[f64]) -> hddp::Result<f64> {
-        Ok(0.0)
-    }
-    fn add_final_derivatives(&mut self, _x: &[f64], _scale: f64, _out: &mut Quadratic) -> hddp::Result<()> {
-        Ok(())
-    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -535,12 +529,6 @@ impl Task for CubicReach {
     fn timing(&self) -> Timing {
         Timing::Final
     }
-    fn running_cost(&mut self, _i: usize, _x: &[f64], _u: &[f64]) -> hddp::Result<f64> {
-        Ok(0.0)
-    }
-    fn add_running_derivatives(&mut self, _i: usize, _x: &[f64], _u: &[f64], _scale: f64, _out: &mut Quadratic) -> hddp::Result<()> {
-        Ok(())
-    }
     fn final_cost(&mut self, x: &[f64]) -> hddp::Result<f64> {
         Ok((x[0].powi(3) - 1.0).powi(2))
     }
@@ -637,12 +625,6 @@ impl Task for BrokenDerivatives {
     }
     fn timing(&self) -> Timing {
         Timing::Final
-    }
-    fn running_cost(&mut self, _i: usize, _x: &[f64], _u: &[f64]) -> hddp::Result<f64> {
-        Ok(0.0)
-    }
-    fn add_running_derivatives(&mut self, _i: usize, _x: &[f64], _u: &[f64], _scale: f64, _out: &mut Quadratic) -> hddp::Result<()> {
-        Ok(())
     }
     fn final_cost(&mut self, x: &[f64]) -> hddp::Result<f64> {
         Ok((x[0] - 1.0).powi(2))

@@ -50,12 +50,4 @@ impl Task for Effort {
         }
         Ok(())
     }
-
-    fn final_cost(&mut self, _x: &[f64]) -> Result<f64> {
-        Ok(0.0)
-    }
-
-    fn add_final_derivatives(&mut self, _x: &[f64], _scale: f64, _out: &mut Quadratic) -> Result<()> {
-        Ok(())
-    }
 }

@@ -133,19 +133,27 @@ pub trait Task: Send {
     /// Whether the task has a running and/or a final cost.
     fn timing(&self) -> Timing;
 
-    /// `phi(x_i, u_i)`; called only when [`Timing::running`].
-    fn running_cost(&mut self, i: usize, x: &[f64], u: &[f64]) -> Result<f64>;
+    /// `phi(x_i, u_i)`; called only when [`Timing::running`] (default: none, 0).
+    fn running_cost(&mut self, _i: usize, _x: &[f64], _u: &[f64]) -> Result<f64> {
+        Ok(0.0)
+    }
 
-    /// Adds `scale *` the derivatives of `phi(x_i, u_i)` into `out`.
-    fn add_running_derivatives(&mut self, i: usize, x: &[f64], u: &[f64], scale: f64, out: &mut Quadratic) -> Result<()>;
+    /// Adds `scale *` the derivatives of `phi(x_i, u_i)` into `out` (default: none).
+    fn add_running_derivatives(&mut self, _i: usize, _x: &[f64], _u: &[f64], _scale: f64, _out: &mut Quadratic) -> Result<()> {
+        Ok(())
+    }
 
-    /// `phi_N(x_N)`; called only when [`Timing::final_`].
-    fn final_cost(&mut self, x: &[f64]) -> Result<f64>;
+    /// `phi_N(x_N)`; called only when [`Timing::final_`] (default: none, 0).
+    fn final_cost(&mut self, _x: &[f64]) -> Result<f64> {
+        Ok(0.0)
+    }
 
-    /// Adds `scale *` the derivatives of `phi_N(x_N)` into `out` (its `u` parts untouched).
-    fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()>;
+    /// Adds `scale *` the derivatives of `phi_N(x_N)` into `out`, its `u` parts untouched
+    /// (default: none).
+    fn add_final_derivatives(&mut self, _x: &[f64], _scale: f64, _out: &mut Quadratic) -> Result<()> {
+        Ok(())
+    }
 }
-
 
 /// Checks a task weight: finite and positive.
 pub(crate) fn check_weight(what: &str, w: f64) -> Result<()> {
