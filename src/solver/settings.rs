@@ -7,7 +7,11 @@ use crate::error::{Error, Result};
 /// Regularization is dimensionless: `lambda` scales the task's own curvature
 /// (`V_xx + lambda * s I` with `s = tr(V_xx) / n`, section IV.A) and `mu` the mean retained
 /// curvature of the damped pseudoinverse, so one schedule fits tasks of any unit or scale.
-#[derive(Clone, Debug, PartialEq)]
+///
+/// With serde, a missing field takes its default and an unknown field is an error, so a
+/// settings table of a problem file is any subset of these fields (`verbose` excepted).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Settings {
     /// Iteration limit.
     pub max_iterations: usize,
@@ -38,7 +42,8 @@ pub struct Settings {
     pub armijo: f64,
     /// A rollout whose state exceeds this magnitude counts as divergent and is rejected.
     pub state_bound: f64,
-    /// Print one line per iteration to standard error.
+    /// Print one line per iteration to standard error (a run-time choice, not serialised).
+    #[serde(skip)]
     pub verbose: bool,
 }
 

@@ -219,60 +219,6 @@ impl Serialize for Values {
     }
 }
 
-/// The `[settings]` table: any subset of the solver settings.
-#[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
-#[serde(deny_unknown_fields)]
-#[allow(missing_docs)]
-pub struct SettingsFile {
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub max_iterations: Option<usize>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub tol_abs: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub tol_rel: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub rank_tol: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub lambda_init: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub mu_init: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub reg_min: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub reg_max: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub reg_factor: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub step_beta: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub step_min: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub armijo: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub state_bound: Option<f64>,
-}
-
-impl SettingsFile {
-    /// Every field of `s` (all but `verbose`).
-    fn from_settings(s: &Settings) -> Self {
-        SettingsFile {
-            max_iterations: Some(s.max_iterations),
-            tol_abs: Some(s.tol_abs),
-            tol_rel: Some(s.tol_rel),
-            rank_tol: Some(s.rank_tol),
-            lambda_init: Some(s.lambda_init),
-            mu_init: Some(s.mu_init),
-            reg_min: Some(s.reg_min),
-            reg_max: Some(s.reg_max),
-            reg_factor: Some(s.reg_factor),
-            step_beta: Some(s.step_beta),
-            step_min: Some(s.step_min),
-            armijo: Some(s.armijo),
-            state_bound: Some(s.state_bound),
-        }
-    }
-}
-
 /// One `[[tasks]]` table as written.
 #[derive(Clone, Debug, Default, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
@@ -333,7 +279,8 @@ pub struct ProblemFile {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub solver: Option<SolverKind>,
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub settings: Option<SettingsFile>,
+    /// Any subset of the solver settings; the others keep the library's defaults.
+    pub settings: Option<Settings>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub tasks: Option<Vec<TaskFile>>,
 }
@@ -586,7 +533,7 @@ impl ProblemFile {
             x0: Some(x0.clone()),
             initial_controls: Some(initial),
             solver: Some(solver),
-            settings: Some(SettingsFile::from_settings(&settings)),
+            settings: Some(settings.clone()),
             tasks: Some(resolved_tasks),
         };
         Ok(Spec { robot, horizon, x0, initial_controls, solver, settings, tasks, resolved })
@@ -595,28 +542,22 @@ impl ProblemFile {
     /// The library's defaults, the file's `[settings]`, then the command line, validated by
     /// the library.
     fn settings(&self, overrides: Overrides) -> Result<Settings, FileError> {
-        let s = self.settings.clone().unwrap_or_default();
-        let mut b = Settings::builder().verbose(overrides.verbose);
-        if let Some(n) = s.max_iterations {
-            if n > MAX_ITERATIONS {
-                return Err(FileError::new("settings.max_iterations", format!("{n}; at most {MAX_ITERATIONS}")));
-            }
-            b = b.max_iterations(n);
+        let mut s = self.settings.clone().unwrap_or_default();
+        s.verbose = overrides.verbose;
+        if s.max_iterations > MAX_ITERATIONS {
+            return Err(FileError::new("settings.max_iterations", format!("{}; at most {MAX_ITERATIONS}", s.max_iterations)));
         }
         if let Some(n) = overrides.max_iterations {
             if n == 0 || n > MAX_ITERATIONS {
                 return Err(FileError::new("--max-iterations", format!("{n}; give 1..={MAX_ITERATIONS}")));
             }
-            b = b.max_iterations(n);
+            s.max_iterations = n;
         }
-        macro_rules! apply {
-            ($($f:ident),*) => {$(if let Some(v) = s.$f { b = b.$f(v); })*};
-        }
-        apply!(tol_abs, tol_rel, rank_tol, lambda_init, mu_init, reg_min, reg_max, reg_factor, step_beta, step_min, armijo, state_bound);
-        b.build().map_err(|e| match e {
+        s.validate().map_err(|e| match e {
             hddp::Error::Invalid { what, message } => FileError::new(format!("settings.{what}"), message),
             other => FileError::new("settings", other.to_string()),
-        })
+        })?;
+        Ok(s)
     }
 }
 
