@@ -11,8 +11,7 @@ fn main() -> hddp::Result<()> {
     let robot = generated::robot("coman")?;
     let x0 = vec![0.0; robot.nx()];
     // Initial controls: gravity compensation, which holds the robot still.
-    let mut u0 = vec![0.0; robot.nv()];
-    robot.gravity(&mut robot.gravity_workspace()?, &x0[..robot.nv()], &mut u0)?;
+    let u0 = robot.gravity_compensation(&x0)?;
     // Priority order: left wrist, right wrist, then the effort takes what is left.
     let tasks: Vec<Box<dyn Task>> = vec![
         Box::new(FrameReach::generated(robot, "l_wrist", [0.25, 0.20, 0.10], Timing::Final, 1.0)?),

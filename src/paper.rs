@@ -78,13 +78,6 @@ pub enum Ending {
     AtRest,
 }
 
-/// The robot's gravity torques at `x0`, the paper's initial controls.
-pub fn gravity_compensation(robot: GeneratedRobot, x0: &[f64]) -> Result<Vec<f64>> {
-    let mut g = vec![0.0; robot.nv()];
-    robot.gravity(&mut robot.gravity_workspace()?, &x0[..robot.nv()], &mut g)?;
-    Ok(g)
-}
-
 /// The reaching tasks of `test` with targets shifted by `offsets` (one per reach).
 pub fn reach_tasks(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], timing: Timing) -> Result<Vec<Box<dyn Task>>> {
     test.reaches
@@ -123,6 +116,6 @@ pub fn problem(robot: GeneratedRobot, tasks: Vec<Box<dyn Task>>) -> Result<Probl
 /// As [`problem`] with another horizon (for the scaling study).
 pub fn problem_with_horizon(robot: GeneratedRobot, tasks: Vec<Box<dyn Task>>, horizon: usize) -> Result<Problem<GeneratedDynamics>> {
     let x0 = vec![0.0; robot.nx()];
-    let u = gravity_compensation(robot, &x0)?;
+    let u = robot.gravity_compensation(&x0)?;
     Problem::new(robot.dynamics(), x0, horizon, tasks, u)
 }

@@ -78,7 +78,7 @@ fn solver_iterations_allocate_nothing() {
         Box::new(Effort::new(model.nv(), 1e-3).unwrap()),
     ];
     let x0 = vec![0.0; 2 * model.nv()];
-    let u0 = paper::gravity_compensation(robot, &x0).unwrap();
+    let u0 = robot.gravity_compensation(&x0).unwrap();
     let dynamics = SemiImplicitEuler::new(model, robot.dt()).unwrap();
     let mut native = Hddp::new(Problem::new(dynamics, x0, 20, tasks, u0).unwrap(), settings()).unwrap();
     native.reset().unwrap();

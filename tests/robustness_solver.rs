@@ -334,7 +334,7 @@ fn a_horizon_of_2000_steps_on_coman_is_solved_or_refused_with_the_reason() {
     for (i, q) in [(1, pi), (3, pi), (7, pi)] {
         x0[i] = q;
     }
-    let g = paper::gravity_compensation(robot, &x0).unwrap();
+    let g = robot.gravity_compensation(&x0).unwrap();
     let tasks = paper::hierarchy(robot, &paper::test3(), &[], Ending::Paper).unwrap();
     let problem = Problem::new(robot.dynamics(), x0, 2000, tasks, g).unwrap();
     let st = settings(4);

@@ -10,17 +10,12 @@ fn coman() -> GeneratedRobot {
     generated::robot("coman").unwrap()
 }
 
-fn gravity(robot: GeneratedRobot) -> Vec<f64> {
-    let mut g = vec![0.0; robot.nv()];
-    robot.gravity(&mut robot.gravity_workspace().unwrap(), &vec![0.0; robot.nv()], &mut g).unwrap();
-    g
-}
-
 fn reach(robot: GeneratedRobot, frame: &str, target: [f64; 3]) -> Box<dyn Task> {
     Box::new(FrameReach::generated(robot, frame, target, Timing::Final, 1.0).unwrap())
 }
 
-/// Test 2 of the paper: left wrist, right wrist, top of the torso, then effort.
+/// A Test 2-like hierarchy: left wrist, right wrist (reachable together), the top of the
+/// torso (conflicting with them), then effort.
 fn test2_tasks(robot: GeneratedRobot) -> Vec<Box<dyn Task>> {
     vec![
         reach(robot, "l_wrist", [0.25, 0.3, 0.1]),
@@ -30,8 +25,9 @@ fn test2_tasks(robot: GeneratedRobot) -> Vec<Box<dyn Task>> {
     ]
 }
 
+/// The paper's setting: x0 = 0, N = 50, gravity compensation as initial controls.
 fn problem(robot: GeneratedRobot, tasks: Vec<Box<dyn Task>>) -> Problem<hddp::generated::GeneratedDynamics> {
-    Problem::new(robot.dynamics(), vec![0.0; robot.nx()], 50, tasks, gravity(robot)).unwrap()
+    hddp::paper::problem(robot, tasks).unwrap()
 }
 
 #[test]

@@ -122,6 +122,15 @@ impl GeneratedRobot {
     pub fn gravity(&self, ws: &mut Workspace, q: &[f64], out: &mut [f64]) -> Result<()> {
         self.spec.gravity.call(ws, &[q], &mut [out])
     }
+
+    /// The gravity compensation of state `x = (q, v)`: the torques that hold the robot still
+    /// at `q`, the paper's initial controls. Allocates; for hot loops use [`Self::gravity`].
+    pub fn gravity_compensation(&self, x: &[f64]) -> Result<Vec<f64>> {
+        crate::error::check_vector("x", x, self.nx())?;
+        let mut g = vec![0.0; self.nv()];
+        self.gravity(&mut self.gravity_workspace()?, &x[..self.nv()], &mut g)?;
+        Ok(g)
+    }
 }
 
 /// The generated position and reaching-cost functions of one task frame.

@@ -244,12 +244,9 @@ mod tests {
     use super::*;
 
     fn psd_of_rank(n: usize, r: usize, seed: u64) -> DMatrix<f64> {
-        let mut s = seed;
-        let mut next = || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
-        let g = DMatrix::from_fn(n, r, |_, _| next());
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let g = DMatrix::from_fn(n, r, |_, _| rng.random_range(-0.5..0.5));
         &g * g.transpose()
     }
 

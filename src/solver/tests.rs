@@ -10,18 +10,19 @@ use crate::dynamics::LinearSystem;
 use crate::problem::Problem;
 use crate::tasks::{LinearResidual, Task, Timing};
 use nalgebra::{DMatrix, DVector, SVD};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
 
-/// A deterministic pseudo-random stream in [-1, 1].
-struct Stream(u64);
+/// A seeded stream of matrices with entries uniform in [-1, 1].
+struct Stream(StdRng);
 
 impl Stream {
-    fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        2.0 * ((self.0 >> 11) as f64 / (1u64 << 53) as f64) - 1.0
+    fn new(seed: u64) -> Self {
+        Stream(StdRng::seed_from_u64(seed))
     }
 
     fn matrix(&mut self, r: usize, c: usize) -> DMatrix<f64> {
-        DMatrix::from_fn(r, c, |_, _| self.next())
+        DMatrix::from_fn(r, c, |_, _| self.0.random_range(-1.0..=1.0))
     }
 }
 
@@ -145,7 +146,7 @@ fn stacked_residual(spec: &Spec, phi: &[DVector<f64>], s: &[DMatrix<f64>], u0: &
 /// final "reaching" tasks of 3 rows on q (conflicting when 6 > joints), an optional running
 /// posture task on q, and effort at the bottom.
 fn robot_like(joints: usize, horizon: usize, dt: f64, running: bool, seed: u64) -> Lq {
-    let mut rng = Stream(seed);
+    let mut rng = Stream::new(seed);
     let g = rng.matrix(joints, joints);
     let mass = &g * g.transpose() * 0.5 + DMatrix::identity(joints, joints) * 0.05;
     let system = LinearSystem::double_integrator(&mass.try_inverse().unwrap(), dt).unwrap();
@@ -219,7 +220,7 @@ fn running_and_final_tasks_give_the_lexicographic_optimum() {
 /// the backward pass propagates (with position-only tasks on a fully actuated robot the last
 /// step corrects everything and the earlier value functions vanish).
 fn underactuated(seed: u64) -> Lq {
-    let mut rng = Stream(seed);
+    let mut rng = Stream::new(seed);
     let joints = 4;
     let g = rng.matrix(joints, joints);
     let mass = &g * g.transpose() * 0.5 + DMatrix::identity(joints, joints) * 0.05;

@@ -48,7 +48,6 @@
 //! TOML integers are accepted where numbers are expected.
 
 use hddp::generated::{self, GeneratedDynamics, GeneratedRobot};
-use hddp::paper::gravity_compensation;
 use hddp::problem::Problem;
 use hddp::solver::{DensePoc, Hddp, Ilqr, Settings, Solution};
 use hddp::tasks::{Effort, FrameReach, StatePosture, Task, Timing, WeightedSum};
@@ -485,7 +484,7 @@ impl ProblemFile {
             }
             None => vec![0.0; nx],
         };
-        let gravity = || gravity_compensation(robot, &x0);
+        let gravity = || robot.gravity_compensation(&x0);
 
         let initial = self.initial_controls.clone().unwrap_or_else(|| Values::Named("gravity".into()));
         let initial_controls = match &initial {
