@@ -44,7 +44,8 @@ pub struct MethodResult {
 }
 
 impl MethodResult {
-    fn new(method: &str, runs: Vec<Run>) -> Self {
+    /// The summary of `runs`: their means.
+    pub fn new(method: &str, runs: Vec<Run>) -> Self {
         let n = runs.len().max(1) as f64;
         let reaches = runs.first().map_or(0, |r| r.errors.len());
         let mean_errors = (0..reaches).map(|k| runs.iter().map(|r| r.errors[k]).sum::<f64>() / n).collect();
@@ -232,9 +233,4 @@ pub fn loglog_slope(points: &[(f64, f64)]) -> f64 {
     let cov: f64 = lx.iter().zip(&ly).map(|(x, y)| (x - mx) * (y - my)).sum();
     let var: f64 = lx.iter().map(|x| (x - mx) * (x - mx)).sum();
     cov / var
-}
-
-/// A trial-level summary for Table I.
-pub fn method_result(method: &str, runs: Vec<Run>) -> MethodResult {
-    MethodResult::new(method, runs)
 }

@@ -9,7 +9,7 @@ mod paper_figures;
 mod plots;
 
 use crate::output::write_atomic;
-use experiments::{Config, ScalingRow, TestResult, WeightResult};
+use experiments::{Config, MethodResult, ScalingRow, TestResult, WeightResult};
 use hddp::generated;
 use hddp::paper::{self, Ending};
 use hddp::solver::Settings;
@@ -184,8 +184,8 @@ pub fn run(args: &Args) -> Result<()> {
                     ending: ending_name(ending).to_string(),
                     targets: test.reaches.iter().map(|(f, t)| (f.to_string(), *t)).collect(),
                     offsets,
-                    hddp: experiments::method_result("HDDP", hddp),
-                    poc: (!poc.is_empty()).then(|| experiments::method_result("POC", poc)),
+                    hddp: MethodResult::new("HDDP", hddp),
+                    poc: (!poc.is_empty()).then(|| MethodResult::new("POC", poc)),
                 });
             }
         }
@@ -238,7 +238,7 @@ pub fn run(args: &Args) -> Result<()> {
         println!("wrote table1.csv, table2.csv, scaling.csv in {}", dir.display());
     }
     if let Some(dir) = &a.plots {
-        let written = plots::write_all(dir, &report_view(&report), convergence.as_deref(), ilqr_history.as_deref(), paths.as_ref())?;
+        let written = plots::write_all(dir, &report, convergence.as_deref(), ilqr_history.as_deref(), paths.as_ref())?;
         if written.is_empty() {
             println!("no figure to draw: the figures need Test 2 of Table I (paper ending), Table II or --scaling");
         } else {
@@ -253,17 +253,6 @@ fn ending_name(e: Ending) -> &'static str {
         Ending::Paper => "paper",
         Ending::AtRest => "at-rest",
     }
-}
-
-/// What the figures need from a report.
-pub struct ReportView<'a> {
-    pub table2: &'a [WeightResult],
-    pub strict: Option<&'a [f64]>,
-    pub scaling: &'a [ScalingRow],
-}
-
-fn report_view(r: &Report) -> ReportView<'_> {
-    ReportView { table2: &r.table2, strict: r.table2_strict_hddp.as_deref(), scaling: &r.scaling }
 }
 
 fn errors_cell(errors: &[f64], width: usize) -> String {

@@ -2,7 +2,7 @@
 //! weighted iLQR, the Table II weight sweep, the time per iteration against N, and the
 //! end-effector paths of one Test 2 solution.
 
-use super::ReportView;
+use super::Report;
 use hddp::paper::PaperTest;
 use hddp::{Error, Result};
 use plotters::prelude::*;
@@ -17,7 +17,7 @@ fn plot_error(e: impl std::fmt::Display) -> Error {
 /// Writes every figure it has data for into `dir`; returns the file names.
 pub fn write_all(
     dir: &Path,
-    report: &ReportView<'_>,
+    report: &Report,
     hddp_history: Option<&[Vec<f64>]>,
     ilqr_history: Option<&[Vec<f64>]>,
     paths: Option<&(Vec<Vec<[f64; 3]>>, PaperTest, Vec<[f64; 3]>)>,
@@ -100,13 +100,13 @@ fn convergence(hddp: &[Vec<f64>], ilqr: &[Vec<f64>]) -> Result<String> {
 }
 
 /// Table II: final error of each task against the weight, with strict HDDP as reference lines.
-fn weights(report: &ReportView<'_>) -> Result<String> {
+fn weights(report: &Report) -> Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
-        let rows = report.table2;
-        let all = rows.iter().flat_map(|r| r.weighted_hddp.errors.iter().chain(&r.weighted_ilqr.errors).copied()).chain(report.strict.into_iter().flatten().copied());
+        let rows = &report.table2;
+        let all = rows.iter().flat_map(|r| r.weighted_hddp.errors.iter().chain(&r.weighted_ilqr.errors).copied()).chain(report.table2_strict_hddp.iter().flatten().copied());
         let y = log_range(all);
         let (wmin, wmax) = (rows.first().map_or(1.0, |r| r.w), rows.last().map_or(10.0, |r| r.w));
         let mut chart = ChartBuilder::on(&root)
@@ -124,7 +124,7 @@ fn weights(report: &ReportView<'_>) -> Result<String> {
             chart.draw_series(LineSeries::new(h.clone(), color.stroke_width(2))).map_err(plot_error)?.label(format!("task {}", k + 1)).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
             chart.draw_series(h.iter().map(|p| Circle::new(*p, 4, color.filled()))).map_err(plot_error)?;
             chart.draw_series(pts(|r| &r.weighted_ilqr.errors).iter().map(|p| Cross::new(*p, 5, color.stroke_width(2)))).map_err(plot_error)?;
-            if let Some(e) = report.strict.and_then(|s| s.get(k)) {
+            if let Some(e) = report.table2_strict_hddp.as_ref().and_then(|s| s.get(k)) {
                 let line = vec![(wmin / 2.0, e.max(1e-32)), (wmax * 2.0, e.max(1e-32))];
                 chart.draw_series(DashedLineSeries::new(line, 2, 4, color.stroke_width(1))).map_err(plot_error)?;
             }
@@ -136,12 +136,12 @@ fn weights(report: &ReportView<'_>) -> Result<String> {
 }
 
 /// Backward-pass time per iteration against N, log-log: HDDP linear, dense POC cubic.
-fn scaling(report: &ReportView<'_>) -> Result<String> {
+fn scaling(report: &Report) -> Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
-        let rows = report.scaling;
+        let rows = &report.scaling;
         let y = log_range(rows.iter().flat_map(|r| [Some(r.hddp_backward_s), r.poc_backward_s]).flatten());
         let (nmin, nmax) = (rows.first().map_or(10, |r| r.horizon) as f64, rows.last().map_or(100, |r| r.horizon) as f64);
         let mut chart = ChartBuilder::on(&root)
