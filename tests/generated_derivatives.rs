@@ -18,3 +18,29 @@ fn every_generated_robot_matches_the_native_model() {
         assert_eq!(report.rows.len(), 5 + 4 * robot.frame_names().count(), "one row per output");
     }
 }
+
+#[test]
+fn native_and_generated_reach_tasks_have_the_same_derivatives() {
+    // Two implementations of one task: native kinematics (one FK pass for position and
+    // Jacobian) against the generated reach function, at random states of CoMan.
+    use hddp::tasks::{FrameReach, Quadratic, Task, Timing};
+    use rand::SeedableRng;
+    let robot = generated::robot("coman").unwrap();
+    let model = robot.native_model().unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(3);
+    for frame in robot.frame_names() {
+        let target = [0.2, -0.1, 0.3];
+        let mut native = FrameReach::native(&model, frame, target, Timing::Final, 2.0).unwrap();
+        let mut gen = FrameReach::generated(robot, frame, target, Timing::Final, 2.0).unwrap();
+        for _ in 0..10 {
+            let (x, _) = check::random_state(&model, &mut rng).unwrap();
+            let (mut a, mut b) = (Quadratic::zeros(robot.nx(), robot.nv()), Quadratic::zeros(robot.nx(), robot.nv()));
+            native.add_final_derivatives(&x, 0.5, &mut a).unwrap();
+            gen.add_final_derivatives(&x, 0.5, &mut b).unwrap();
+            let cost = (native.final_cost(&x).unwrap(), gen.final_cost(&x).unwrap());
+            assert!((cost.0 - cost.1).abs() <= 1e-12 * cost.1.max(1.0), "{frame}: {cost:?}");
+            assert!(check::relative_error(a.lx.as_slice(), b.lx.as_slice()) < 1e-12, "{frame} gradient");
+            assert!(check::relative_error(a.lxx.as_slice(), b.lxx.as_slice()) < 1e-12, "{frame} Hessian");
+        }
+    }
+}

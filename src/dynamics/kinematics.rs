@@ -41,7 +41,9 @@ pub fn frame_placement(model: &Model, data: &mut Data, q: &[f64], frame: FrameId
     Ok(world_placement(model, data, frame))
 }
 
-fn world_placement(model: &Model, data: &Data, frame: FrameId) -> Se3 {
+/// World placement of `frame` from the joint placements of the last kinematics call (for
+/// instance right after [`frame_jacobian`], which computes them), without redoing them.
+pub fn world_placement(model: &Model, data: &Data, frame: FrameId) -> Se3 {
     let f = model.frame(frame);
     match f.parent {
         Some(j) => data.placements[j].compose(&f.placement),

@@ -21,7 +21,7 @@ pub use crba::crba;
 pub(crate) use discrete::check_jacobian_shapes;
 pub use discrete::{DiscreteDynamics, EulerWorkspace, SemiImplicitEuler, FD_STEP};
 pub use linear::LinearSystem;
-pub use kinematics::{forward_kinematics, frame_jacobian, frame_placement, update_frame_placements};
+pub use kinematics::{forward_kinematics, frame_jacobian, frame_placement, update_frame_placements, world_placement};
 pub use rnea::{gravity_torques, rnea};
 
 use crate::error::{check_vector, Error, Result};

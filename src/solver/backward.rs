@@ -101,8 +101,6 @@ pub(crate) struct Backward {
     pub stats: Vec<TaskStats>,
     #[cfg(test)]
     pub fault: Fault,
-    #[cfg(test)]
-    zero_gain: DMatrix<f64>,
 }
 
 /// Regularisation of one task for one pass: Levenberg `lambda` and damping `mu`.
@@ -150,8 +148,6 @@ impl Backward {
             stats: vec![TaskStats::default(); tasks],
             #[cfg(test)]
             fault: Fault::None,
-            #[cfg(test)]
-            zero_gain: DMatrix::zeros(nu, nx),
         }
     }
 
@@ -231,15 +227,13 @@ impl Backward {
         policy.gains[i].neg_mut();
 
         // Value functions of every task under the policy of the whole hierarchy.
-        self.b.transpose_to(self.scratch.bt_mut());
         #[cfg(test)]
         if self.fault == Fault::NoFeedbackInValue {
-            self.scratch.bt_mut().fill(0.0);
+            self.b.fill(0.0); // the gains are stored already: only the value functions see it
         }
+        self.b.transpose_to(self.scratch.bt_mut());
         for k in 0..tasks {
             let (a, b) = (&self.a, &self.b);
-            #[cfg(test)]
-            let b = if self.fault == Fault::NoFeedbackInValue { &self.zero_gain } else { b };
             match self.factor_rank[k] {
                 Some(r) => factored_value_update(&self.q[k], a, &mut self.vx[k], &mut self.vxx[k], r, &mut self.scratch, &self.factor_m[k], &self.factor_g[k], &mut self.factor_ga),
                 None => value_update(&self.q[k], a, b, &mut self.vx[k], &mut self.vxx[k], &mut self.scratch),

@@ -3,7 +3,10 @@
 //! stacked control variation `dU` (`mN` unknowns, states eliminated through the dynamics) and
 //! solves the cascade of least-squares problems with null-space projections over the whole
 //! horizon at once. Cost `O((mN)^3)` per iteration against HDDP's `O(N K m^3)` (section III.C).
-//! It shares the outer loop of HDDP; its policy is open loop (no feedback gains).
+//! It shares the outer loop of HDDP; its policy is open loop (no feedback gains). Unlike
+//! HDDP's, its iterations allocate: its large dense products go through nalgebra's `gemm`
+//! (matrixmultiply, which allocates packing buffers per call but is cache-blocked), which is
+//! what matrices of `(mN)^2` entries need, and costs nothing next to their `O((mN)^3)` work.
 
 use super::backward::{TaskRegularization, TaskStats};
 use super::driver::{solver_api, BackwardPass, Engine};

@@ -109,10 +109,10 @@ impl FrameReach {
                 }
             }
             ReachKinematics::Native { model, data, frame } => {
-                let q = &x[..n];
-                let p = dynamics::frame_placement(model, data, q, *frame)?.translation;
-                let r = p - Vector3::from(self.target);
-                let j = dynamics::frame_jacobian(model, data, q, *frame)?.rows(0, 3);
+                // One kinematics pass: the Jacobian's, whose joint placements give the position.
+                dynamics::frame_jacobian(model, data, &x[..n], *frame)?;
+                let r = dynamics::world_placement(model, data, *frame).translation - Vector3::from(self.target);
+                let j = data.jacobian.rows(0, 3);
                 let mut lx = out.lx.rows_mut(0, n);
                 lx.gemv_tr(2.0 * s, &j, &r, 1.0);
                 let mut lxx = out.lxx.view_mut((0, 0), (n, n));
