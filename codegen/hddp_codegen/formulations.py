@@ -29,17 +29,8 @@ from hddp_codegen.derivatives import step_derivatives
 from hddp_codegen.derivatives import euler_jacobians
 from hddp_codegen.symbolic import SymbolicModel
 
-COMAN_URDF = Path(__file__).resolve().parents[3] / "shared/models/coman/coman.urdf"
-COMAN_UPPER_BODY = "WaistLat WaistSag WaistYaw LShSag LShLat LShYaw LElbj RShSag RShLat RShYaw RElbj".split()
 DT = 0.005
 CFLAGS = ["-O3", "-fPIC"]
-
-
-def coman_upper_body(urdf=COMAN_URDF):
-    """CoMan reduced to its 11 upper-body joints, the others locked at neutral."""
-    full = pin.buildModelFromUrdf(str(urdf))
-    locked = [full.getJointId(name) for name in full.names[1:] if name not in COMAN_UPPER_BODY]
-    return pin.buildReducedModel(full, locked, pin.neutral(full))
 
 
 # --- Candidate formulations ------------------------------------------------

@@ -85,7 +85,7 @@ class DerivedModel:
 
     def source_available(self) -> bool:
         try:
-            resolve_urdf(self.source)
+            catalog_source(self)
             return True
         except RobotError:
             return False

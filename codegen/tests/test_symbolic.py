@@ -8,10 +8,10 @@ import pinocchio as pin
 import pytest
 
 from hddp_codegen.derivatives import euler_jacobians
-from hddp_codegen.formulations import coman_upper_body, step_function
+from hddp_codegen.formulations import step_function
+from hddp_codegen.robots import COMAN, catalog_source, load_reduced
 from hddp_codegen.symbolic import SymbolicModel, UnknownFrameError, UnsupportedJointError
 
-COMAN_URDF = Path(__file__).resolve().parents[3] / "shared/models/coman/coman.urdf"
 # example-robot-data 6 ships data only, in the cmeel prefix that also holds pinocchio.
 PANDA_URDF = (
     Path(pin.__file__).resolve().parents[4]
@@ -58,9 +58,9 @@ SYNTHETIC_URDF = f"""<robot name="synthetic">
 
 
 def load_coman():
-    if not COMAN_URDF.exists():
-        pytest.skip(f"CoMan model not found at {COMAN_URDF}")
-    return coman_upper_body(COMAN_URDF)
+    if not COMAN.source_available():
+        pytest.skip(f"the CoMan reference {COMAN.source} is not beside this checkout")
+    return load_reduced(catalog_source(COMAN), COMAN.keep)
 
 
 def load_panda():
