@@ -38,11 +38,6 @@ impl WeightedSum {
         terms.push((1.0, last));
         Self::new(format!("weighted (w = {w:e})"), terms)
     }
-
-    /// Each term's own cost over a trajectory is available through the terms.
-    pub fn terms_mut(&mut self) -> impl Iterator<Item = (f64, &mut Box<dyn Task>)> {
-        self.terms.iter_mut().map(|(w, t)| (*w, t))
-    }
 }
 
 impl Task for WeightedSum {
