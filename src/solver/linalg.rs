@@ -279,6 +279,29 @@ mod tests {
     }
 
     #[test]
+    fn matmul_equals_nalgebra_product() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(5);
+        for (m, k, n) in [(22, 22, 22), (11, 22, 7), (3, 5, 1), (22, 1, 3), (6, 0, 4)] {
+            let mut rand_m = |r, c| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
+            let (a, b, c0) = (rand_m(m, k), rand_m(k, n), rand_m(m, n));
+            for (alpha, beta) in [(1.0, 0.0), (-0.5, 1.0), (2.0, 0.25)] {
+                let mut c = c0.clone();
+                matmul(alpha, &a, &b, beta, &mut c);
+                let expected = &a * &b * alpha + &c0 * beta;
+                assert!((c - expected).amax() < 1e-13, "{m}x{k}x{n}, alpha {alpha}, beta {beta}");
+            }
+        }
+        // Views: a block of a larger matrix as A, the first columns of another as C.
+        let big = DMatrix::from_fn(9, 9, |i, j| (i * 9 + j) as f64 * 0.01);
+        let b = DMatrix::from_fn(4, 3, |i, j| (i + 2 * j) as f64);
+        let mut out = DMatrix::zeros(5, 6);
+        matmul(1.0, &big.view((2, 3), (5, 4)), &b, 0.0, &mut out.columns_mut(0, 3));
+        assert!((out.columns(0, 3) - big.view((2, 3), (5, 4)) * &b).amax() < 1e-13);
+        assert!(out.columns(3, 3).iter().all(|v| *v == 0.0));
+    }
+
+    #[test]
     fn cholesky_solves() {
         let a = psd_of_rank(5, 5, 1) + DMatrix::identity(5, 5) * 0.1;
         let mut l = a.clone();
