@@ -73,6 +73,32 @@ fn every_subcommand_has_help() {
 }
 
 #[test]
+fn numeric_flags_take_negative_numbers_as_values() {
+    // A comma list that starts with a minus sign, and space-separated negative numbers.
+    let robot = generated::robot("coman").unwrap();
+    let n = robot.nv();
+    let q: Vec<f64> = (0..n).map(|i| -0.1 + 0.02 * i as f64).collect();
+    let zeros = vec![0.0; n];
+    let joined = hddp(&["eval", "--robot", "coman", "--q", &list(&q), "--v", &list(&zeros), "--u", &list(&zeros)]);
+    assert!(joined.status.success(), "{}", String::from_utf8_lossy(&joined.stderr));
+    let words: Vec<String> = q.iter().map(|x| x.to_string()).collect();
+    let mut args = vec!["eval", "--robot", "coman", "--q"];
+    args.extend(words.iter().map(String::as_str));
+    let zero_list = list(&zeros);
+    args.extend(["--v", &zero_list, "--u", &zero_list]);
+    let spaced = hddp(&args);
+    assert!(spaced.status.success(), "{}", String::from_utf8_lossy(&spaced.stderr));
+    assert_eq!(stdout(&joined), stdout(&spaced), "both spellings give the same evaluation");
+    let f: Value = serde_json::from_str(&stdout(&joined)).unwrap();
+    assert!((f["f"][0].as_f64().unwrap() - q[0]).abs() < 1e-3, "q_0 = -0.1 was read: {}", f["f"][0]);
+    // A negative value of a count is reported as an invalid value of that flag, not as an
+    // unknown argument.
+    let out = hddp(&["check-derivatives", "--robot", "coman", "--samples", "-3"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && err.contains("invalid value '-3' for '--samples"), "{err}");
+}
+
+#[test]
 fn eval_prints_the_generated_step_and_row_major_jacobians() {
     let robot = generated::robot("coman").unwrap();
     let (n, nx) = (robot.nv(), robot.nx());

@@ -100,6 +100,18 @@ fn same_seed_same_numbers_and_every_output_is_written() {
 }
 
 #[test]
+fn a_test_without_a_table_runs_table_one_alone() {
+    let dir = tempdir("test-alone");
+    let out = dir.join("r.json");
+    let o = reproduce(&["--test", "3", "--trials", "1", "--poc-trials", "0", "--max-iterations", "5", "--json", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = json(&out);
+    assert_eq!(r["table1"].as_array().unwrap().len(), 1);
+    assert!(r["table2"].as_array().unwrap().is_empty(), "--test alone must not run Table II");
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("Table II"));
+}
+
+#[test]
 fn bad_arguments_are_clear_errors() {
     let o = reproduce(&["--trials", "0"]);
     assert!(!o.status.success());

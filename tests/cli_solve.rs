@@ -159,7 +159,13 @@ fn without_out_a_human_summary_and_with_verbose_a_line_per_iteration() {
     for name in ["reach l_wrist", "reach r_wrist", "reach torso", "effort"] {
         assert!(first.contains(name) && out.lines().skip(1).any(|l| l.contains(name)), "{name}:\n{out}");
     }
-    assert_eq!(text(&run.stderr).lines().count(), 3, "verbose: one line per iteration:\n{}", text(&run.stderr));
+    let table = text(&run.stderr);
+    let lines: Vec<&str> = table.lines().collect();
+    assert_eq!(lines.len(), 4, "verbose: a header, then one line per iteration:\n{table}");
+    for column in ["iter", "cost 1", "cost 4", "lambda 1", "mu 1", "step 4", "rollouts", "time"] {
+        assert!(lines[0].contains(column), "header lacks '{column}':\n{table}");
+    }
+    assert!(lines[1..].iter().enumerate().all(|(i, l)| l.trim_start().starts_with(&(i + 1).to_string())), "{table}");
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1, "nothing written without --out");
 }
 

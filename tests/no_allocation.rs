@@ -1,23 +1,39 @@
 //! Solver iterations allocate nothing: every buffer is preallocated when the solver is built
 //! (the model/data split). A counting global allocator proves it for HDDP and weighted iLQR
 //! on CoMan, with the generated dynamics and with the native model.
+//!
+//! The allocator counts per thread, and only while the thread is inside [`allocations`]: the
+//! test harness (and anything else running beside the test) allocates on other threads, which
+//! a process-wide counter would blame on the solver.
 
 use hddp::dynamics::SemiImplicitEuler;
 use hddp::generated;
 use hddp::paper::{self, Ending};
 use hddp::problem::Problem;
 use hddp::solver::{Hddp, Ilqr, Settings};
-use hddp::tasks::{Effort, FrameReach, Task, Timing};
+use hddp::tasks::{Effort, FrameReach, Quadratic, Task, Timing};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    /// Whether this thread is being counted, and how many allocations it made meanwhile.
+    /// Const-initialised cells without destructors: reading them never allocates.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static COUNT: Cell<usize> = const { Cell::new(0) };
+}
+
+fn record() {
+    // `try_with`: a thread being torn down has no thread-locals left; it is not counted.
+    if COUNTING.try_with(Cell::get).unwrap_or(false) {
+        let _ = COUNT.try_with(|c| c.set(c.get() + 1));
+    }
+}
 
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        record();
         unsafe { System.alloc(layout) }
     }
 
@@ -26,7 +42,7 @@ unsafe impl GlobalAlloc for Counting {
     }
 
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        record();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -34,11 +50,13 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
-/// Allocations made by `f`.
+/// Allocations made by `f` on this thread.
 fn allocations(f: impl FnOnce()) -> usize {
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    COUNT.with(|c| c.set(0));
+    COUNTING.with(|c| c.set(true));
     f();
-    ALLOCATIONS.load(Ordering::Relaxed) - before
+    COUNTING.with(|c| c.set(false));
+    COUNT.with(Cell::get)
 }
 
 const ITERATIONS: usize = 15;
@@ -47,9 +65,8 @@ fn settings() -> Settings {
     Settings::builder().max_iterations(100).build().unwrap()
 }
 
-// One test only: the counter is global, and tests of one binary run in parallel threads.
 #[test]
-fn solver_iterations_allocate_nothing() {
+fn hddp_and_ilqr_iterations_on_generated_dynamics_allocate_nothing() {
     let robot = generated::robot("coman").unwrap();
     let test = paper::test2();
 
@@ -70,8 +87,12 @@ fn solver_iterations_allocate_nothing() {
         }
     });
     assert_eq!(n, 0, "weighted iLQR allocated {n} times in {ITERATIONS} iterations");
+}
 
-    // The native model: ABA rollouts, finite-difference Jacobians, native frame kinematics.
+#[test]
+fn hddp_iterations_on_the_native_model_allocate_nothing() {
+    // ABA rollouts, finite-difference Jacobians, native frame kinematics.
+    let robot = generated::robot("coman").unwrap();
     let model = robot.native_model().unwrap();
     let tasks: Vec<Box<dyn Task>> = vec![
         Box::new(FrameReach::native(&model, "l_wrist", [0.25, 0.2, 0.1], Timing::Final, 1.0).unwrap()),
@@ -88,4 +109,41 @@ fn solver_iterations_allocate_nothing() {
         }
     });
     assert_eq!(n, 0, "HDDP with native dynamics allocated {n} times in 5 iterations");
+}
+
+/// Effort whose derivative evaluation allocates a scratch vector: a real allocation inside an
+/// iteration, which the counter must see.
+struct AllocatingEffort(Effort);
+
+impl Task for AllocatingEffort {
+    fn name(&self) -> &str {
+        "allocating effort"
+    }
+
+    fn timing(&self) -> Timing {
+        self.0.timing()
+    }
+
+    fn running_cost(&mut self, i: usize, x: &[f64], u: &[f64]) -> hddp::Result<f64> {
+        self.0.running_cost(i, x, u)
+    }
+
+    fn add_running_derivatives(&mut self, i: usize, x: &[f64], u: &[f64], scale: f64, out: &mut Quadratic) -> hddp::Result<()> {
+        let copy = std::hint::black_box(u.to_vec());
+        self.0.add_running_derivatives(i, x, &copy, scale, out)
+    }
+}
+
+#[test]
+fn the_counter_sees_an_allocation_inside_an_iteration() {
+    let robot = generated::robot("coman").unwrap();
+    let test = paper::test3();
+    let mut tasks = paper::reach_tasks(robot, &test, &[], Timing::Final).unwrap();
+    tasks.push(Box::new(AllocatingEffort(Effort::new(robot.nv(), 1e-3).unwrap())));
+    let mut hddp = Hddp::new(paper::problem(robot, tasks).unwrap(), settings()).unwrap();
+    hddp.reset().unwrap();
+    let n = allocations(|| {
+        hddp.iterate().unwrap();
+    });
+    assert!(n >= paper::HORIZON, "one allocation per running-derivative evaluation: counted {n}");
 }

@@ -93,7 +93,8 @@ def cmd_generate(args: argparse.Namespace) -> int:
         target = generate(spec, out_dir)
         size = sum(f.stat().st_size for f in target.iterdir())
         print(f"wrote {target} ({size / 1e3:.0f} kB)")
-    print("now rebuild (cargo build --release) and check: cargo run --release -- check-derivatives --robot NAME")
+    checks = " && ".join(f"cargo run --release -- check-derivatives --robot {spec.name}" for spec in specs)
+    print(f"now rebuild (cargo build --release) and check: {checks}")
     return 0
 
 

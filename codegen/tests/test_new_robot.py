@@ -45,6 +45,7 @@ def test_a_new_urdf_is_generated_built_and_checked(tmp_path):
     gen = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True)
     assert gen.returncode == 0, gen.stdout + gen.stderr
     assert (copy / "generated" / "synth" / "manifest.json").is_file(), gen.stdout
+    assert "check-derivatives --robot synth" in gen.stdout, gen.stdout  # the next step, for this robot
     _step("generated generated/synth", start)
 
     # Dependencies come from the main target dir. Cargo hashes a path package by its path

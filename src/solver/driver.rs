@@ -289,19 +289,37 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
     }
 }
 
+/// Rows of the verbose table between two repetitions of its header.
+const HEADER_EVERY: usize = 40;
+
 fn report(settings: &Settings, e: &IterationLog) {
     if !settings.verbose {
         return;
     }
-    let list = |v: &[f64]| v.iter().map(|x| format!("{x:9.3e}")).collect::<Vec<_>>().join(" ");
+    let tasks = e.costs.len();
+    if (e.iteration - 1) % HEADER_EVERY == 0 {
+        let columns = |name: &str, width: usize| (1..=tasks).map(|k| format!("{:>width$}", format!("{name} {k}"))).collect::<Vec<_>>().join(" ");
+        eprintln!(
+            "{:>4} {} | {} | {} | {} | {} | {:>8} {:>9}",
+            "iter",
+            "acc",
+            columns("cost", 10),
+            columns("lambda", 10),
+            columns("mu", 10),
+            columns("step", 7),
+            "rollouts",
+            "time [ms]"
+        );
+    }
+    let list = |v: &[f64]| v.iter().map(|x| format!("{x:>10.3e}")).collect::<Vec<_>>().join(" ");
     eprintln!(
-        "{:4} {} costs [{}] lambda [{}] mu [{}] steps [{}] rollouts {:2} {:7.2} ms",
+        "{:4} {:>3} | {} | {} | {} | {} | {:>8} {:>9.2}",
         e.iteration,
         if e.accepted { "+" } else { "-" },
         list(&e.costs),
         list(&e.lambda),
         list(&e.mu),
-        e.steps.iter().map(|s| format!("{s:.3}")).collect::<Vec<_>>().join(" "),
+        e.steps.iter().map(|s| format!("{s:>7.4}")).collect::<Vec<_>>().join(" "),
         e.rollouts,
         e.time.as_secs_f64() * 1e3
     );

@@ -29,10 +29,10 @@ pub struct CheckArgs {
     #[arg(long)]
     robot: String,
     /// Number of random states.
-    #[arg(long, default_value_t = 25)]
+    #[arg(long, default_value_t = 25, allow_negative_numbers = true)]
     samples: usize,
     /// Seed of the random states.
-    #[arg(long, default_value_t = 7)]
+    #[arg(long, default_value_t = 7, allow_negative_numbers = true)]
     seed: u64,
 }
 

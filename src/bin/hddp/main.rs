@@ -8,6 +8,7 @@ mod problem_file;
 mod solve;
 
 use clap::{Parser, Subcommand};
+use std::ffi::OsString;
 use std::process::ExitCode;
 
 #[derive(Parser)]
@@ -33,8 +34,25 @@ enum Command {
     Solve(solve::Args),
 }
 
+/// Splits every argument that is a comma-separated list of numbers starting with a minus sign
+/// (`-0.1,0.2`) into its numbers. clap reads a token that starts with `-` as a flag unless the
+/// whole token is one number, so `--q -0.1,0.2` would fail; its numbers, as separate tokens,
+/// are accepted by every numeric flag (they all allow negative numbers).
+fn split_negative_lists(args: impl IntoIterator<Item = OsString>) -> Vec<OsString> {
+    let mut out = Vec::new();
+    for arg in args {
+        match arg.to_str() {
+            Some(s) if s.starts_with('-') && s.contains(',') && s.split(',').all(|p| p.trim().parse::<f64>().is_ok()) => {
+                out.extend(s.split(',').map(|p| OsString::from(p.trim())));
+            }
+            _ => out.push(arg),
+        }
+    }
+    out
+}
+
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = Cli::parse_from(split_negative_lists(std::env::args_os()));
     let result = match cli.command {
         Command::Model(args) => model_info::run(&args),
         Command::Robots => generated_cmds::robots(),
@@ -49,5 +67,17 @@ fn main() -> ExitCode {
             eprintln!("error: {e}");
             ExitCode::FAILURE
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::split_negative_lists;
+
+    #[test]
+    fn only_lists_of_numbers_that_start_with_a_minus_sign_are_split() {
+        let args = ["hddp", "eval", "--q", "-0.1,0.2,-3e-2", "--v=-1,2", "--u", "0,1", "-x,1", "--flag"];
+        let split: Vec<String> = split_negative_lists(args.iter().map(Into::into)).into_iter().map(|s| s.into_string().unwrap()).collect();
+        assert_eq!(split, ["hddp", "eval", "--q", "-0.1", "0.2", "-3e-2", "--v=-1,2", "--u", "0,1", "-x,1", "--flag"]);
     }
 }

@@ -31,27 +31,29 @@ pub enum EndingArg {
 
 #[derive(clap::Args, Clone, Debug)]
 pub struct Args {
-    /// Run only these tests of Table I (1, 2, 3; repeatable). Default: all.
-    #[arg(long = "test", value_parser = clap::value_parser!(u8).range(1..=3))]
+    /// Run only these tests of Table I (1, 2, 3; repeatable). Default: all. Without --table,
+    /// asking for tests runs Table I alone.
+    #[arg(long = "test", value_parser = clap::value_parser!(u8).range(1..=3), allow_negative_numbers = true)]
     tests: Vec<u8>,
     /// Produce only these parts (1: Table I, HDDP vs POC; 2: Table II, weighted costs;
-    /// 3: the scaling study alone; repeatable). Default: Tables I and II.
-    #[arg(long = "table", value_parser = clap::value_parser!(u8).range(1..=3))]
+    /// 3: the scaling study alone; repeatable). Default: Tables I and II, or Table I alone
+    /// when --test is given.
+    #[arg(long = "table", value_parser = clap::value_parser!(u8).range(1..=3), allow_negative_numbers = true)]
     tables: Vec<u8>,
     /// Trials per test, each with target offsets drawn uniformly in [0, 5 cm] per axis.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, allow_negative_numbers = true)]
     trials: usize,
     /// Trials per test for dense POC (the first ones of the same sequence; POC is O(N^3)).
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, allow_negative_numbers = true)]
     poc_trials: usize,
     /// Seed of the target offsets.
-    #[arg(long, default_value_t = 2015)]
+    #[arg(long, default_value_t = 2015, allow_negative_numbers = true)]
     seed: u64,
     /// Iteration limit of HDDP and the weighted solvers (the paper's HDDP needed ~400).
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = 500, allow_negative_numbers = true)]
     max_iterations: usize,
     /// Iteration limit of dense POC (the paper's needed 13-28).
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, allow_negative_numbers = true)]
     poc_max_iterations: usize,
     /// How hierarchies end: the paper's effort task alone, or a rest task above it.
     #[arg(long, value_enum, default_value = "paper")]
@@ -60,11 +62,11 @@ pub struct Args {
     #[arg(long)]
     scaling: bool,
     /// Horizons of the scaling study (HDDP).
-    #[arg(long, value_delimiter = ',', default_value = "25,50,100,200,400")]
+    #[arg(long, value_delimiter = ',', default_value = "25,50,100,200,400", allow_negative_numbers = true)]
     scaling_n: Vec<usize>,
     /// Largest horizon at which dense POC is timed in the scaling study (its memory and time
     /// grow as N^2 and N^3: about 25 s per iteration at N = 200 on a laptop-class core).
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, allow_negative_numbers = true)]
     poc_max_n: usize,
     /// A short run that finishes in well under a minute: 5 trials (POC: 1), fewer
     /// iterations, a small scaling study.
@@ -112,7 +114,11 @@ pub fn run(args: &Args) -> Result<()> {
     let settings = Settings::builder().max_iterations(a.max_iterations).verbose(a.verbose).build()?;
     let poc_settings = Settings::builder().max_iterations(a.poc_max_iterations).verbose(a.verbose).build()?;
     let tests: Vec<u8> = if a.tests.is_empty() { vec![1, 2, 3] } else { a.tests.clone() };
-    let tables: Vec<u8> = if a.tables.is_empty() { vec![1, 2] } else { a.tables.clone() };
+    let tables: Vec<u8> = match (a.tables.is_empty(), a.tests.is_empty()) {
+        (false, _) => a.tables.clone(),
+        (true, true) => vec![1, 2],
+        (true, false) => vec![1],
+    };
     a.scaling |= tables.contains(&3);
     let endings: Vec<Ending> = match a.ending {
         EndingArg::Paper => vec![Ending::Paper],
