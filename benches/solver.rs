@@ -14,7 +14,7 @@ fn bench(c: &mut Criterion) {
     let mut hddp = Hddp::new(paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap(), settings.clone()).unwrap();
     hddp.reset().unwrap();
     hddp.linearize().unwrap();
-    assert!(hddp.backward_pass().unwrap());
+    assert_eq!(hddp.backward_pass().unwrap(), hddp::solver::BackwardOutcome::Solved);
     let mut g = c.benchmark_group("test2_hddp");
     g.bench_function("linearize", |b| b.iter(|| hddp.linearize().unwrap()));
     g.bench_function("backward_pass", |b| b.iter(|| hddp.backward_pass().unwrap()));

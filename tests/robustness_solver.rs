@@ -138,7 +138,7 @@ impl Task for LinearCost {
     }
     fn add_running_derivatives(&mut self, _i: usize, _x: &[f64], _u: &[f64], scale: f64, out: &mut Quadratic) -> hddp::Result<()> {
         for (k, g) in self.g.iter().enumerate() {
-            out.lu[k] += scale * g;
+            out.u[k] += scale * g;
         }
         Ok(())
     }
@@ -534,8 +534,8 @@ impl Task for CubicReach {
     }
     fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> hddp::Result<()> {
         let (r, j) = (x[0].powi(3) - 1.0, 3.0 * x[0] * x[0]);
-        out.lx[0] += scale * 2.0 * j * r;
-        out.lxx[(0, 0)] += scale * 2.0 * j * j;
+        out.x[0] += scale * 2.0 * j * r;
+        out.xx[(0, 0)] += scale * 2.0 * j * j;
         Ok(())
     }
 }
@@ -558,7 +558,7 @@ fn a_blow_up_in_the_forward_pass_is_detected_and_the_step_rejected() {
         let mut solver = Hddp::new(fragile_problem(0.5, blow_up), short_line_search(40)).unwrap();
         solver.reset().unwrap();
         solver.linearize().unwrap();
-        assert!(solver.backward_pass().unwrap());
+        assert_eq!(solver.backward_pass().unwrap(), hddp::solver::BackwardOutcome::Solved);
         let costs = solver.forward_pass(&[1.0, 1.0]).unwrap().to_vec();
         assert!(costs.iter().all(|c| *c == f64::INFINITY), "blow-up {blow_up}: a divergent rollout costs infinity, got {costs:?}");
         // The same policy with a zero step is the nominal trajectory: finite.
@@ -630,8 +630,8 @@ impl Task for BrokenDerivatives {
         Ok((x[0] - 1.0).powi(2))
     }
     fn add_final_derivatives(&mut self, _x: &[f64], scale: f64, out: &mut Quadratic) -> hddp::Result<()> {
-        out.lx[0] += f64::NAN;
-        out.lxx[(0, 0)] += if self.nan_hessian { f64::NAN } else { 2.0 * scale };
+        out.x[0] += f64::NAN;
+        out.xx[(0, 0)] += if self.nan_hessian { f64::NAN } else { 2.0 * scale };
         Ok(())
     }
 }

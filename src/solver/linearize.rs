@@ -74,7 +74,7 @@ fn finite<R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::RawStorage<f64, R, C>
 }
 
 fn quadratic_finite(q: &Quadratic) -> bool {
-    finite(&q.lx) && finite(&q.lu) && finite(&q.lxx) && finite(&q.luu) && finite(&q.lux)
+    finite(&q.x) && finite(&q.u) && finite(&q.xx) && finite(&q.uu) && finite(&q.ux)
 }
 
 fn not_finite(what: &str, step: usize) -> Error {

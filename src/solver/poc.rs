@@ -8,13 +8,10 @@
 //! (matrixmultiply, which allocates packing buffers per call but is cache-blocked), which is
 //! what matrices of `(mN)^2` entries need, and costs nothing next to their `O((mN)^3)` work.
 
-use super::backward::{TaskRegularization, TaskStats};
-use super::driver::{solver_api, BackwardPass, Engine};
+use super::backward::{sealed, BackwardOutcome, TaskRegularization, TaskStats};
 use super::linalg::{cholesky_in_place, cholesky_solve, range_basis, RangeWorkspace};
 use super::linearize::Linearization;
 use super::settings::Settings;
-use super::solution::{Solution, Status};
-use super::trajectory::Trajectory;
 use super::trajectory::Policy;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::Result;
@@ -24,8 +21,9 @@ use nalgebra::{DMatrix, DVector};
 /// Largest memory the dense matrices may take, GiB.
 pub const MAX_MEMORY_GIB: f64 = 8.0;
 
-/// Condensed models and the dense cascade.
-struct DenseCascade {
+/// Dense POC's "backward pass": the horizon condensed into one model per task in the stacked
+/// controls, and the dense lexicographic cascade on it; the pass a [`super::DensePoc`] runs.
+pub struct DenseCascade {
     nu: usize,
     horizon: usize,
     /// `S_i = d x_i / d U` for i = 0..=N.
@@ -96,37 +94,51 @@ impl DenseCascade {
             g.fill(0.0);
             let s_n = &self.sensitivity[n];
             let fin = &lin.final_[k];
-            g.gemv_tr(1.0, s_n, &fin.lx, 1.0);
-            self.lxx_s.gemm(1.0, &fin.lxx, s_n, 0.0);
+            g.gemv_tr(1.0, s_n, &fin.x, 1.0);
+            self.lxx_s.gemm(1.0, &fin.xx, s_n, 0.0);
             h.gemm_tr(1.0, s_n, &self.lxx_s, 1.0);
             if let Some(running) = &lin.running[k] {
                 for (i, l) in running.iter().enumerate() {
                     let cols = i * nu; // columns of S_i that can be non-zero
                     let s_i = self.sensitivity[i].columns(0, cols);
-                    g.rows_mut(0, cols).gemv_tr(1.0, &s_i, &l.lx, 1.0);
-                    g.rows_mut(i * nu, nu).axpy(1.0, &l.lu, 1.0);
-                    if cols > 0 && l.lxx.iter().any(|v| *v != 0.0) {
+                    g.rows_mut(0, cols).gemv_tr(1.0, &s_i, &l.x, 1.0);
+                    g.rows_mut(i * nu, nu).axpy(1.0, &l.u, 1.0);
+                    if cols > 0 && l.xx.iter().any(|v| *v != 0.0) {
                         let mut lxx_s = self.lxx_s.columns_mut(0, cols);
-                        lxx_s.gemm(1.0, &l.lxx, &s_i, 0.0);
+                        lxx_s.gemm(1.0, &l.xx, &s_i, 0.0);
                         h.view_mut((0, 0), (cols, cols)).gemm_tr(1.0, &s_i, &self.lxx_s.columns(0, cols), 1.0);
                     }
-                    if cols > 0 && l.lux.iter().any(|v| *v != 0.0) {
+                    if cols > 0 && l.ux.iter().any(|v| *v != 0.0) {
                         // E_i^T lux S_i and its transpose.
                         let mut block = h.view_mut((i * nu, 0), (nu, cols));
-                        block.gemm(1.0, &l.lux, &s_i, 1.0);
+                        block.gemm(1.0, &l.ux, &s_i, 1.0);
                         let mut block_t = h.view_mut((0, i * nu), (cols, nu));
-                        block_t.gemm_tr(1.0, &s_i, &l.lux.transpose(), 1.0); // rare: state-control coupled costs
+                        block_t.gemm_tr(1.0, &s_i, &l.ux.transpose(), 1.0); // rare: state-control coupled costs
                     }
                     let mut luu = h.view_mut((i * nu, i * nu), (nu, nu));
-                    luu += &l.luu;
+                    luu += &l.uu;
                 }
             }
         }
     }
 }
 
-impl BackwardPass for DenseCascade {
-    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], settings: &Settings, policy: &mut Policy) -> Result<bool> {
+#[allow(private_interfaces)] // see backward::sealed
+impl sealed::Pass for DenseCascade {
+    /// Fails if the dense matrices would need more than [`MAX_MEMORY_GIB`].
+    fn for_problem<D: DiscreteDynamics>(problem: &Problem<D>) -> Result<Self> {
+        let (nu, horizon, tasks) = (problem.dynamics().nu(), problem.horizon(), problem.num_tasks());
+        let gib = memory_gib(nu, horizon, tasks);
+        if gib > MAX_MEMORY_GIB {
+            return Err(crate::Error::invalid(
+                "dense POC problem",
+                format!("{nu} controls over N = {horizon} need about {gib:.0} GiB (limit {MAX_MEMORY_GIB} GiB); shorten the horizon or use HDDP"),
+            ));
+        }
+        Ok(DenseCascade::new(tasks, problem.dynamics().nx(), nu, horizon))
+    }
+
+    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], settings: &Settings, policy: &mut Policy) -> Result<BackwardOutcome> {
         self.condense(lin);
         let (nu, n) = (self.nu, self.horizon);
         let m = nu * n;
@@ -166,7 +178,7 @@ impl BackwardPass for DenseCascade {
                 self.grad.gemv(1.0, h, &self.a, 1.0);
                 self.rhs.view_mut((0, 0), (rank, 1)).column_mut(0).gemv_tr(1.0, &p, &self.grad, 0.0);
                 if !cholesky_in_place(&mut self.hr, rank) {
-                    return Ok(false);
+                    return Ok(BackwardOutcome::NotPositive { task: k, step: 0 });
                 }
                 cholesky_solve(&self.hr, rank, &mut self.rhs, 1);
                 self.d.gemv(-1.0, &p, &self.rhs.view((0, 0), (rank, 1)).column(0), 0.0);
@@ -189,7 +201,7 @@ impl BackwardPass for DenseCascade {
         for g in &mut policy.gains {
             g.fill(0.0);
         }
-        Ok(true)
+        Ok(BackwardOutcome::Solved)
     }
 
     fn stats(&self) -> &[TaskStats] {
@@ -197,29 +209,9 @@ impl BackwardPass for DenseCascade {
     }
 }
 
-/// The dense POC solver.
-pub struct DensePoc<D: DiscreteDynamics> {
-    problem: Problem<D>,
-    settings: Settings,
-    engine: Engine<D, DenseCascade>,
+/// Memory of the dense matrices of a problem with `nu` controls, horizon `horizon` and `tasks`
+/// tasks, GiB: one `(nu N)^2` matrix per task and eight more (the cascade's workspaces).
+pub fn memory_gib(nu: usize, horizon: usize, tasks: usize) -> f64 {
+    let m = (nu * horizon) as f64;
+    8.0 * m * m * (tasks + 8) as f64 / f64::from(1u32 << 30)
 }
-
-impl<D: DiscreteDynamics> DensePoc<D> {
-    /// A solver for `problem`; allocates `O((mN)^2)` memory per task.
-    pub fn new(problem: Problem<D>, settings: Settings) -> Result<Self> {
-        settings.validate()?;
-        let m = (problem.dynamics.nu() * problem.horizon) as f64;
-        let gib = 8.0 * m * m * (problem.tasks.len() + 8) as f64 / f64::from(1u32 << 30);
-        if gib > MAX_MEMORY_GIB {
-            return Err(crate::Error::invalid(
-                "dense POC problem",
-                format!("{} controls over N = {} need about {gib:.0} GiB (limit {MAX_MEMORY_GIB} GiB); shorten the horizon or use HDDP", problem.dynamics.nu(), problem.horizon),
-            ));
-        }
-        let backward = DenseCascade::new(problem.tasks.len(), problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon);
-        let engine = Engine::new(&problem, &settings, backward)?;
-        Ok(DensePoc { problem, settings, engine })
-    }
-}
-
-solver_api!(DensePoc, DenseCascade);

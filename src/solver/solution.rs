@@ -1,7 +1,6 @@
 //! What a solve returns: the trajectory, the feedback gains, the per-task costs, why it stopped,
 //! and a per-iteration log.
 
-pub use super::driver::PhaseTimes;
 use super::trajectory::Trajectory;
 use nalgebra::DMatrix;
 use std::time::Duration;
@@ -29,6 +28,17 @@ impl std::fmt::Display for Status {
             Status::Diverged => "diverged",
         })
     }
+}
+
+/// Wall time of the phases of one iteration.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PhaseTimes {
+    /// Dynamics Jacobians and task models along the trajectory.
+    pub linearize: Duration,
+    /// The backward pass.
+    pub backward: Duration,
+    /// The line search (its rollouts).
+    pub line_search: Duration,
 }
 
 /// One backward pass and its line search.

@@ -4,7 +4,7 @@
 //! for the dense POC baseline. Injected faults (no null-space projection, value functions
 //! without feedback) must break the equality, which shows that the comparison can fail.
 
-use super::backward::Fault;
+use super::hierarchical::Fault;
 use super::{DensePoc, Hddp, Settings, Solution};
 use crate::dynamics::LinearSystem;
 use crate::problem::Problem;

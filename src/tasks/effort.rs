@@ -45,8 +45,8 @@ impl Task for Effort {
         check_vector("u", u, self.reference.len())?;
         let s = 2.0 * self.weight * scale;
         for (k, (a, b)) in u.iter().zip(&self.reference).enumerate() {
-            out.lu[k] += s * (a - b);
-            out.luu[(k, k)] += s;
+            out.u[k] += s * (a - b);
+            out.uu[(k, k)] += s;
         }
         Ok(())
     }

@@ -84,41 +84,38 @@ impl Timing {
     }
 }
 
-/// Second-order model of a cost at one point: gradient and Hessian in `x` and `u`
-/// (`lux = d2 phi / du dx`, nu x nx). For final costs the `u` parts stay zero.
+/// Second-order model of a function of `(x, u)` at one point: its gradient and Hessian, each
+/// field named by the derivative it holds (`xx` is `d2/dx2`, `ux` is `d2/du dx`, nu x nx).
+///
+/// Tasks add their cost's derivatives `l` into one (for final costs the `u` parts stay zero);
+/// the solvers hold the Q-function of eq. (7) in the same type (`q.uu` is `Q_uu`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Quadratic {
-    /// `d phi / dx`.
-    pub lx: DVector<f64>,
-    /// `d phi / du`.
-    pub lu: DVector<f64>,
-    /// `d2 phi / dx2`.
-    pub lxx: DMatrix<f64>,
-    /// `d2 phi / du2`.
-    pub luu: DMatrix<f64>,
-    /// `d2 phi / du dx`.
-    pub lux: DMatrix<f64>,
+    /// `d/dx` (nx).
+    pub x: DVector<f64>,
+    /// `d/du` (nu).
+    pub u: DVector<f64>,
+    /// `d2/dx2` (nx x nx).
+    pub xx: DMatrix<f64>,
+    /// `d2/du2` (nu x nu).
+    pub uu: DMatrix<f64>,
+    /// `d2/du dx` (nu x nx).
+    pub ux: DMatrix<f64>,
 }
 
 impl Quadratic {
     /// Zeros for state dimension `nx` and control dimension `nu`.
     pub fn zeros(nx: usize, nu: usize) -> Self {
-        Quadratic {
-            lx: DVector::zeros(nx),
-            lu: DVector::zeros(nu),
-            lxx: DMatrix::zeros(nx, nx),
-            luu: DMatrix::zeros(nu, nu),
-            lux: DMatrix::zeros(nu, nx),
-        }
+        Quadratic { x: DVector::zeros(nx), u: DVector::zeros(nu), xx: DMatrix::zeros(nx, nx), uu: DMatrix::zeros(nu, nu), ux: DMatrix::zeros(nu, nx) }
     }
 
     /// Sets every entry to zero.
     pub fn clear(&mut self) {
-        self.lx.fill(0.0);
-        self.lu.fill(0.0);
-        self.lxx.fill(0.0);
-        self.luu.fill(0.0);
-        self.lux.fill(0.0);
+        self.x.fill(0.0);
+        self.u.fill(0.0);
+        self.xx.fill(0.0);
+        self.uu.fill(0.0);
+        self.ux.fill(0.0);
     }
 }
 

@@ -40,8 +40,8 @@ impl StatePosture {
     fn add(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
         check_vector("x", x, self.reference.len())?;
         for (k, ((a, b), w)) in x.iter().zip(&self.reference).zip(&self.weights).enumerate() {
-            out.lx[k] += 2.0 * scale * w * (a - b);
-            out.lxx[(k, k)] += 2.0 * scale * w;
+            out.x[k] += 2.0 * scale * w * (a - b);
+            out.xx[(k, k)] += 2.0 * scale * w;
         }
         Ok(())
     }

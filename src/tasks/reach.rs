@@ -102,9 +102,9 @@ impl FrameReach {
                 functions.reach(workspace, x, &self.target, grad, hess.as_mut_slice())?;
                 // Only the q block is non-zero.
                 for c in 0..n {
-                    out.lx[c] += s * grad[c];
+                    out.x[c] += s * grad[c];
                     for r in 0..n {
-                        out.lxx[(r, c)] += s * hess[(r, c)];
+                        out.xx[(r, c)] += s * hess[(r, c)];
                     }
                 }
             }
@@ -113,9 +113,9 @@ impl FrameReach {
                 dynamics::frame_jacobian(model, data, &x[..n], *frame)?;
                 let r = dynamics::world_placement(model, data, *frame).translation - Vector3::from(self.target);
                 let j = data.jacobian.rows(0, 3);
-                let mut lx = out.lx.rows_mut(0, n);
+                let mut lx = out.x.rows_mut(0, n);
                 lx.gemv_tr(2.0 * s, &j, &r, 1.0);
-                let mut lxx = out.lxx.view_mut((0, 0), (n, n));
+                let mut lxx = out.xx.view_mut((0, 0), (n, n));
                 lxx.gemm_tr(2.0 * s, &j, &j, 1.0);
             }
         }

@@ -43,12 +43,12 @@ impl LinearResidual {
     fn add(&mut self, x: &[f64], u: Option<&[f64]>, scale: f64, out: &mut Quadratic) -> Result<()> {
         self.residual(x, u)?;
         let s = 2.0 * scale * self.weight;
-        out.lx.gemv_tr(s, &self.c, &self.res, 1.0);
-        out.lxx.gemm_tr(s, &self.c, &self.c, 1.0);
+        out.x.gemv_tr(s, &self.c, &self.res, 1.0);
+        out.xx.gemm_tr(s, &self.c, &self.c, 1.0);
         if u.is_some() {
-            out.lu.gemv_tr(s, &self.d, &self.res, 1.0);
-            out.luu.gemm_tr(s, &self.d, &self.d, 1.0);
-            out.lux.gemm_tr(s, &self.d, &self.c, 1.0);
+            out.u.gemv_tr(s, &self.d, &self.res, 1.0);
+            out.uu.gemm_tr(s, &self.d, &self.d, 1.0);
+            out.ux.gemm_tr(s, &self.d, &self.c, 1.0);
         }
         Ok(())
     }

@@ -1,33 +1,23 @@
 //! The outer loop of Algorithm 2, shared by HDDP, weighted iLQR and dense POC: approximate,
 //! run a backward pass, line search, update the per-task regularization, test convergence.
 
-use super::backward::{TaskRegularization, TaskStats};
+use super::backward::{BackwardOutcome, BackwardPass, TaskRegularization};
 use super::line_search::{negligible, predicted_decrease, LineSearch};
 use super::linearize::Linearization;
 use super::settings::Settings;
-use super::solution::{IterationLog, Solution, Status};
+use super::solution::{IterationLog, PhaseTimes, Solution, Status};
 use super::trajectory::{rollout, task_costs, Policy, Rollout, Trajectory};
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
 use crate::problem::Problem;
 use nalgebra::DVector;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// Log entries allocated up front (an iteration beyond them allocates its entry).
 const LOG_PREALLOCATED: usize = 1024;
 
 /// Regularization small enough for the predicted decrease to measure stationarity.
 const TRUSTED_REGULARIZATION: f64 = 1e-6;
-
-/// A backward pass: from the approximation to a policy and per-task predictions.
-pub(crate) trait BackwardPass {
-    /// Writes the policy; `Ok(false)` when some curvature was not positive definite, so that
-    /// the caller raises the regularization and tries again.
-    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], settings: &Settings, policy: &mut Policy) -> Result<bool>;
-
-    /// Per-task predictions of the last successful run.
-    fn stats(&self) -> &[TaskStats];
-}
 
 /// Tassa et al.'s (2012) multiplicative schedule for one regularization parameter.
 #[derive(Clone, Copy, Debug)]
@@ -55,20 +45,16 @@ impl Schedule {
     }
 }
 
-/// Wall time of the phases of one iteration.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct PhaseTimes {
-    /// Dynamics Jacobians and task models along the trajectory.
-    pub linearize: Duration,
-    /// The backward pass.
-    pub backward: Duration,
-    /// The line search (its rollouts).
-    pub line_search: Duration,
-}
-
-/// The state of a solve: trajectory, models, policy, regularization, log.
-pub(crate) struct Engine<D: DiscreteDynamics, B: BackwardPass> {
-    pub backward: B,
+/// A solver of prioritized optimal control: the outer loop of Algorithm 2 around the backward
+/// pass `B` ([`super::Hddp`], [`super::Ilqr`] and [`super::DensePoc`] are its three kinds).
+///
+/// It owns the problem, the settings and every buffer of a solve, allocated once in
+/// [`Solver::new`]: iterations allocate nothing, and a solver can solve again (after
+/// [`Solver::problem_mut`] changed the initial controls, say) with the same buffers.
+pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
+    problem: Problem<D>,
+    settings: Settings,
+    pub(crate) backward: B,
     ws: D::Workspace,
     nominal: Trajectory,
     costs: Vec<f64>,
@@ -87,18 +73,21 @@ pub(crate) struct Engine<D: DiscreteDynamics, B: BackwardPass> {
     start: Instant,
 }
 
-impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
-    /// Allocates every buffer of a solve of `problem`, once.
-    pub(crate) fn new(problem: &Problem<D>, settings: &Settings, backward: B) -> Result<Self> {
+impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
+    /// A solver for `problem`, every buffer allocated here once. Fails if the settings are
+    /// invalid or the backward pass cannot take the problem (iLQR takes one task, dense POC a
+    /// bounded memory).
+    pub fn new(problem: Problem<D>, settings: Settings) -> Result<Self> {
         settings.validate()?;
+        let backward = B::for_problem(&problem)?;
         let (nx, nu, horizon, tasks) = (problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon, problem.tasks.len());
         let policy = Policy::zeros(tasks, nx, nu, horizon);
-        Ok(Engine {
+        Ok(Solver {
             backward,
             ws: problem.dynamics.workspace()?,
             nominal: Trajectory::zeros(nx, nu, horizon),
             costs: vec![0.0; tasks],
-            lin: Linearization::new(problem),
+            lin: Linearization::new(&problem),
             gains: policy.gains.clone(),
             policy,
             search: LineSearch::new(tasks, nx, nu, horizon),
@@ -110,11 +99,35 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
             log: Vec::with_capacity(settings.max_iterations.min(LOG_PREALLOCATED)),
             spare: (0..settings.max_iterations.min(LOG_PREALLOCATED)).map(|_| IterationLog::zeros(tasks)).collect(),
             start: Instant::now(),
+            problem,
+            settings,
         })
     }
 
-    /// Starts a solve: rolls out the problem's initial controls, resets regularization and log.
-    pub(crate) fn reset(&mut self, problem: &mut Problem<D>, settings: &Settings) -> Result<()> {
+    /// Solves from the problem's initial controls.
+    pub fn solve(&mut self) -> Result<Solution> {
+        self.reset()?;
+        let status = loop {
+            if let Some(status) = self.iterate()? {
+                break status;
+            }
+        };
+        Ok(Solution {
+            status,
+            trajectory: self.nominal.clone(),
+            gains: self.gains.clone(),
+            costs: self.costs.clone(),
+            task_names: self.problem.task_names(),
+            iterations: self.log.len(),
+            log: self.log.clone(),
+            solve_time: self.start.elapsed(),
+        })
+    }
+
+    /// Starts a step-by-step solve: rolls out the problem's initial controls, resets the
+    /// regularization and the log.
+    pub fn reset(&mut self) -> Result<()> {
+        let (problem, settings) = (&mut self.problem, &self.settings);
         self.start = Instant::now();
         self.spare.append(&mut self.log);
         self.linearized = false;
@@ -141,52 +154,78 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
         Ok(())
     }
 
-    /// The nominal trajectory and its task costs.
-    pub(crate) fn current(&self) -> (&Trajectory, &[f64]) {
+    /// The nominal trajectory and its task costs (after [`Self::reset`] or an iteration).
+    pub fn current(&self) -> (&Trajectory, &[f64]) {
         (&self.nominal, &self.costs)
     }
 
-    /// Phase 1: dynamics Jacobians and task models along the nominal trajectory.
-    pub(crate) fn linearize(&mut self, problem: &mut Problem<D>) -> Result<()> {
-        self.lin.compute(problem, &mut self.ws, &self.nominal)?;
+    /// Phase 1 alone: dynamics Jacobians and task models along the nominal trajectory.
+    pub fn linearize(&mut self) -> Result<()> {
+        self.lin.compute(&mut self.problem, &mut self.ws, &self.nominal)?;
         self.linearized = true;
         Ok(())
     }
 
-    /// Phase 2 with the current regularization; `false` if some curvature was not positive.
-    pub(crate) fn backward_pass(&mut self, settings: &Settings) -> Result<bool> {
+    /// Phase 2 alone, on the last linearization, with the current regularization.
+    pub fn backward_pass(&mut self) -> Result<BackwardOutcome> {
         for k in 0..self.reg.len() {
             self.reg[k] = TaskRegularization { lambda: self.lambda[k].value, mu: self.mu[k].value };
         }
-        self.backward.run(&self.lin, &self.reg, settings, &mut self.policy)
+        self.backward.run(&self.lin, &self.reg, &self.settings, &mut self.policy)
     }
 
-    /// One rollout of the last policy with step sizes `steps`; returns the task costs.
-    pub(crate) fn forward_pass(&mut self, problem: &mut Problem<D>, settings: &Settings, steps: &[f64]) -> Result<&[f64]> {
+    /// One forward simulation of the last policy with step sizes `steps` (one per task);
+    /// returns the task costs (infinite if the rollout diverged).
+    pub fn forward_pass(&mut self, steps: &[f64]) -> Result<&[f64]> {
+        if steps.len() != self.problem.tasks.len() {
+            return Err(Error::Dimension { what: "steps".into(), expected: self.problem.tasks.len(), got: steps.len() });
+        }
         let out = &mut self.search.trial;
-        match rollout(problem, &mut self.ws, &self.nominal, Some((&self.policy, steps)), settings.state_bound, &mut self.dx, out)? {
-            Rollout::Finite => task_costs(&mut problem.tasks, out, &mut self.search.costs)?,
+        match rollout(&self.problem, &mut self.ws, &self.nominal, Some((&self.policy, steps)), self.settings.state_bound, &mut self.dx, out)? {
+            Rollout::Finite => task_costs(&mut self.problem.tasks, out, &mut self.search.costs)?,
             Rollout::Diverged(_) => self.search.costs.fill(f64::INFINITY),
         }
         Ok(&self.search.costs)
     }
 
-    fn raise_all(&mut self, settings: &Settings) -> bool {
+    /// The problem.
+    pub fn problem(&self) -> &Problem<D> {
+        &self.problem
+    }
+
+    /// The problem, to change its initial controls or inspect its tasks between solves.
+    pub fn problem_mut(&mut self) -> &mut Problem<D> {
+        &mut self.problem
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &Settings {
+        &self.settings
+    }
+
+    /// The problem back.
+    pub fn into_problem(self) -> Problem<D> {
+        self.problem
+    }
+
+    fn raise_all(&mut self) -> bool {
+        let settings = &self.settings;
         self.lambda.iter_mut().chain(self.mu.iter_mut()).for_each(|s| s.increase(settings));
         self.lambda.iter().all(|s| s.value >= settings.reg_max)
     }
 
-    /// One iteration of Algorithm 2; `Some(status)` when the solve should stop.
-    pub(crate) fn iterate(&mut self, problem: &mut Problem<D>, settings: &Settings) -> Result<Option<Status>> {
+    /// One iteration of Algorithm 2 (after [`Self::reset`]); `Some(status)` when the solve
+    /// should stop.
+    pub fn iterate(&mut self) -> Result<Option<Status>> {
         let tasks = self.costs.len();
         let t0 = Instant::now();
         let mut times = PhaseTimes::default();
         if !self.linearized {
-            self.linearize(problem)?;
+            self.linearize()?;
             times.linearize = t0.elapsed();
         }
         let t1 = Instant::now();
-        let ok = self.backward_pass(settings)?;
+        let outcome = self.backward_pass()?;
         times.backward = t1.elapsed();
         let mut entry = self.spare.pop().unwrap_or_else(|| IterationLog::zeros(tasks));
         entry.iteration = self.log.len() + 1;
@@ -204,18 +243,19 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
         entry.predicted.fill(0.0);
         entry.rollouts = 0;
         entry.phases = times;
-        let status = if !ok {
-            self.raise_all(settings).then_some(Status::NoProgress)
-        } else {
-            self.after_backward(problem, settings, &mut entry)?
+        let status = match outcome {
+            BackwardOutcome::NotPositive { .. } => self.raise_all().then_some(Status::NoProgress),
+            BackwardOutcome::Solved => self.after_backward(&mut entry)?,
         };
         entry.time = t0.elapsed();
-        report(settings, &entry);
+        report(&self.settings, &entry);
         self.log.push(entry);
-        Ok(status.or((self.log.len() >= settings.max_iterations).then_some(Status::IterationLimit)))
+        Ok(status.or((self.log.len() >= self.settings.max_iterations).then_some(Status::IterationLimit)))
     }
 
-    fn after_backward(&mut self, problem: &mut Problem<D>, settings: &Settings, entry: &mut IterationLog) -> Result<Option<Status>> {
+    /// Line search and acceptance after a solved backward pass.
+    fn after_backward(&mut self, entry: &mut IterationLog) -> Result<Option<Status>> {
+        let settings = &self.settings;
         let tasks = self.costs.len();
         let stats = self.backward.stats();
         for k in 0..tasks {
@@ -233,7 +273,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
             return Ok(Some(Status::Converged));
         }
         let t = Instant::now();
-        self.search.run(problem, &mut self.ws, &self.nominal, &self.costs, &self.policy, stats, settings)?;
+        self.search.run(&mut self.problem, &mut self.ws, &self.nominal, &self.costs, &self.policy, stats, settings)?;
         entry.phases.line_search = t.elapsed();
         entry.rollouts = self.search.rollouts;
         entry.steps.copy_from_slice(&self.search.steps);
@@ -243,11 +283,12 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
         if self.search.steps.iter().all(|&s| s == 0.0) {
             // Every trial diverged: the regularization could not tame the rollouts.
             let why = if self.search.rollouts > 0 && self.search.diverged == self.search.rollouts { Status::Diverged } else { Status::NoProgress };
-            return Ok(self.raise_all(settings).then_some(why));
+            return Ok(self.raise_all().then_some(why));
         }
         let converged = (0..tasks).all(|k| satisfied(k, (self.costs[k] - self.search.costs[k]).abs()) || self.search.costs[k] < settings.tol_abs);
         // Tasks that improved, or had nothing to improve, relax their regularization; tasks
         // whose predicted progress the line search could not realise tighten it.
+        let settings = &self.settings;
         for k in 0..tasks {
             if self.search.steps[k] > 0.0 || entry.predicted[k] <= negligible(self.costs[k]) {
                 self.lambda[k].decrease(settings);
@@ -268,25 +309,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Engine<D, B> {
         Ok(converged.then_some(Status::Converged))
     }
 
-    /// A whole solve from the problem's initial controls.
-    pub(crate) fn run(&mut self, problem: &mut Problem<D>, settings: &Settings) -> Result<Solution> {
-        self.reset(problem, settings)?;
-        let status = loop {
-            if let Some(status) = self.iterate(problem, settings)? {
-                break status;
-            }
-        };
-        Ok(Solution {
-            status,
-            trajectory: self.nominal.clone(),
-            gains: self.gains.clone(),
-            costs: self.costs.clone(),
-            task_names: problem.task_names(),
-            iterations: self.log.len(),
-            log: self.log.clone(),
-            solve_time: self.start.elapsed(),
-        })
-    }
 }
 
 /// Rows of the verbose table between two repetitions of its header.
@@ -325,70 +347,3 @@ fn report(settings: &Settings, e: &IterationLog) {
     );
 }
 
-/// The public methods shared by the three solvers, which differ only in their backward pass.
-macro_rules! solver_api {
-    ($name:ident, $backward:ty) => {
-        impl<D: DiscreteDynamics> $name<D> {
-            /// Solves from the problem's initial controls (workspaces are reused across solves).
-            pub fn solve(&mut self) -> Result<Solution> {
-                self.engine.run(&mut self.problem, &self.settings)
-            }
-
-            /// Starts a step-by-step solve: rolls out the initial controls.
-            pub fn reset(&mut self) -> Result<()> {
-                self.engine.reset(&mut self.problem, &self.settings)
-            }
-
-            /// One iteration (after [`Self::reset`]); `Some(status)` when the solve would stop.
-            pub fn iterate(&mut self) -> Result<Option<Status>> {
-                self.engine.iterate(&mut self.problem, &self.settings)
-            }
-
-            /// Phase 1 alone: derivatives of dynamics and tasks along the current trajectory.
-            pub fn linearize(&mut self) -> Result<()> {
-                self.engine.linearize(&mut self.problem)
-            }
-
-            /// Phase 2 alone, on the last linearization; `false` if a curvature was not positive.
-            pub fn backward_pass(&mut self) -> Result<bool> {
-                self.engine.backward_pass(&self.settings)
-            }
-
-            /// One forward simulation of the last policy with step sizes `steps` (one per
-            /// task); returns the task costs (infinite if the rollout diverged).
-            pub fn forward_pass(&mut self, steps: &[f64]) -> Result<&[f64]> {
-                if steps.len() != self.problem.tasks.len() {
-                    return Err(crate::Error::Dimension { what: "steps".into(), expected: self.problem.tasks.len(), got: steps.len() });
-                }
-                self.engine.forward_pass(&mut self.problem, &self.settings, steps)
-            }
-
-            /// The current nominal trajectory and its task costs (after [`Self::reset`] or an
-            /// iteration).
-            pub fn current(&self) -> (&Trajectory, &[f64]) {
-                self.engine.current()
-            }
-
-            /// The problem.
-            pub fn problem(&self) -> &Problem<D> {
-                &self.problem
-            }
-
-            /// The problem, to change initial controls or inspect tasks between solves.
-            pub fn problem_mut(&mut self) -> &mut Problem<D> {
-                &mut self.problem
-            }
-
-            /// The settings.
-            pub fn settings(&self) -> &Settings {
-                &self.settings
-            }
-
-            /// The problem back.
-            pub fn into_problem(self) -> Problem<D> {
-                self.problem
-            }
-        }
-    };
-}
-pub(crate) use solver_api;

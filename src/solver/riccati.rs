@@ -3,24 +3,24 @@
 //! line search of Tassa et al. (2012). It shares the outer loop with HDDP, so that with one task
 //! the two differ only in the backward pass: Cholesky here, the hierarchical pseudoinverse there.
 
-use super::backward::{levenberg_scale, q_terms, value_update, QTerms, Scratch, TaskRegularization, TaskStats};
-use super::driver::{solver_api, BackwardPass, Engine};
+use super::backward::{sealed, BackwardOutcome, TaskRegularization, TaskStats};
 use super::linalg::{cholesky_in_place, cholesky_solve, matmul};
 use super::linearize::Linearization;
+use super::qfunction::{levenberg_scale, q_terms, value_update, Scratch};
 use super::settings::Settings;
-use super::solution::{Solution, Status};
-use super::trajectory::Trajectory;
 use super::trajectory::Policy;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
 use crate::problem::Problem;
+use crate::tasks::Quadratic;
 use nalgebra::{DMatrix, DVector};
 
-/// The backward pass of iLQR for a single task.
-struct Riccati {
+/// iLQR's backward pass for a single task (the Riccati recursion, solved by Cholesky): the
+/// pass an [`super::Ilqr`] runs.
+pub struct Riccati {
     vx: DVector<f64>,
     vxx: DMatrix<f64>,
-    q: QTerms,
+    q: Quadratic,
     scratch: Scratch,
     fut_fu: DMatrix<f64>,
     fut_fx: DMatrix<f64>,
@@ -38,7 +38,7 @@ impl Riccati {
         Riccati {
             vx: DVector::zeros(nx),
             vxx: DMatrix::zeros(nx, nx),
-            q: QTerms::zeros(nx, nu),
+            q: Quadratic::zeros(nx, nu),
             scratch: Scratch::new(nx, nu),
             fut_fu: DMatrix::zeros(nu, nu),
             fut_fx: DMatrix::zeros(nu, nx),
@@ -53,11 +53,23 @@ impl Riccati {
     }
 }
 
-impl BackwardPass for Riccati {
-    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], _settings: &Settings, policy: &mut Policy) -> Result<bool> {
+#[allow(private_interfaces)] // see backward::sealed
+impl sealed::Pass for Riccati {
+    /// Fails unless the problem has exactly one task.
+    fn for_problem<D: DiscreteDynamics>(problem: &Problem<D>) -> Result<Self> {
+        if problem.num_tasks() != 1 {
+            return Err(Error::invalid(
+                "iLQR problem",
+                format!("{} tasks; iLQR takes one cost: combine the hierarchy with tasks::WeightedSum", problem.num_tasks()),
+            ));
+        }
+        Ok(Riccati::new(problem.dynamics().nx(), problem.dynamics().nu()))
+    }
+
+    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], _settings: &Settings, policy: &mut Policy) -> Result<BackwardOutcome> {
         let (nx, nu) = (self.vx.len(), self.a.len());
-        self.vx.copy_from(&lin.final_[0].lx);
-        self.vxx.copy_from(&lin.final_[0].lxx);
+        self.vx.copy_from(&lin.final_[0].x);
+        self.vxx.copy_from(&lin.final_[0].xx);
         let mut stats = TaskStats::default();
         for i in (0..lin.fx.len()).rev() {
             let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
@@ -66,8 +78,8 @@ impl BackwardPass for Riccati {
             q_terms(&mut self.q, &self.vx, &self.vxx, fx, fu, running, &mut self.scratch);
             // Tassa's state regularization (V_xx + lambda s I), then the damping mu.
             let lambda = reg[0].lambda * levenberg_scale(&self.vxx);
-            self.quu_reg.copy_from(&self.q.quu);
-            self.qux_reg.copy_from(&self.q.qux);
+            self.quu_reg.copy_from(&self.q.uu);
+            self.qux_reg.copy_from(&self.q.ux);
             if lambda > 0.0 {
                 matmul(1.0, self.scratch.fut_view(), fu, 0.0, &mut self.fut_fu);
                 matmul(1.0, self.scratch.fut_view(), fx, 0.0, &mut self.fut_fx);
@@ -80,18 +92,18 @@ impl BackwardPass for Riccati {
                     self.quu_reg[(j, j)] += shift;
                 }
             }
-            self.rhs.column_mut(0).copy_from(&self.q.qu);
+            self.rhs.column_mut(0).copy_from(&self.q.u);
             self.rhs.columns_mut(1, nx).copy_from(&self.qux_reg);
             if !cholesky_in_place(&mut self.quu_reg, nu) {
-                return Ok(false);
+                return Ok(BackwardOutcome::NotPositive { task: 0, step: i });
             }
             cholesky_solve(&self.quu_reg, nu, &mut self.rhs, nx + 1);
             self.a.copy_from(&self.rhs.column(0));
             self.a.neg_mut();
             self.b.copy_from(&self.rhs.columns(1, nx));
             self.b.neg_mut();
-            self.tmp_u.gemv(1.0, &self.q.quu, &self.a, 0.0);
-            stats.dv_linear += self.q.qu.dot(&self.a);
+            self.tmp_u.gemv(1.0, &self.q.uu, &self.a, 0.0);
+            stats.dv_linear += self.q.u.dot(&self.a);
             stats.dv_quadratic += self.a.dot(&self.tmp_u);
             stats.max_rank = nu;
             policy.feedforward[0][i].copy_from(&self.a);
@@ -101,7 +113,7 @@ impl BackwardPass for Riccati {
             value_update(&self.q, &self.a, &self.b, &mut self.vx, &mut self.vxx, &mut self.scratch);
         }
         self.stats[0] = stats;
-        Ok(true)
+        Ok(BackwardOutcome::Solved)
     }
 
     fn stats(&self) -> &[TaskStats] {
@@ -109,28 +121,3 @@ impl BackwardPass for Riccati {
     }
 }
 
-/// iLQR on a problem with exactly one task (use [`crate::tasks::WeightedSum`] for a weighted
-/// hierarchy).
-pub struct Ilqr<D: DiscreteDynamics> {
-    problem: Problem<D>,
-    settings: Settings,
-    engine: Engine<D, Riccati>,
-}
-
-impl<D: DiscreteDynamics> Ilqr<D> {
-    /// A solver for a one-task `problem`.
-    pub fn new(problem: Problem<D>, settings: Settings) -> Result<Self> {
-        settings.validate()?;
-        if problem.tasks.len() != 1 {
-            return Err(Error::invalid(
-                "iLQR problem",
-                format!("{} tasks; iLQR takes one cost: combine the hierarchy with tasks::WeightedSum", problem.tasks.len()),
-            ));
-        }
-        let backward = Riccati::new(problem.dynamics.nx(), problem.dynamics.nu());
-        let engine = Engine::new(&problem, &settings, backward)?;
-        Ok(Ilqr { problem, settings, engine })
-    }
-}
-
-solver_api!(Ilqr, Riccati);

@@ -1,0 +1,405 @@
+//! The hierarchical backward pass (Algorithm 1, eqs. 6-12): for every step, a sweep over the
+//! tasks from the highest priority that builds each task's feed-forward term, its feedback and
+//! the remaining null space, then the value-function update of every task under the policy of
+//! the whole hierarchy. The derivation, with the corrected indices of eqs. (11)-(12), is in
+//! `docs/hddp-derivation.md`.
+//!
+//! Parametrisation: after tasks `1..k-1` the control variation is `du = a + B dx + Z w` with
+//! `Z` an orthonormal basis of what the higher tasks left free. Task `k` minimises its
+//! quadratic model (6) over `w`; the range of its projected curvature `Z^T Quu Z` (rank from
+//! the *undamped* curvature, threshold `rank_tol` times the largest `tr(Quu)` of the task at
+//! this or later steps) gives the directions it
+//! uses, and the others stay free for the tasks below. The step uses the Levenberg-regularised
+//! curvature (lambda, section IV.A) and the damped pseudoinverse (mu).
+
+use super::backward::{sealed, BackwardOutcome, TaskRegularization, TaskStats};
+use super::linalg::{cholesky_in_place, cholesky_solve, matmul, range_basis, RangeWorkspace};
+use super::linearize::Linearization;
+use super::qfunction::{levenberg_scale, q_terms, value_update, Scratch};
+use super::settings::Settings;
+use super::trajectory::Policy;
+use crate::dynamics::DiscreteDynamics;
+use crate::error::Result;
+use crate::problem::Problem;
+use crate::tasks::Quadratic;
+use nalgebra::{DMatrix, DVector};
+
+/// A deliberately wrong variant, to prove that the tests can tell.
+#[cfg(test)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Fault {
+    None,
+    /// Lower tasks are not restricted to the null space of the higher ones.
+    NoProjection,
+    /// The value functions ignore the feedback of the policy (eq. 10 without its K terms).
+    NoFeedbackInValue,
+}
+
+/// HDDP's backward pass (Algorithm 1) and its preallocated buffers: the pass a
+/// [`super::Hddp`] runs.
+pub struct Hierarchical {
+    nx: usize,
+    nu: usize,
+    vx: Vec<DVector<f64>>,
+    vxx: Vec<DMatrix<f64>>,
+    q: Vec<Quadratic>,
+    scratch: Scratch,
+    fut_fu: DMatrix<f64>,
+    fut_fx: DMatrix<f64>,
+    a: DVector<f64>,
+    b: DMatrix<f64>,
+    z: DMatrix<f64>,
+    z_next: DMatrix<f64>,
+    quu_z: DMatrix<f64>,
+    h_proj: DMatrix<f64>,
+    basis: DMatrix<f64>,
+    range: RangeWorkspace,
+    p: DMatrix<f64>,
+    quu_reg: DMatrix<f64>,
+    qux_reg: DMatrix<f64>,
+    quu_reg_p: DMatrix<f64>,
+    hr: DMatrix<f64>,
+    grad: DVector<f64>,
+    gx: DMatrix<f64>,
+    rhs: DMatrix<f64>,
+    d: DVector<f64>,
+    tmp_u: DVector<f64>,
+    lambda_eff: Vec<f64>,
+    quu_scale: Vec<f64>,
+    /// `Some(r)`: the task's `V_xx = L L^T` is kept as its factor `L` (nx x r, in `vxx`).
+    factor_rank: Vec<Option<usize>>,
+    /// Per task `M = fx^T L` and `G = fu^T L` of the current step (factored tasks only).
+    factor_m: Vec<DMatrix<f64>>,
+    factor_g: Vec<DMatrix<f64>>,
+    factor_ga: DVector<f64>,
+    stats: Vec<TaskStats>,
+    #[cfg(test)]
+    pub(crate) fault: Fault,
+}
+
+#[allow(private_interfaces)] // see backward::sealed
+impl sealed::Pass for Hierarchical {
+    fn for_problem<D: DiscreteDynamics>(problem: &Problem<D>) -> Result<Self> {
+        Ok(Hierarchical::new(problem.num_tasks(), problem.dynamics().nx(), problem.dynamics().nu()))
+    }
+
+    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], settings: &Settings, policy: &mut Policy) -> Result<BackwardOutcome> {
+        Hierarchical::run(self, lin, reg, settings.rank_tol, policy)
+    }
+
+    fn stats(&self) -> &[TaskStats] {
+        &self.stats
+    }
+}
+
+impl Hierarchical {
+    fn new(tasks: usize, nx: usize, nu: usize) -> Self {
+        Hierarchical {
+            nx,
+            nu,
+            vx: vec![DVector::zeros(nx); tasks],
+            vxx: vec![DMatrix::zeros(nx, nx); tasks],
+            q: vec![Quadratic::zeros(nx, nu); tasks],
+            scratch: Scratch::new(nx, nu),
+            fut_fu: DMatrix::zeros(nu, nu),
+            fut_fx: DMatrix::zeros(nu, nx),
+            a: DVector::zeros(nu),
+            b: DMatrix::zeros(nu, nx),
+            z: DMatrix::zeros(nu, nu),
+            z_next: DMatrix::zeros(nu, nu),
+            quu_z: DMatrix::zeros(nu, nu),
+            h_proj: DMatrix::zeros(nu, nu),
+            basis: DMatrix::zeros(nu, nu),
+            range: RangeWorkspace::new(nu),
+            p: DMatrix::zeros(nu, nu),
+            quu_reg: DMatrix::zeros(nu, nu),
+            qux_reg: DMatrix::zeros(nu, nx),
+            quu_reg_p: DMatrix::zeros(nu, nu),
+            hr: DMatrix::zeros(nu, nu),
+            grad: DVector::zeros(nu),
+            gx: DMatrix::zeros(nu, nx),
+            rhs: DMatrix::zeros(nu, nx + 1),
+            d: DVector::zeros(nu),
+            tmp_u: DVector::zeros(nu),
+            lambda_eff: vec![0.0; tasks],
+            quu_scale: vec![0.0; tasks],
+            factor_rank: vec![None; tasks],
+            factor_m: vec![DMatrix::zeros(nx, nx); tasks],
+            factor_g: vec![DMatrix::zeros(nu, nx); tasks],
+            factor_ga: DVector::zeros(nx),
+            stats: vec![TaskStats::default(); tasks],
+            #[cfg(test)]
+            fault: Fault::None,
+        }
+    }
+
+    /// Runs the pass over the whole horizon, writing the policy. `rank_tol` is the relative
+    /// rank threshold; `reg[k]` the regularisation of task `k`.
+    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], rank_tol: f64, policy: &mut Policy) -> Result<BackwardOutcome> {
+        let tasks = self.vx.len();
+        for k in 0..tasks {
+            self.vx[k].copy_from(&lin.final_[k].x);
+            self.stats[k] = TaskStats::default();
+            self.quu_scale[k] = 0.0;
+            // A task with only a final cost keeps the rank of its final Hessian (3 for a reach)
+            // all along the horizon: store V_xx = L L^T by its factor, far cheaper to propagate.
+            let lxx = &lin.final_[k].xx;
+            self.factor_rank[k] = None;
+            if lin.running[k].is_none() {
+                if let Some(rank) = psd_factor(lxx, FACTOR_TOL * lxx.trace().max(0.0), &mut self.factor_m[k], &mut self.vxx[k]) {
+                    if 2 * rank <= self.nx {
+                        self.factor_rank[k] = Some(rank);
+                        continue;
+                    }
+                }
+            }
+            self.vxx[k].copy_from(lxx);
+        }
+        for i in (0..lin.fx.len()).rev() {
+            if let Some(task) = self.step(lin, i, reg, rank_tol, policy) {
+                return Ok(BackwardOutcome::NotPositive { task, step: i });
+            }
+        }
+        Ok(BackwardOutcome::Solved)
+    }
+
+    /// Step `i` of the pass; `Some(k)` if the curvature of task `k` was not positive on its range.
+    fn step(&mut self, lin: &Linearization, i: usize, reg: &[TaskRegularization], rank_tol: f64, policy: &mut Policy) -> Option<usize> {
+        let nu = self.nu;
+        let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
+        let tasks = self.vx.len();
+        // Eq. (7): the quadratic model of every task, from its value function at i + 1.
+        self.scratch.load(fx, fu);
+        for k in 0..tasks {
+            match self.factor_rank[k] {
+                Some(r) => {
+                    self.factored_q_terms(k, r);
+                    let trace = self.vxx[k].columns(0, r).norm_squared();
+                    self.lambda_eff[k] = reg[k].lambda * trace / self.nx as f64;
+                }
+                None => {
+                    let running = lin.running[k].as_ref().map(|r| &r[i]);
+                    q_terms(&mut self.q[k], &self.vx[k], &self.vxx[k], fx, fu, running, &mut self.scratch);
+                    self.lambda_eff[k] = reg[k].lambda * levenberg_scale(&self.vxx[k]);
+                }
+            }
+        }
+        for k in 0..tasks {
+            self.quu_scale[k] = self.quu_scale[k].max(self.q[k].uu.trace());
+        }
+        if self.lambda_eff.iter().any(|&l| l > 0.0) {
+            matmul(1.0, self.scratch.fut_view(), fu, 0.0, &mut self.fut_fu);
+            matmul(1.0, self.scratch.fut_view(), fx, 0.0, &mut self.fut_fx);
+        }
+
+        // The sweep over the hierarchy, highest priority first.
+        self.a.fill(0.0);
+        self.b.fill(0.0);
+        self.z.fill_with_identity();
+        let mut free = nu;
+        for k in 0..tasks {
+            policy.feedforward[k][i].fill(0.0);
+            if free > 0 {
+                let Some(rank) = self.task_step(k, free, self.lambda_eff[k], reg[k].mu, rank_tol) else {
+                    return Some(k);
+                };
+                self.stats[k].max_rank = self.stats[k].max_rank.max(rank);
+                policy.feedforward[k][i].copy_from(&self.d);
+                if self.projects() {
+                    free -= rank;
+                }
+            }
+        }
+        policy.gains[i].copy_from(&self.b);
+        policy.gains[i].neg_mut();
+
+        // Value functions of every task under the policy of the whole hierarchy.
+        #[cfg(test)]
+        if self.fault == Fault::NoFeedbackInValue {
+            self.b.fill(0.0); // the gains are stored already: only the value functions see it
+        }
+        self.b.transpose_to(self.scratch.bt_mut());
+        for k in 0..tasks {
+            let (a, b) = (&self.a, &self.b);
+            match self.factor_rank[k] {
+                Some(r) => factored_value_update(&self.q[k], a, &mut self.vx[k], &mut self.vxx[k], r, &mut self.scratch, &self.factor_m[k], &self.factor_g[k], &mut self.factor_ga),
+                None => value_update(&self.q[k], a, b, &mut self.vx[k], &mut self.vxx[k], &mut self.scratch),
+            }
+        }
+        None
+    }
+
+    /// Eq. (7) for a task without running cost whose `V_xx = L L^T`: with `M = fx^T L` and
+    /// `G = fu^T L`, `Q_uu = G G^T` and `Q_ux = G M^T` (`Q_xx = M M^T` is never formed).
+    fn factored_q_terms(&mut self, k: usize, r: usize) {
+        let l = self.vxx[k].columns(0, r);
+        let (fxt, fut) = (&self.scratch.fxt, &self.scratch.fut);
+        let mut m = self.factor_m[k].columns_mut(0, r);
+        matmul(1.0, fxt, &l, 0.0, &mut m);
+        let mut g = self.factor_g[k].columns_mut(0, r);
+        matmul(1.0, fut, &l, 0.0, &mut g);
+        let q = &mut self.q[k];
+        q.x.gemv(1.0, fxt, &self.vx[k], 0.0);
+        q.u.gemv(1.0, fut, &self.vx[k], 0.0);
+        q.uu.fill(0.0);
+        q.ux.fill(0.0);
+        for c in 0..r {
+            let (gc, mc) = (self.factor_g[k].column(c), self.factor_m[k].column(c));
+            q.uu.ger(1.0, &gc, &gc, 1.0);
+            q.ux.ger(1.0, &gc, &mc, 1.0);
+        }
+    }
+
+    /// Whether lower tasks are restricted to the null space of the higher ones (always, except
+    /// under an injected fault in tests).
+    fn projects(&self) -> bool {
+        #[cfg(test)]
+        if self.fault == Fault::NoProjection {
+            return false;
+        }
+        true
+    }
+
+    /// Task `k`'s step within the `free` directions left by the tasks above; updates `a`, `B`,
+    /// `Z`, writes the task's feed-forward term into `d` and returns the rank it used, or
+    /// `None` if the task's curvature is not positive on its range (a non-convex model).
+    fn task_step(&mut self, k: usize, free: usize, lambda: f64, mu: f64, rank_tol: f64) -> Option<usize> {
+        let (nx, nu) = (self.nx, self.nu);
+        let q = &self.q[k];
+        self.d.fill(0.0);
+        // Projected undamped curvature Z^T Quu Z: its range is what task k can use.
+        let z = self.z.columns(0, free);
+        let mut quu_z = self.quu_z.columns_mut(0, free);
+        matmul(1.0, &q.uu, &z, 0.0, &mut quu_z);
+        let mut h = self.h_proj.view_mut((0, 0), (free, free));
+        h.gemm_tr(1.0, &z, &quu_z, 0.0);
+        // Relative to the largest curvature the task showed at this or any later step (see
+        // `step`): where later steps can fully correct a task, its value function cancels to
+        // round-off, and a threshold relative to that round-off would read noise as rank.
+        let threshold = rank_tol * self.quu_scale[k];
+        let rank = if threshold > 0.0 { range_basis(&self.h_proj, free, threshold, &mut self.range, &mut self.basis) } else { 0 };
+        if rank == 0 {
+            return Some(0);
+        }
+        // Directions used by task k (P) and those left below (the new Z).
+        let z = self.z.columns(0, free);
+        matmul(1.0, &z, &self.basis.view((0, 0), (free, rank)), 0.0, &mut self.p.columns_mut(0, rank));
+        if rank < free {
+            matmul(1.0, &z, &self.basis.view((0, rank), (free, free - rank)), 0.0, &mut self.z_next.columns_mut(0, free - rank));
+        }
+        // Regularised model: Quu + lambda fu^T fu, Qux + lambda fu^T fx (Levenberg on x_{i+1}).
+        self.quu_reg.copy_from(&q.uu);
+        self.qux_reg.copy_from(&q.ux);
+        if lambda > 0.0 {
+            self.quu_reg.zip_apply(&self.fut_fu, |a, b| *a += lambda * b);
+            self.qux_reg.zip_apply(&self.fut_fx, |a, b| *a += lambda * b);
+        }
+        let p = self.p.columns(0, rank);
+        let mut quu_reg_p = self.quu_reg_p.columns_mut(0, rank);
+        matmul(1.0, &self.quu_reg, &p, 0.0, &mut quu_reg_p);
+        let mut hr = self.hr.view_mut((0, 0), (rank, rank));
+        hr.gemm_tr(1.0, &p, &quu_reg_p, 0.0);
+        if mu > 0.0 {
+            let scale = (0..rank).map(|j| hr[(j, j)]).sum::<f64>() / rank as f64;
+            for j in 0..rank {
+                hr[(j, j)] += mu * scale;
+            }
+        }
+        // Gradient at the higher tasks' step, and the feedback coupling, in P coordinates.
+        self.grad.copy_from(&q.u);
+        self.grad.gemv(1.0, &self.quu_reg, &self.a, 1.0);
+        self.gx.copy_from(&self.qux_reg);
+        matmul(1.0, &self.quu_reg, &self.b, 1.0, &mut self.gx);
+        self.rhs.column_mut(0).rows_mut(0, rank).gemv_tr(1.0, &p, &self.grad, 0.0);
+        self.rhs.view_mut((0, 1), (rank, nx)).gemm_tr(1.0, &p, &self.gx, 0.0);
+        if !cholesky_in_place(&mut self.hr, rank) {
+            return None;
+        }
+        cholesky_solve(&self.hr, rank, &mut self.rhs, nx + 1);
+        // d = -P y (eq. 8, feed-forward), B -= P Y (feedback), a += d.
+        self.d.gemv(-1.0, &p, &self.rhs.view((0, 0), (rank, 1)).column(0), 0.0);
+        matmul(-1.0, &p, &self.rhs.view((0, 1), (rank, nx)), 1.0, &mut self.b);
+        // Predicted change of task k along its own step (undamped model).
+        self.tmp_u.copy_from(&q.u);
+        self.tmp_u.gemv(1.0, &q.uu, &self.a, 1.0);
+        self.stats[k].dv_linear += self.tmp_u.dot(&self.d);
+        self.tmp_u.gemv(1.0, &q.uu, &self.d, 0.0);
+        self.stats[k].dv_quadratic += self.d.dot(&self.tmp_u);
+        self.a += &self.d;
+        if rank < free && self.projects() {
+            let (z, z_next) = (&mut self.z, &mut self.z_next);
+            z.columns_mut(0, free - rank).copy_from(&z_next.columns(0, free - rank));
+        }
+        debug_assert!(nu >= free);
+        Some(rank)
+    }
+}
+
+/// Relative threshold of the factorisation of a final Hessian: what remains is round-off.
+const FACTOR_TOL: f64 = 1e-13;
+
+/// `h ~ L L^T` by pivoted Cholesky (remaining pivots below `threshold` dropped); writes `L`
+/// into the first columns of `l` (`work` is scratch of `h`'s size) and returns its rank, or
+/// `None` for a zero matrix or one too large for the fixed permutation buffer.
+fn psd_factor(h: &DMatrix<f64>, threshold: f64, work: &mut DMatrix<f64>, l: &mut DMatrix<f64>) -> Option<usize> {
+    let n = h.nrows();
+    work.copy_from(h);
+    let mut perm: [usize; 64] = [0; 64];
+    if n > perm.len() || !(threshold > 0.0) {
+        return None;
+    }
+    for (i, p) in perm.iter_mut().enumerate().take(n) {
+        *p = i;
+    }
+    l.fill(0.0);
+    let mut rank = 0;
+    while rank < n {
+        let p = (rank..n).max_by(|&a, &b| work[(perm[a], perm[a])].total_cmp(&work[(perm[b], perm[b])])).unwrap_or(rank);
+        let d = work[(perm[p], perm[p])];
+        if !(d > threshold) {
+            break;
+        }
+        perm.swap(rank, p);
+        let pr = perm[rank];
+        let s = d.sqrt();
+        for j in rank..n {
+            l[(perm[j], rank)] = work[(perm[j], pr)] / s;
+        }
+        for a in rank + 1..n {
+            for b in rank + 1..n {
+                let (ia, ib) = (perm[a], perm[b]);
+                work[(ia, ib)] -= l[(ia, rank)] * l[(ib, rank)];
+            }
+        }
+        rank += 1;
+    }
+    Some(rank)
+}
+
+/// The value update of a factored task: `L <- (fx + fu B)^T L = M + B^T G`, and `V_x` by the
+/// general formula written with the factors (`Q_ux^T a = M G^T a`, `Q_uu a = G G^T a`).
+#[allow(clippy::too_many_arguments)]
+fn factored_value_update(
+    q: &Quadratic,
+    a: &DVector<f64>,
+    vx: &mut DVector<f64>,
+    l: &mut DMatrix<f64>,
+    r: usize,
+    sc: &mut Scratch,
+    m: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    ga: &mut DVector<f64>,
+) {
+    let (m, g) = (m.columns(0, r), g.columns(0, r));
+    let mut ga = ga.rows_mut(0, r);
+    ga.gemv_tr(1.0, &g, a, 0.0);
+    vx.copy_from(&q.x);
+    vx.gemv(1.0, &m, &ga, 1.0);
+    sc.tmp_u.copy_from(&q.u);
+    sc.tmp_u.gemv(1.0, &g, &ga, 1.0);
+    vx.gemv(1.0, &sc.bt, &sc.tmp_u, 1.0);
+    let mut l = l.columns_mut(0, r);
+    l.copy_from(&m);
+    matmul(1.0, &sc.bt, &g, 1.0, &mut l);
+}
+
