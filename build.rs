@@ -9,7 +9,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// The generated-code format this crate understands (`CODEGEN_VERSION` of the codegen stage).
-const CODEGEN_FORMAT: &str = "1";
+const CODEGEN_FORMAT: &str = "2";
 
 #[derive(Deserialize)]
 struct Manifest {
@@ -46,7 +46,7 @@ struct Versions {
 struct FrameEntry {
     name: String,
     position: String,
-    reach: String,
+    jacobian: String,
 }
 
 #[derive(Deserialize)]
@@ -132,33 +132,66 @@ fn load(root: &Path, dir: &Path, codegen: Option<&str>) -> Manifest {
         }
     }
     if manifest.name != folder || !is_identifier(&manifest.name) {
-        fail(format!("{}: robot name '{}' must be a C identifier equal to its folder name '{folder}'", path.display(), manifest.name));
+        fail(format!(
+            "{}: robot name '{}' must be a C identifier equal to its folder name '{folder}'",
+            path.display(),
+            manifest.name
+        ));
     }
-    if manifest.nx != 2 * manifest.nv || manifest.nu != manifest.nv || manifest.nq != manifest.nv || manifest.joints.len() != manifest.nv {
-        fail(format!("{}: inconsistent dimensions (nq {}, nv {}, nx {}, nu {}, {} joints); {regenerate}", path.display(), manifest.nq, manifest.nv, manifest.nx, manifest.nu, manifest.joints.len()));
+    if manifest.nx != 2 * manifest.nv
+        || manifest.nu != manifest.nv
+        || manifest.nq != manifest.nv
+        || manifest.joints.len() != manifest.nv
+    {
+        fail(format!(
+            "{}: inconsistent dimensions (nq {}, nv {}, nx {}, nu {}, {} joints); {regenerate}",
+            path.display(),
+            manifest.nq,
+            manifest.nv,
+            manifest.nx,
+            manifest.nu,
+            manifest.joints.len()
+        ));
     }
     for file in &manifest.files {
         let p = dir.join(&file.path);
         let bytes = std::fs::read(&p).unwrap_or_else(|e| fail(format!("{}: {e}; {regenerate}", p.display())));
         if sha256_hex(&bytes) != file.sha256 {
-            fail(format!("{} does not match its manifest (edited, or left by an interrupted run); {regenerate}", p.display()));
+            fail(format!(
+                "{} does not match its manifest (edited, or left by an interrupted run); {regenerate}",
+                p.display()
+            ));
         }
     }
     for f in &manifest.functions {
         let source = dir.join(&f.file);
-        if !manifest.files.iter().any(|e| e.path == f.file) || !source.extension().is_some_and(|e| e == "c") {
-            fail(format!("{}: function {} is in '{}', which is not a listed C source; {regenerate}", path.display(), f.symbol, f.file));
+        if !manifest.files.iter().any(|e| e.path == f.file) || source.extension().is_none_or(|e| e != "c") {
+            fail(format!(
+                "{}: function {} is in '{}', which is not a listed C source; {regenerate}",
+                path.display(),
+                f.symbol,
+                f.file
+            ));
         }
         let text = std::fs::read_to_string(&source).unwrap_or_default();
         let definition = format!("int {}(const casadi_real** arg", f.symbol);
         if !is_identifier(&f.symbol) || !text.contains(&definition) {
-            fail(format!("{}: the manifest names function {} but {} does not define it; {regenerate}", path.display(), f.symbol, source.display()));
+            fail(format!(
+                "{}: the manifest names function {} but {} does not define it; {regenerate}",
+                path.display(),
+                f.symbol,
+                source.display()
+            ));
         }
     }
     for frame in &manifest.frames {
-        for symbol in [&frame.position, &frame.reach] {
+        for symbol in [&frame.position, &frame.jacobian] {
             if !manifest.functions.iter().any(|f| &f.symbol == symbol) {
-                fail(format!("{}: frame '{}' refers to unknown function {symbol}; {regenerate}", path.display(), frame.name));
+                fail(format!(
+                    "{}: frame '{}' refers to unknown function {symbol}; {regenerate}",
+                    path.display(),
+                    frame.name
+                ));
             }
         }
     }
@@ -214,7 +247,8 @@ fn robot_dirs(generated: &Path) -> Vec<PathBuf> {
 
 fn is_identifier(s: &str) -> bool {
     let mut chars = s.chars();
-    chars.next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_') && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
+    chars.next().is_some_and(|c| c.is_ascii_alphabetic() || c == '_')
+        && chars.all(|c| c.is_ascii_alphanumeric() || c == '_')
 }
 
 fn rust_str(s: &str) -> String {
@@ -222,13 +256,17 @@ fn rust_str(s: &str) -> String {
 }
 
 fn shapes(list: &[Shape]) -> String {
-    let items: Vec<String> =
-        list.iter().map(|s| format!("Shape {{ name: {}, rows: {}, cols: {} }}", rust_str(&s.name), s.rows, s.cols)).collect();
+    let items: Vec<String> = list
+        .iter()
+        .map(|s| format!("Shape {{ name: {}, rows: {}, cols: {} }}", rust_str(&s.name), s.rows, s.cols))
+        .collect();
     format!("&[{}]", items.join(", "))
 }
 
 fn function_spec(m: &Manifest, symbol: &str) -> String {
-    let f = m.functions.iter().find(|f| f.symbol == symbol).unwrap_or_else(|| fail(format!("generated/{}: no function {symbol}; regenerate it with `{}`", m.name, m.made_by)));
+    let f = m.functions.iter().find(|f| f.symbol == symbol).unwrap_or_else(|| {
+        fail(format!("generated/{}: no function {symbol}; regenerate it with `{}`", m.name, m.made_by))
+    });
     format!(
         "FunctionSpec {{ symbol: {}, eval: {sym}, work: {sym}_work, sparsity_in: {sym}_sparsity_in, sparsity_out: {sym}_sparsity_out, inputs: {}, outputs: {} }}",
         rust_str(symbol),
@@ -259,8 +297,16 @@ fn main() {
         }
         out.push_str("extern \"C\" {\n");
         for f in &m.functions {
-            let _ = writeln!(out, "    fn {}(arg: *const *const f64, res: *const *mut f64, iw: *mut i64, w: *mut f64, mem: i32) -> i32;", f.symbol);
-            let _ = writeln!(out, "    fn {}_work(sz_arg: *mut i64, sz_res: *mut i64, sz_iw: *mut i64, sz_w: *mut i64) -> i32;", f.symbol);
+            let _ = writeln!(
+                out,
+                "    fn {}(arg: *const *const f64, res: *const *mut f64, iw: *mut i64, w: *mut f64, mem: i32) -> i32;",
+                f.symbol
+            );
+            let _ = writeln!(
+                out,
+                "    fn {}_work(sz_arg: *mut i64, sz_res: *mut i64, sz_iw: *mut i64, sz_w: *mut i64) -> i32;",
+                f.symbol
+            );
             let _ = writeln!(out, "    fn {}_sparsity_in(i: i64) -> *const i64;", f.symbol);
             let _ = writeln!(out, "    fn {}_sparsity_out(i: i64) -> *const i64;", f.symbol);
         }
@@ -268,7 +314,14 @@ fn main() {
         let frames: Vec<String> = m
             .frames
             .iter()
-            .map(|f| format!("FrameSpec {{ name: {}, position: {}, reach: {} }}", rust_str(&f.name), function_spec(m, &f.position), function_spec(m, &f.reach)))
+            .map(|f| {
+                format!(
+                    "FrameSpec {{ name: {}, position: {}, jacobian: {} }}",
+                    rust_str(&f.name),
+                    function_spec(m, &f.position),
+                    function_spec(m, &f.jacobian)
+                )
+            })
             .collect();
         let joints: Vec<String> = m.joints.iter().map(|j| rust_str(j)).collect();
         let dir_str = dir.display().to_string();
@@ -286,7 +339,11 @@ fn main() {
             manifest = rust_str(&format!("{dir_str}/manifest.json")),
         ));
     }
-    let _ = writeln!(out, "/// Every robot of `generated/`, by name order.\npub static ROBOTS: &[RobotSpec] = &[\n{}\n];", registry.join(",\n"));
+    let _ = writeln!(
+        out,
+        "/// Every robot of `generated/`, by name order.\npub static ROBOTS: &[RobotSpec] = &[\n{}\n];",
+        registry.join(",\n")
+    );
     let out_dir = PathBuf::from(std::env::var("OUT_DIR").expect("cargo sets OUT_DIR"));
     // Written beside and renamed into place: an interrupted build never leaves half a file.
     let target = out_dir.join("generated_robots.rs");
@@ -296,11 +353,6 @@ fn main() {
         .unwrap_or_else(|e| fail(format!("cannot write {}: {e}", target.display())));
 
     if !sources.is_empty() {
-        cc::Build::new()
-            .files(&sources)
-            .opt_level(3)
-            .debug(false)
-            .warnings(false)
-            .compile("hddp_generated");
+        cc::Build::new().files(&sources).opt_level(3).debug(false).warnings(false).compile("hddp_generated");
     }
 }

@@ -6,12 +6,12 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use hddp::dynamics::{self, DiscreteDynamics, SemiImplicitEuler};
-use hddp::generated;
+use hddp::robots;
 use nalgebra::DMatrix;
 use std::hint::black_box;
 
 fn bench_robot(c: &mut Criterion, name: &str) {
-    let robot = generated::robot(name).unwrap();
+    let robot = robots::robot(name).unwrap();
     let model = robot.native_model().unwrap();
     let n = model.nv();
     let q: Vec<f64> = (0..n).map(|i| 0.3 * (i as f64 * 1.7).sin()).collect();
@@ -29,7 +29,9 @@ fn bench_robot(c: &mut Criterion, name: &str) {
     group.bench_function("generated_step_derivatives", |b| {
         b.iter(|| gen.derivatives(&mut gws, black_box(&x), black_box(&u), &mut x_next, &mut fx, &mut fu).unwrap())
     });
-    group.bench_function("generated_step", |b| b.iter(|| gen.step(&mut gws, black_box(&x), black_box(&u), &mut x_next).unwrap()));
+    group.bench_function("generated_step", |b| {
+        b.iter(|| gen.step(&mut gws, black_box(&x), black_box(&u), &mut x_next).unwrap())
+    });
     group.bench_function("native_fd_derivatives", |b| {
         b.iter(|| native.derivatives(&mut nws, black_box(&x), black_box(&u), &mut x_next, &mut fx, &mut fu).unwrap())
     });

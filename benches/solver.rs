@@ -3,15 +3,19 @@
 //! `cargo bench --bench solver`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use hddp::generated;
-use hddp::paper::{self, Ending};
+use hddp::experiments::paper::{self, Ending};
+use hddp::robots;
 use hddp::solver::{Hddp, Ilqr, Settings};
 
 fn bench(c: &mut Criterion) {
-    let robot = generated::robot("coman").expect("generated/coman");
+    let robot = robots::robot("coman").expect("generated/coman");
     let test = paper::test2();
     let settings = Settings::default();
-    let mut hddp = Hddp::new(paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap(), settings.clone()).unwrap();
+    let mut hddp = Hddp::new(
+        paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap(),
+        settings.clone(),
+    )
+    .unwrap();
     hddp.reset().unwrap();
     hddp.linearize().unwrap();
     assert_eq!(hddp.backward_pass().unwrap(), hddp::solver::BackwardOutcome::Solved);
@@ -22,7 +26,9 @@ fn bench(c: &mut Criterion) {
     g.bench_function("forward_pass", |b| b.iter(|| hddp.forward_pass(&[0.0; 4]).unwrap()[0]));
     g.finish();
 
-    let mut ilqr = Ilqr::new(paper::problem(robot, paper::weighted(robot, &test, &[], 100.0).unwrap()).unwrap(), settings.clone()).unwrap();
+    let mut ilqr =
+        Ilqr::new(paper::problem(robot, paper::weighted(robot, &test, &[], 100.0).unwrap()).unwrap(), settings.clone())
+            .unwrap();
     ilqr.reset().unwrap();
     ilqr.linearize().unwrap();
     let mut g = c.benchmark_group("test2_weighted_ilqr");
@@ -34,7 +40,9 @@ fn bench(c: &mut Criterion) {
     let mut g = c.benchmark_group("test2_solve");
     g.sample_size(10);
     let capped = Settings::builder().max_iterations(50).build().unwrap();
-    let mut solver = Hddp::new(paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap(), capped).unwrap();
+    let mut solver =
+        Hddp::new(paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap(), capped)
+            .unwrap();
     g.bench_function("hddp_50_iterations", |b| b.iter(|| solver.solve().unwrap().iterations));
     g.finish();
 }

@@ -1,6 +1,6 @@
 //! Spatial algebra: rigid transforms, spatial motions, forces and inertias.
 //!
-//! Conventions (shared with Pinocchio, stated once for the whole crate):
+//! Conventions (the crate's, see its top-level docs; shared with Pinocchio):
 //! - a spatial **motion** is `(linear, angular)`, a spatial **force** is `(force, torque)`,
 //!   both expressed at the origin of the frame they are written in;
 //! - `Se3 { rotation: R, translation: p }` written `aMb` maps coordinates in frame `b` to frame
@@ -49,10 +49,7 @@ impl Se3 {
 
     /// A pure rotation of `angle` radians about the unit `axis`.
     pub fn rotation_about(axis: &Unit<Vector3<f64>>, angle: f64) -> Self {
-        Self {
-            rotation: Rotation3::from_axis_angle(axis, angle).into_inner(),
-            translation: Vector3::zeros(),
-        }
+        Self { rotation: Rotation3::from_axis_angle(axis, angle).into_inner(), translation: Vector3::zeros() }
     }
 
     /// A pure translation.
@@ -93,10 +90,7 @@ impl Se3 {
     #[inline]
     pub fn inv_act_motion(&self, m: &Motion) -> Motion {
         let rt = self.rotation.transpose();
-        Motion {
-            linear: rt * (m.linear - self.translation.cross(&m.angular)),
-            angular: rt * m.angular,
-        }
+        Motion { linear: rt * (m.linear - self.translation.cross(&m.angular)), angular: rt * m.angular }
     }
 
     /// A force in `b` mapped to `a`.
@@ -169,14 +163,7 @@ impl Motion {
     /// As a 6-vector `(linear, angular)`.
     #[inline]
     pub fn to_vector(&self) -> Vector6<f64> {
-        Vector6::new(
-            self.linear.x,
-            self.linear.y,
-            self.linear.z,
-            self.angular.x,
-            self.angular.y,
-            self.angular.z,
-        )
+        Vector6::new(self.linear.x, self.linear.y, self.linear.z, self.angular.x, self.angular.y, self.angular.z)
     }
 
     /// From a 6-vector `(linear, angular)`.
@@ -270,11 +257,7 @@ impl Inertia {
     pub fn combined(&self, other: &Inertia) -> Inertia {
         let mass = self.mass + other.mass;
         if mass <= 0.0 {
-            return Inertia {
-                mass: 0.0,
-                com: Vector3::zeros(),
-                rotational: self.rotational + other.rotational,
-            };
+            return Inertia { mass: 0.0, com: Vector3::zeros(), rotational: self.rotational + other.rotational };
         }
         let com = (self.com * self.mass + other.com * other.mass) / mass;
         let shift = |i: &Inertia| {
@@ -329,11 +312,7 @@ mod tests {
         let m = sample_se3();
         let v = Motion::new(Vector3::new(1.0, 2.0, 3.0), Vector3::new(-0.3, 0.2, 0.7));
         let f = Force { linear: Vector3::new(0.5, -1.0, 2.0), angular: Vector3::new(0.1, 0.0, -0.4) };
-        assert_relative_eq!(
-            m.act_motion(&v).dot_force(&m.act_force(&f)),
-            v.dot_force(&f),
-            epsilon = 1e-13
-        );
+        assert_relative_eq!(m.act_motion(&v).dot_force(&m.act_force(&f)), v.dot_force(&f), epsilon = 1e-13);
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! (JSON against the native model and the library's Jacobians, row-major), and their errors.
 
 use hddp::dynamics::{DiscreteDynamics, SemiImplicitEuler, FD_STEP};
-use hddp::generated::{self, GeneratedRobot};
+use hddp::robots::{self, Robot};
 use nalgebra::DMatrix;
 use serde_json::Value;
 use std::process::{Command, Output};
@@ -29,7 +29,7 @@ fn list(values: &[f64]) -> String {
 }
 
 /// A state with non-zero velocity and torques away from equilibrium: (q, v, u).
-fn state(robot: GeneratedRobot) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+fn state(robot: Robot) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let n = robot.nv();
     let q = (0..n).map(|i| 0.4 * (1.3 * i as f64 + 0.5).sin()).collect();
     let v = (0..n).map(|i| 0.7 * (0.8 * i as f64 + 0.2).cos()).collect();
@@ -56,8 +56,11 @@ fn robots_lists_every_compiled_robot() {
     let out = hddp(&["robots"]);
     assert!(out.status.success());
     let text = stdout(&out);
-    for r in generated::robots() {
-        let line = text.lines().find(|l| l.starts_with(&format!("{}:", r.name()))).unwrap_or_else(|| panic!("{} missing:\n{text}", r.name()));
+    for r in robots::all() {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{}:", r.name())))
+            .unwrap_or_else(|| panic!("{} missing:\n{text}", r.name()));
         assert!(line.contains(&format!("nv = {}", r.nv())) && line.contains(&format!("dt = {} s", r.dt())), "{line}");
         assert!(text.contains(&r.joints().join(", ")), "{text}");
         assert!(text.contains(&r.frame_names().collect::<Vec<_>>().join(", ")), "{text}");
@@ -66,7 +69,9 @@ fn robots_lists_every_compiled_robot() {
 
 #[test]
 fn every_subcommand_has_help() {
-    for (cmd, words) in [("robots", "List the generated robots"), ("check-derivatives", "--samples"), ("eval", "rows of fx")] {
+    for (cmd, words) in
+        [("robots", "List the generated robots"), ("check-derivatives", "--samples"), ("eval", "rows of fx")]
+    {
         let out = hddp(&[cmd, "--help"]);
         assert!(out.status.success() && stdout(&out).contains(words), "{cmd} --help:\n{}", stdout(&out));
     }
@@ -75,7 +80,7 @@ fn every_subcommand_has_help() {
 #[test]
 fn numeric_flags_take_negative_numbers_as_values() {
     // A comma list that starts with a minus sign, and space-separated negative numbers.
-    let robot = generated::robot("coman").unwrap();
+    let robot = robots::robot("coman").unwrap();
     let n = robot.nv();
     let q: Vec<f64> = (0..n).map(|i| -0.1 + 0.02 * i as f64).collect();
     let zeros = vec![0.0; n];
@@ -100,7 +105,7 @@ fn numeric_flags_take_negative_numbers_as_values() {
 
 #[test]
 fn eval_prints_the_generated_step_and_row_major_jacobians() {
-    let robot = generated::robot("coman").unwrap();
+    let robot = robots::robot("coman").unwrap();
     let (n, nx) = (robot.nv(), robot.nx());
     let (q, v, u) = state(robot);
     let out = hddp(&["eval", "--robot", "coman", "--q", &list(&q), "--v", &list(&v), "--u", &list(&u)]);
@@ -129,7 +134,8 @@ fn eval_prints_the_generated_step_and_row_major_jacobians() {
     }
 
     // The most asymmetric entry fx[r][c] = dx'_r / dx_c against a central difference in x_c.
-    let (r, c) = (0..nx).flat_map(|r| (0..nx).map(move |c| (r, c)))
+    let (r, c) = (0..nx)
+        .flat_map(|r| (0..nx).map(move |c| (r, c)))
         .max_by(|&(a, b), &(c, d)| (gfx[(a, b)] - gfx[(b, a)]).abs().total_cmp(&(gfx[(c, d)] - gfx[(d, c)]).abs()))
         .unwrap();
     let h = FD_STEP * x[c].abs().max(1.0);
@@ -141,7 +147,11 @@ fn eval_prints_the_generated_step_and_row_major_jacobians() {
     native.step(&mut nws, &z, &u, &mut minus).unwrap();
     let fd = (plus[r] - minus[r]) / (2.0 * h);
     assert!(!close(fx[(c, r)], fd, 1e-3), "entry ({r}, {c}) does not tell rows from columns");
-    assert!(close(fx[(r, c)], fd, 1e-6), "fx[{r}][{c}] = {} but d x'_{r} / d x_{c} = {fd} by central differences", fx[(r, c)]);
+    assert!(
+        close(fx[(r, c)], fd, 1e-6),
+        "fx[{r}][{c}] = {} but d x'_{r} / d x_{c} = {fd} by central differences",
+        fx[(r, c)]
+    );
 }
 
 #[test]
@@ -149,11 +159,14 @@ fn check_derivatives_passes_for_coman() {
     let out = hddp(&["check-derivatives", "--robot", "coman", "--samples", "5"]);
     let text = stdout(&out);
     assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
-    let robot = generated::robot("coman").unwrap();
+    let robot = robots::robot("coman").unwrap();
     for f in robot.functions() {
         for o in f.outputs {
             let what = format!("{}.{}", f.symbol, o.name);
-            let line = text.lines().find(|l| l.split_whitespace().next() == Some(what.as_str())).unwrap_or_else(|| panic!("no row {what}:\n{text}"));
+            let line = text
+                .lines()
+                .find(|l| l.split_whitespace().next() == Some(what.as_str()))
+                .unwrap_or_else(|| panic!("no row {what}:\n{text}"));
             assert!(line.ends_with("PASS"), "{line}");
         }
     }
@@ -167,7 +180,7 @@ fn bad_inputs_are_one_line_errors_naming_the_problem() {
     let err = error_line(&hddp(&["eval", "--robot", "nosuch", "--q", "0", "--v", "0", "--u", "0"]));
     assert!(err.contains("'nosuch'"), "{err}");
 
-    let robot = generated::robot("panda").unwrap();
+    let robot = robots::robot("panda").unwrap();
     let (q, v, u) = state(robot);
     let (q, mut v, u) = (list(&q), v.clone(), list(&u));
     let short = list(&u.split(',').skip(1).map(|s| s.parse().unwrap()).collect::<Vec<f64>>());

@@ -22,7 +22,22 @@ fn numbers(v: &Value) -> Vec<f64> {
 fn compatible_test_reaches_task_one_with_hddp_and_poc() {
     let dir = tempdir("compatible");
     let out = dir.join("r.json");
-    let o = reproduce(&["--test", "3", "--table", "1", "--trials", "2", "--poc-trials", "1", "--max-iterations", "80", "--poc-max-iterations", "80", "--json", out.to_str().unwrap()]);
+    let o = reproduce(&[
+        "--test",
+        "3",
+        "--table",
+        "1",
+        "--trials",
+        "2",
+        "--poc-trials",
+        "1",
+        "--max-iterations",
+        "80",
+        "--poc-max-iterations",
+        "80",
+        "--json",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r = json(&out);
     assert_eq!(r["config"]["trials"], 2);
@@ -52,7 +67,22 @@ fn compatible_test_reaches_task_one_with_hddp_and_poc() {
 fn conflicting_tests_order_the_errors_as_the_hierarchy_implies() {
     let dir = tempdir("conflicting");
     let out = dir.join("r.json");
-    let o = reproduce(&["--test", "1", "--test", "2", "--table", "1", "--trials", "1", "--poc-trials", "0", "--max-iterations", "300", "--json", out.to_str().unwrap()]);
+    let o = reproduce(&[
+        "--test",
+        "1",
+        "--test",
+        "2",
+        "--table",
+        "1",
+        "--trials",
+        "1",
+        "--poc-trials",
+        "0",
+        "--max-iterations",
+        "300",
+        "--json",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r = json(&out);
     let tol = r["config"]["tol_abs"].as_f64().unwrap();
@@ -74,8 +104,26 @@ fn same_seed_same_numbers_and_every_output_is_written() {
     let run = |name: &str| {
         let out = dir.join(name);
         let o = reproduce(&[
-            "--test", "2", "--trials", "1", "--poc-trials", "0", "--max-iterations", "15", "--seed", "7",
-            "--json", out.to_str().unwrap(), "--csv", dir.join("csv").to_str().unwrap(), "--plots", dir.join("plots").to_str().unwrap(),
+            "--test",
+            "2",
+            "--table",
+            "1",
+            "--table",
+            "2",
+            "--trials",
+            "1",
+            "--poc-trials",
+            "0",
+            "--max-iterations",
+            "15",
+            "--seed",
+            "7",
+            "--json",
+            out.to_str().unwrap(),
+            "--csv",
+            dir.join("csv").to_str().unwrap(),
+            "--plots",
+            dir.join("plots").to_str().unwrap(),
         ]);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         (json(&out), String::from_utf8_lossy(&o.stdout).into_owned())
@@ -85,7 +133,12 @@ fn same_seed_same_numbers_and_every_output_is_written() {
     assert_eq!(a["table1"][0]["offsets"], b["table1"][0]["offsets"]);
     assert_eq!(a["table1"][0]["hddp"]["runs"][0]["errors"], b["table1"][0]["hddp"]["runs"][0]["errors"]);
     let rows = |r: &Value| -> Vec<(Value, Value, Value)> {
-        r["table2"].as_array().unwrap().iter().map(|w| (w["w"].clone(), w["weighted_hddp"]["errors"].clone(), w["weighted_ilqr"]["errors"].clone())).collect()
+        r["table2"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|w| (w["w"].clone(), w["weighted_hddp"]["errors"].clone(), w["weighted_ilqr"]["errors"].clone()))
+            .collect()
     };
     assert_eq!(rows(&a), rows(&b), "Table II differs between two runs with the same seed");
     assert_eq!(rows(&a).len(), 6, "six weights");
@@ -103,7 +156,18 @@ fn same_seed_same_numbers_and_every_output_is_written() {
 fn a_test_without_a_table_runs_table_one_alone() {
     let dir = tempdir("test-alone");
     let out = dir.join("r.json");
-    let o = reproduce(&["--test", "3", "--trials", "1", "--poc-trials", "0", "--max-iterations", "5", "--json", out.to_str().unwrap()]);
+    let o = reproduce(&[
+        "--test",
+        "3",
+        "--trials",
+        "1",
+        "--poc-trials",
+        "0",
+        "--max-iterations",
+        "5",
+        "--json",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let r = json(&out);
     assert_eq!(r["table1"].as_array().unwrap().len(), 1);

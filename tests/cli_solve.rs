@@ -2,8 +2,8 @@
 //! the library builds them, the JSON output has the documented shapes, and bad problem files
 //! fail with one line naming the field, without writing an output file.
 
-use hddp::generated;
-use hddp::paper::{self, Ending};
+use hddp::experiments::paper::{self, Ending};
+use hddp::robots;
 use hddp::solver::{Hddp, Settings};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -47,7 +47,11 @@ fn solve(dir: &Path, problem: &str, extra: &[&str]) -> (String, Value) {
 }
 
 fn numbers(v: &Value, what: &str) -> Vec<f64> {
-    v.as_array().unwrap_or_else(|| panic!("{what} is not a list")).iter().map(|x| x.as_f64().unwrap_or_else(|| panic!("{what}: {x} is not a number"))).collect()
+    v.as_array()
+        .unwrap_or_else(|| panic!("{what} is not a list"))
+        .iter()
+        .map(|x| x.as_f64().unwrap_or_else(|| panic!("{what}: {x} is not a number")))
+        .collect()
 }
 
 fn rows(v: &Value, count: usize, len: usize, what: &str) -> Vec<Vec<f64>> {
@@ -69,7 +73,7 @@ fn close(a: f64, b: f64, rel: f64) -> bool {
 
 /// Checks the documented shapes and invariants of a solution file of a coman problem.
 fn check_solution(json: &Value, horizon: usize, tasks: usize) {
-    let robot = generated::robot("coman").unwrap();
+    let robot = robots::robot("coman").unwrap();
     let (nx, nu) = (robot.nx(), robot.nv());
     let states = rows(&json["states"], horizon + 1, nx, "states");
     rows(&json["controls"], horizon, nu, "controls");
@@ -102,14 +106,17 @@ fn check_solution(json: &Value, horizon: usize, tasks: usize) {
 
 #[test]
 fn examples_solve_as_the_papers_tests_with_the_documented_json() {
-    let robot = generated::robot("coman").unwrap();
+    let robot = robots::robot("coman").unwrap();
     let iterations = 8;
     for n in 1..=3u8 {
         let dir = scratch(&format!("example{n}"));
         let problem = format!("{}\n[settings]\nmax_iterations = {iterations}\n", example(n));
         let (stdout, json) = solve(&dir, &problem, &[]);
         assert_eq!(stdout.lines().count(), 1, "one summary line:\n{stdout}");
-        assert!(stdout.contains(&format!("after {iterations} iterations")) && stdout.contains("final costs: reach l_wrist"), "{stdout}");
+        assert!(
+            stdout.contains(&format!("after {iterations} iterations")) && stdout.contains("final costs: reach l_wrist"),
+            "{stdout}"
+        );
         let test = paper::test(n).unwrap();
         let tasks = test.reaches.len() + 1;
         check_solution(&json, paper::HORIZON, tasks);
@@ -187,7 +194,10 @@ fn ilqr_sums_the_tasks_and_poc_has_no_feedback() {
     let (_, json) = solve(&dir, &problem, &["--max-iterations", "2"]);
     check_solution(&json, 10, 3);
     let gains = json["gains"].as_array().unwrap();
-    assert!(gains.iter().flat_map(|k| k.as_array().unwrap()).flat_map(|r| numbers(r, "gain row")).all(|g| g == 0.0), "POC is open loop");
+    assert!(
+        gains.iter().flat_map(|k| k.as_array().unwrap()).flat_map(|r| numbers(r, "gain row")).all(|g| g == 0.0),
+        "POC is open loop"
+    );
 }
 
 /// The single line an invocation that must fail wrote to stderr.
@@ -212,13 +222,23 @@ fn bad_problem_files_fail_with_one_line_naming_the_field_and_write_nothing() {
         // (case, file, field the error names, words it must contain)
         ("unknown robot", edit("robot = \"coman\"", "robot = \"comen\""), "robot", "coman"),
         ("missing robot", edit("robot = \"coman\"", ""), "robot", "missing"),
-        ("unknown frame", edit("frame = \"l_wrist\"", "frame = \"l_wirst\""), "tasks[0].frame", "l_wrist, r_wrist, torso"),
+        (
+            "unknown frame",
+            edit("frame = \"l_wrist\"", "frame = \"l_wirst\""),
+            "tasks[0].frame",
+            "l_wrist, r_wrist, torso",
+        ),
         ("unknown task kind", edit("kind = \"effort\"", "kind = \"efort\""), "tasks[2].kind", "final_velocity"),
         ("missing kind", edit("kind = \"effort\"", ""), "tasks[2].kind", "missing"),
         ("missing target", edit(target2, ""), "tasks[1].target", "missing"),
         ("target of length 2", edit(target2, "target = [0.25, -0.20]"), "tasks[1].target", "[x, y, z]"),
         ("target not a list", edit(target2, "target = 0.25"), "tasks[1].target", "sequence"),
-        ("field of another kind", edit("kind = \"effort\"", "kind = \"effort\"\nframe = \"torso\""), "tasks[2].frame", "weight, reference"),
+        (
+            "field of another kind",
+            edit("kind = \"effort\"", "kind = \"effort\"\nframe = \"torso\""),
+            "tasks[2].frame",
+            "weight, reference",
+        ),
         ("horizon = 0", edit("horizon = 50", "horizon = 0"), "horizon", "1..="),
         ("negative horizon", edit("horizon = 50", "horizon = -3"), "horizon", "-3"),
         ("missing horizon", edit("horizon = 50", ""), "horizon", "missing"),
@@ -227,14 +247,29 @@ fn bad_problem_files_fail_with_one_line_naming_the_field_and_write_nothing() {
         ("dt not matching", edit("dt = 0.005", "dt = 0.01"), "dt", "generated with dt = 0.005 s"),
         ("NaN in x0", edit(v_line, &v_line.replacen("0.0", "nan", 1)), "x0[11]", "finite"),
         ("x0 too short", edit(v_line, "    #"), "x0", "22"),
-        ("initial controls too short", edit("initial_controls = \"gravity\"", "initial_controls = [1.0, 2.0]"), "initial_controls", "11"),
-        ("unknown initial controls", edit("initial_controls = \"gravity\"", "initial_controls = \"zero\""), "initial_controls", "gravity"),
+        (
+            "initial controls too short",
+            edit("initial_controls = \"gravity\"", "initial_controls = [1.0, 2.0]"),
+            "initial_controls",
+            "11",
+        ),
+        (
+            "unknown initial controls",
+            edit("initial_controls = \"gravity\"", "initial_controls = \"zero\""),
+            "initial_controls",
+            "gravity",
+        ),
         ("weight = 0", edit("weight = 1e-3", "weight = 0"), "tasks[2].weight", "> 0"),
         ("negative weight", edit("weight = 1.0", "weight = -1.0"), "tasks[0].weight", "> 0"),
         ("unknown top-level field", format!("colour = \"blue\"\n{good}"), "colour", "unknown field"),
         ("unknown solver", edit("solver = \"hddp\"", "solver = \"ddp\""), "solver", "ilqr"),
         ("invalid TOML syntax", edit("horizon = 50", "horizon = = 50"), "line ", "invalid TOML"),
-        ("max_iterations = 0", format!("{good}\n[settings]\nmax_iterations = 0\n"), "settings.max_iterations", "at least one"),
+        (
+            "max_iterations = 0",
+            format!("{good}\n[settings]\nmax_iterations = 0\n"),
+            "settings.max_iterations",
+            "at least one",
+        ),
         ("unknown setting", format!("{good}\n[settings]\ntolerance = 1e-3\n"), "settings.tolerance", "tol_abs"),
         ("NaN setting", format!("{good}\n[settings]\ntol_rel = nan\n"), "settings.tol_rel", "finite"),
         ("no task", good.split("[[tasks]]").next().unwrap().to_string(), "tasks", "at least one"),

@@ -1,37 +1,43 @@
 //! Every generated robot against the native Rust model: values to 1e-12, derivatives against
 //! central finite differences of the native dynamics and kinematics to 1e-6 (relative, see
-//! `hddp::generated::check`), at 25 random states with non-zero velocities.
+//! `hddp::robots::check`), at 25 random states with non-zero velocities.
 
-use hddp::generated::{self, check};
+use hddp::robots::{self, check};
 
 #[test]
 fn every_generated_robot_matches_the_native_model() {
-    let robots: Vec<_> = generated::robots().collect();
+    let robots: Vec<_> = robots::all().collect();
     assert!(robots.iter().any(|r| r.name() == "coman"), "generated/coman is part of the project");
     for robot in robots {
         let report = check::check_derivatives(robot, 25, 7).unwrap();
         for row in &report.rows {
             eprintln!("{:<40} {:>10.2e} (bound {:.0e}) vs {}", row.what, row.worst, row.bound, row.reference);
         }
-        assert!(report.passed(), "{}: {:?}", robot.name(), report.rows.iter().filter(|r| !r.passed()).collect::<Vec<_>>());
-        // step, derivatives (x_next, fx, fu), gravity; per frame: position, phi, phi_x, phi_xx.
-        assert_eq!(report.rows.len(), 5 + 4 * robot.frame_names().count(), "one row per output");
+        assert!(
+            report.passed(),
+            "{}: {:?}",
+            robot.name(),
+            report.rows.iter().filter(|r| !r.passed()).collect::<Vec<_>>()
+        );
+        // step, derivatives (x_next, fx, fu), gravity; per frame: position, jacobian (h, J).
+        assert_eq!(report.rows.len(), 5 + 3 * robot.frame_names().count(), "one row per output");
     }
 }
 
 #[test]
 fn native_and_generated_reach_tasks_have_the_same_derivatives() {
-    // Two implementations of one task: native kinematics (one FK pass for position and
-    // Jacobian) against the generated reach function, at random states of CoMan.
+    // One task on two kinematics: the native model's (one FK pass for position and Jacobian)
+    // against the generated functions, at random states of CoMan.
+    use hddp::dynamics::ModelFrame;
     use hddp::tasks::{FrameReach, Quadratic, Task, Timing};
     use rand::SeedableRng;
-    let robot = generated::robot("coman").unwrap();
+    let robot = robots::robot("coman").unwrap();
     let model = robot.native_model().unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(3);
     for frame in robot.frame_names() {
         let target = [0.2, -0.1, 0.3];
-        let mut native = FrameReach::native(&model, frame, target, Timing::Final, 2.0).unwrap();
-        let mut gen = FrameReach::generated(robot, frame, target, Timing::Final, 2.0).unwrap();
+        let mut native = FrameReach::new(ModelFrame::new(&model, frame).unwrap(), target, Timing::Final, 2.0).unwrap();
+        let mut gen = FrameReach::new(robot.frame(frame).unwrap(), target, Timing::Final, 2.0).unwrap();
         for _ in 0..10 {
             let (x, _) = check::random_state(&model, &mut rng).unwrap();
             let (mut a, mut b) = (Quadratic::zeros(robot.nx(), robot.nv()), Quadratic::zeros(robot.nx(), robot.nv()));
@@ -39,8 +45,8 @@ fn native_and_generated_reach_tasks_have_the_same_derivatives() {
             gen.add_final_derivatives(&x, 0.5, &mut b).unwrap();
             let cost = (native.final_cost(&x).unwrap(), gen.final_cost(&x).unwrap());
             assert!((cost.0 - cost.1).abs() <= 1e-12 * cost.1.max(1.0), "{frame}: {cost:?}");
-            assert!(check::relative_error(a.lx.as_slice(), b.lx.as_slice()) < 1e-12, "{frame} gradient");
-            assert!(check::relative_error(a.lxx.as_slice(), b.lxx.as_slice()) < 1e-12, "{frame} Hessian");
+            assert!(check::relative_error(a.x.as_slice(), b.x.as_slice()) < 1e-12, "{frame} gradient");
+            assert!(check::relative_error(a.xx.as_slice(), b.xx.as_slice()) < 1e-12, "{frame} Hessian");
         }
     }
 }

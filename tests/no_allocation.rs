@@ -6,10 +6,10 @@
 //! test harness (and anything else running beside the test) allocates on other threads, which
 //! a process-wide counter would blame on the solver.
 
-use hddp::dynamics::SemiImplicitEuler;
-use hddp::generated;
-use hddp::paper::{self, Ending};
+use hddp::dynamics::{ModelFrame, SemiImplicitEuler};
+use hddp::experiments::paper::{self, Ending};
 use hddp::problem::Problem;
+use hddp::robots;
 use hddp::solver::{Hddp, Ilqr, Settings};
 use hddp::tasks::{Effort, FrameReach, Quadratic, Task, Timing};
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -67,10 +67,14 @@ fn settings() -> Settings {
 
 #[test]
 fn hddp_and_ilqr_iterations_on_generated_dynamics_allocate_nothing() {
-    let robot = generated::robot("coman").unwrap();
+    let robot = robots::robot("coman").unwrap();
     let test = paper::test2();
 
-    let mut hddp = Hddp::new(paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap(), settings()).unwrap();
+    let mut hddp = Hddp::new(
+        paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap(),
+        settings(),
+    )
+    .unwrap();
     hddp.reset().unwrap();
     let n = allocations(|| {
         for _ in 0..ITERATIONS {
@@ -79,7 +83,9 @@ fn hddp_and_ilqr_iterations_on_generated_dynamics_allocate_nothing() {
     });
     assert_eq!(n, 0, "HDDP with generated dynamics allocated {n} times in {ITERATIONS} iterations");
 
-    let mut ilqr = Ilqr::new(paper::problem(robot, paper::weighted(robot, &test, &[], 100.0).unwrap()).unwrap(), settings()).unwrap();
+    let mut ilqr =
+        Ilqr::new(paper::problem(robot, paper::weighted(robot, &test, &[], 100.0).unwrap()).unwrap(), settings())
+            .unwrap();
     ilqr.reset().unwrap();
     let n = allocations(|| {
         for _ in 0..ITERATIONS {
@@ -92,10 +98,12 @@ fn hddp_and_ilqr_iterations_on_generated_dynamics_allocate_nothing() {
 #[test]
 fn hddp_iterations_on_the_native_model_allocate_nothing() {
     // ABA rollouts, finite-difference Jacobians, native frame kinematics.
-    let robot = generated::robot("coman").unwrap();
+    let robot = robots::robot("coman").unwrap();
     let model = robot.native_model().unwrap();
     let tasks: Vec<Box<dyn Task>> = vec![
-        Box::new(FrameReach::native(&model, "l_wrist", [0.25, 0.2, 0.1], Timing::Final, 1.0).unwrap()),
+        Box::new(
+            FrameReach::new(ModelFrame::new(&model, "l_wrist").unwrap(), [0.25, 0.2, 0.1], Timing::Final, 1.0).unwrap(),
+        ),
         Box::new(Effort::new(model.nv(), 1e-3).unwrap()),
     ];
     let x0 = vec![0.0; 2 * model.nv()];
@@ -128,7 +136,14 @@ impl Task for AllocatingEffort {
         self.0.running_cost(i, x, u)
     }
 
-    fn add_running_derivatives(&mut self, i: usize, x: &[f64], u: &[f64], scale: f64, out: &mut Quadratic) -> hddp::Result<()> {
+    fn add_running_derivatives(
+        &mut self,
+        i: usize,
+        x: &[f64],
+        u: &[f64],
+        scale: f64,
+        out: &mut Quadratic,
+    ) -> hddp::Result<()> {
         let copy = std::hint::black_box(u.to_vec());
         self.0.add_running_derivatives(i, x, &copy, scale, out)
     }
@@ -136,7 +151,7 @@ impl Task for AllocatingEffort {
 
 #[test]
 fn the_counter_sees_an_allocation_inside_an_iteration() {
-    let robot = generated::robot("coman").unwrap();
+    let robot = robots::robot("coman").unwrap();
     let test = paper::test3();
     let mut tasks = paper::reach_tasks(robot, &test, &[], Timing::Final).unwrap();
     tasks.push(Box::new(AllocatingEffort(Effort::new(robot.nv(), 1e-3).unwrap())));

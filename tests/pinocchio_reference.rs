@@ -56,7 +56,11 @@ fn assert_close(what: &str, ours: impl IntoIterator<Item = f64>, reference: impl
     assert_eq!(ours.len(), reference.len(), "{what}: length");
     let scale = reference.iter().fold(1.0_f64, |m, x| m.max(x.abs()));
     let err = ours.iter().zip(&reference).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
-    assert!(err <= TOL * scale, "{what}: max error {err:e} > {:e}\nours {ours:?}\npinocchio {reference:?}", TOL * scale);
+    assert!(
+        err <= TOL * scale,
+        "{what}: max error {err:e} > {:e}\nours {ours:?}\npinocchio {reference:?}",
+        TOL * scale
+    );
 }
 
 fn rows(m: &[Vec<f64>]) -> Vec<f64> {
@@ -88,8 +92,16 @@ fn check_robot(name: &str) {
         for (frame, r) in &s.frames {
             let id = model.frame_id(frame).unwrap();
             let placement = dynamics::frame_placement(&model, &mut data, &s.q, id).unwrap();
-            assert_close(&tag(&format!("{frame} position")), placement.translation.iter().copied(), r.translation.iter().copied());
-            assert_close(&tag(&format!("{frame} rotation")), matrix_rows(&nalgebra::DMatrix::from_column_slice(3, 3, placement.rotation.as_slice())), rows(&r.rotation));
+            assert_close(
+                &tag(&format!("{frame} position")),
+                placement.translation.iter().copied(),
+                r.translation.iter().copied(),
+            );
+            assert_close(
+                &tag(&format!("{frame} rotation")),
+                matrix_rows(&nalgebra::DMatrix::from_column_slice(3, 3, placement.rotation.as_slice())),
+                rows(&r.rotation),
+            );
             let j = dynamics::frame_jacobian(&model, &mut data, &s.q, id).unwrap();
             assert_close(&tag(&format!("{frame} jacobian")), matrix_rows(j), rows(&r.jacobian));
         }

@@ -20,7 +20,11 @@ fn root() -> PathBuf {
 
 /// Tracked files and untracked ones git does not ignore (work in progress included).
 fn project_files() -> Option<Vec<String>> {
-    let out = Command::new("git").args(["ls-files", "-z", "--cached", "--others", "--exclude-standard"]).current_dir(root()).output().ok()?;
+    let out = Command::new("git")
+        .args(["ls-files", "-z", "--cached", "--others", "--exclude-standard"])
+        .current_dir(root())
+        .output()
+        .ok()?;
     if !out.status.success() {
         return None;
     }
@@ -91,7 +95,8 @@ impl Copy {
 /// Applies `fault` to the copy, checks that the build fails with `expected` (every part, in
 /// order, on one `error:` line), then restores the files it named.
 fn fails_with(copy: &Copy, what: &str, restore: &[&str], fault: impl FnOnce(&Copy), expected: &[&str]) {
-    let saved: Vec<(String, Option<Vec<u8>>)> = restore.iter().map(|r| (r.to_string(), std::fs::read(copy.path(r)).ok())).collect();
+    let saved: Vec<(String, Option<Vec<u8>>)> =
+        restore.iter().map(|r| (r.to_string(), std::fs::read(copy.path(r)).ok())).collect();
     fault(copy);
     let start = std::time::Instant::now();
     let (ok, out) = copy.check();
@@ -106,9 +111,10 @@ fn fails_with(copy: &Copy, what: &str, restore: &[&str], fault: impl FnOnce(&Cop
     }
     assert!(!ok, "{what}: the build passed despite the fault:\n{out}");
     assert!(out.contains("cargo::error="), "{what}: no cargo::error line:\n{out}");
-    let line = out.lines().find(|l| l.starts_with("error: ") && expected.iter().all(|e| l.contains(e))).unwrap_or_else(|| {
-        panic!("{what}: no error line with {expected:?} in:\n{out}");
-    });
+    let line =
+        out.lines().find(|l| l.starts_with("error: ") && expected.iter().all(|e| l.contains(e))).unwrap_or_else(|| {
+            panic!("{what}: no error line with {expected:?} in:\n{out}");
+        });
     let mut rest = line;
     for e in expected {
         let at = rest.find(e).unwrap_or_else(|| panic!("{what}: {expected:?} out of order in: {line}"));
@@ -141,53 +147,150 @@ fn build_rs_refuses_every_fault_of_the_generated_code_with_the_fix() {
     copy.write(&format!("{staging}/manifest.json"), "{ half a manif");
     let start = std::time::Instant::now();
     let (ok, out) = copy.check();
-    eprintln!("leftover staging folder: build {} in {:.1} s", if ok { "passed" } else { "failed" }, start.elapsed().as_secs_f64());
+    eprintln!(
+        "leftover staging folder: build {} in {:.1} s",
+        if ok { "passed" } else { "failed" },
+        start.elapsed().as_secs_f64()
+    );
     assert!(ok, "a leftover staging folder must not fail the build:\n{out}");
-    assert!(out.contains(&format!("{}: left by an interrupted codegen run and ignored; delete it", copy.path(staging).display())), "{out}");
+    assert!(
+        out.contains(&format!(
+            "{}: left by an interrupted codegen run and ignored; delete it",
+            copy.path(staging).display()
+        )),
+        "{out}"
+    );
     std::fs::remove_dir_all(copy.path(staging)).unwrap();
 
     let manifest = copy.path(MANIFEST).display().to_string();
     let m = manifest.as_str();
 
-    fails_with(&copy, "an edited C file", &["generated/coman/coman_tasks.c"], |c| {
-        let text = c.read("generated/coman/coman_tasks.c");
-        c.write("generated/coman/coman_tasks.c", &format!("{text}/* edited */\n"));
-    }, &["generated/coman/coman_tasks.c does not match its manifest (edited, or left by an interrupted run)", REGENERATE]);
+    fails_with(
+        &copy,
+        "an edited C file",
+        &["generated/coman/coman_tasks.c"],
+        |c| {
+            let text = c.read("generated/coman/coman_tasks.c");
+            c.write("generated/coman/coman_tasks.c", &format!("{text}/* edited */\n"));
+        },
+        &[
+            "generated/coman/coman_tasks.c does not match its manifest (edited, or left by an interrupted run)",
+            REGENERATE,
+        ],
+    );
 
-    fails_with(&copy, "a missing generated file", &["generated/coman/coman.h"], |c| std::fs::remove_file(c.path("generated/coman/coman.h")).unwrap(),
-        &["generated/coman/coman.h: ", REGENERATE]);
+    fails_with(
+        &copy,
+        "a missing generated file",
+        &["generated/coman/coman.h"],
+        |c| std::fs::remove_file(c.path("generated/coman/coman.h")).unwrap(),
+        &["generated/coman/coman.h: ", REGENERATE],
+    );
 
-    fails_with(&copy, "an older codegen format", &[MANIFEST], |c| edit_json(c, MANIFEST, |v| v["format"] = "0".into()),
-        &[m, ": generated with codegen format 0 but this hddp needs format 1; ", REGENERATE]);
+    // The format this tree is at, read from the codegen stage, and the one after it.
+    let init = copy.read("codegen/hddp_codegen/__init__.py");
+    let format = init
+        .lines()
+        .find_map(|l| l.strip_prefix("CODEGEN_VERSION = \""))
+        .and_then(|v| v.strip_suffix('"'))
+        .expect("codegen/hddp_codegen/__init__.py declares CODEGEN_VERSION")
+        .to_string();
+    let next = (format.parse::<u32>().expect("an integer format") + 1).to_string();
+    fails_with(
+        &copy,
+        "an older codegen format",
+        &[MANIFEST],
+        |c| edit_json(c, MANIFEST, |v| v["format"] = "0".into()),
+        &[m, &format!(": generated with codegen format 0 but this hddp needs format {format}; "), REGENERATE],
+    );
 
-    fails_with(&copy, "a codegen stage newer than the generated code", &["codegen/hddp_codegen/__init__.py"], |c| {
-        let text = c.read("codegen/hddp_codegen/__init__.py").replace("CODEGEN_VERSION = \"1\"", "CODEGEN_VERSION = \"2\"");
-        assert!(text.contains("CODEGEN_VERSION = \"2\""), "the codegen declares CODEGEN_VERSION = \"1\"");
-        c.write("codegen/hddp_codegen/__init__.py", &text);
-    }, &[m, ": generated with codegen format 1 but the codegen stage in codegen/ is at format 2: the generated code is older than its generator; ", REGENERATE]);
+    fails_with(
+        &copy,
+        "a codegen stage newer than the generated code",
+        &["codegen/hddp_codegen/__init__.py"],
+        |c| {
+            let declared = format!("CODEGEN_VERSION = \"{format}\"");
+            assert!(init.contains(&declared), "the codegen declares {declared}");
+            c.write("codegen/hddp_codegen/__init__.py", &init.replace(&declared, &format!("CODEGEN_VERSION = \"{next}\"")));
+        },
+        &[
+            m,
+            &format!(": generated with codegen format {format} but the codegen stage in codegen/ is at format {next}: the generated code is older than its generator; "),
+            REGENERATE,
+        ],
+    );
 
-    fails_with(&copy, "a hand-edited format", &[MANIFEST], |c| edit_json(c, MANIFEST, |v| v["versions"]["hddp_codegen"] = "0".into()),
-        &[m, ": \"format\" is 1 but \"versions\".\"hddp_codegen\" is 0: the manifest was edited by hand; ", REGENERATE]);
+    fails_with(
+        &copy,
+        "a hand-edited format",
+        &[MANIFEST],
+        |c| edit_json(c, MANIFEST, |v| v["versions"]["hddp_codegen"] = "0".into()),
+        &[
+            m,
+            &format!(
+                ": \"format\" is {format} but \"versions\".\"hddp_codegen\" is 0: the manifest was edited by hand; "
+            ),
+            REGENERATE,
+        ],
+    );
 
-    fails_with(&copy, "a manifest cut short", &[MANIFEST], |c| {
-        let text = c.read(MANIFEST);
-        c.write(MANIFEST, &text[..text.len() / 2]);
-    }, &[m, ": not a valid manifest: EOF while parsing", "regenerate the robot with `scripts/codegen generate coman`"]);
+    fails_with(
+        &copy,
+        "a manifest cut short",
+        &[MANIFEST],
+        |c| {
+            let text = c.read(MANIFEST);
+            c.write(MANIFEST, &text[..text.len() / 2]);
+        },
+        &[m, ": not a valid manifest: EOF while parsing", "regenerate the robot with `scripts/codegen generate coman`"],
+    );
 
-    fails_with(&copy, "a manifest without dt", &[MANIFEST], |c| edit_json(c, MANIFEST, |v| {
-        v.as_object_mut().unwrap().remove("dt");
-    }), &[m, ": not a valid manifest: missing field `dt`"]);
+    fails_with(
+        &copy,
+        "a manifest without dt",
+        &[MANIFEST],
+        |c| {
+            edit_json(c, MANIFEST, |v| {
+                v.as_object_mut().unwrap().remove("dt");
+            })
+        },
+        &[m, ": not a valid manifest: missing field `dt`"],
+    );
 
-    fails_with(&copy, "inconsistent dimensions", &[MANIFEST], |c| edit_json(c, MANIFEST, |v| v["nv"] = 12.into()),
-        &[m, ": inconsistent dimensions (nq 11, nv 12, nx 22, nu 11, 11 joints); ", REGENERATE]);
+    fails_with(
+        &copy,
+        "inconsistent dimensions",
+        &[MANIFEST],
+        |c| edit_json(c, MANIFEST, |v| v["nv"] = 12.into()),
+        &[m, ": inconsistent dimensions (nq 11, nv 12, nx 22, nu 11, 11 joints); ", REGENERATE],
+    );
 
-    fails_with(&copy, "a function the C does not define", &[MANIFEST], |c| edit_json(c, MANIFEST, |v| {
-        let f = v["functions"].as_array_mut().unwrap().iter_mut().find(|f| f["symbol"] == "coman_gravity").unwrap();
-        f["symbol"] = "coman_gravty".into();
-    }), &[m, ": the manifest names function coman_gravty but ", "generated/coman/coman_dynamics.c does not define it; ", REGENERATE]);
+    fails_with(
+        &copy,
+        "a function the C does not define",
+        &[MANIFEST],
+        |c| {
+            edit_json(c, MANIFEST, |v| {
+                let f =
+                    v["functions"].as_array_mut().unwrap().iter_mut().find(|f| f["symbol"] == "coman_gravity").unwrap();
+                f["symbol"] = "coman_gravty".into();
+            })
+        },
+        &[
+            m,
+            ": the manifest names function coman_gravty but ",
+            "generated/coman/coman_dynamics.c does not define it; ",
+            REGENERATE,
+        ],
+    );
 
-    fails_with(&copy, "a frame naming an unknown function", &[MANIFEST], |c| edit_json(c, MANIFEST, |v| v["frames"][0]["reach"] = "coman_l_wrist_reech".into()),
-        &[m, ": frame 'l_wrist' refers to unknown function coman_l_wrist_reech; ", REGENERATE]);
+    fails_with(
+        &copy,
+        "a frame naming an unknown function",
+        &[MANIFEST],
+        |c| edit_json(c, MANIFEST, |v| v["frames"][0]["jacobian"] = "coman_l_wrist_jacobean".into()),
+        &[m, ": frame 'l_wrist' refers to unknown function coman_l_wrist_jacobean; ", REGENERATE],
+    );
 
     fails_with(&copy, "an input URDF changed after generation", &["models/coman.urdf"], |c| {
         let text = c.read("models/coman.urdf");

@@ -7,10 +7,10 @@
 //! Property tests keep their case counts small (the CI machine is slow); every case is a
 //! short horizon with a small iteration limit.
 
-use hddp::dynamics::{self, DiscreteDynamics, LinearSystem, SemiImplicitEuler};
-use hddp::generated::{self, GeneratedRobot};
-use hddp::paper::{self, Ending, PaperTest};
+use hddp::dynamics::{self, DiscreteDynamics, LinearSystem, ModelFrame, SemiImplicitEuler};
+use hddp::experiments::paper::{self, Ending, PaperTest};
 use hddp::problem::Problem;
+use hddp::robots::{self, Robot};
 use hddp::solver::{higher_bound, Hddp, Ilqr, Settings, Solution, Status};
 use hddp::tasks::{Effort, FrameReach, LinearResidual, Quadratic, Task, Timing};
 use hddp::Error;
@@ -42,7 +42,10 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
         let it = e.iteration;
         assert!(finite(&e.costs_before) && finite(&e.costs), "{what}: iteration {it} costs");
         assert!(e.after_task.iter().all(|r| finite(r)), "{what}: iteration {it} after_task {:?}", e.after_task);
-        assert!(finite(&e.lambda) && finite(&e.mu) && finite(&e.predicted), "{what}: iteration {it} regularization or prediction");
+        assert!(
+            finite(&e.lambda) && finite(&e.mu) && finite(&e.predicted),
+            "{what}: iteration {it} regularization or prediction"
+        );
         assert!(e.steps.iter().all(|&nu| (0.0..=1.0).contains(&nu)), "{what}: iteration {it} steps {:?}", e.steps);
         if !e.accepted {
             assert_eq!(e.costs, e.costs_before, "{what}: rejected iteration {it} changed the costs");
@@ -105,7 +108,13 @@ fn double_integrator(joints: usize, dt: f64) -> LinearSystem {
 
 /// `w |C q - r|^2` at the final state (a linear "reach" of `rows` rows on the positions).
 fn final_reach(name: &str, joints: usize, rows: usize, seed: u64, target: f64, w: f64) -> LinearResidual {
-    let c = DMatrix::from_fn(rows, 2 * joints, |r, k| if k < joints { (seed as f64 + 1.3 * r as f64 + 0.7 * k as f64).sin() } else { 0.0 });
+    let c = DMatrix::from_fn(rows, 2 * joints, |r, k| {
+        if k < joints {
+            (seed as f64 + 1.3 * r as f64 + 0.7 * k as f64).sin()
+        } else {
+            0.0
+        }
+    });
     let r = DVector::from_fn(rows, |i, _| target * (seed as f64 + i as f64).cos());
     LinearResidual::new(name, Timing::Final, c, DMatrix::zeros(rows, joints), r, w).unwrap()
 }
@@ -136,7 +145,14 @@ impl Task for LinearCost {
         // Kept >= 0 by an offset: costs are non-negative by convention.
         Ok(100.0 + u.iter().zip(&self.g).map(|(a, b)| a * b).sum::<f64>())
     }
-    fn add_running_derivatives(&mut self, _i: usize, _x: &[f64], _u: &[f64], scale: f64, out: &mut Quadratic) -> hddp::Result<()> {
+    fn add_running_derivatives(
+        &mut self,
+        _i: usize,
+        _x: &[f64],
+        _u: &[f64],
+        scale: f64,
+        out: &mut Quadratic,
+    ) -> hddp::Result<()> {
         for (k, g) in self.g.iter().enumerate() {
             out.u[k] += scale * g;
         }
@@ -147,11 +163,11 @@ impl Task for LinearCost {
 // ---------------------------------------------------------------------------------------------
 // CoMan (generated derivatives, the paper's setting).
 
-fn coman() -> GeneratedRobot {
-    generated::robot("coman").unwrap()
+fn coman() -> Robot {
+    robots::robot("coman").unwrap()
 }
 
-fn coman_problem(test: &PaperTest, horizon: usize) -> Problem<generated::GeneratedDynamics> {
+fn coman_problem(test: &PaperTest, horizon: usize) -> Problem<robots::RobotDynamics> {
     let robot = coman();
     let tasks = paper::hierarchy(robot, test, &[], Ending::Paper).unwrap();
     paper::problem_with_horizon(robot, tasks, horizon).unwrap()
@@ -174,21 +190,46 @@ fn an_unreachable_target_ends_with_a_status_and_finite_costs() {
     let system = LinearSystem::new(a, b, DVector::zeros(nx)).unwrap();
     let mut c = DMatrix::zeros(1, nx);
     c[(0, nx - 1)] = 1.0;
-    let unreachable = LinearResidual::new("unreachable", Timing::Final, c, DMatrix::zeros(1, joints), DVector::from_element(1, 5.0), 1.0).unwrap();
+    let unreachable = LinearResidual::new(
+        "unreachable",
+        Timing::Final,
+        c,
+        DMatrix::zeros(1, joints),
+        DVector::from_element(1, 5.0),
+        1.0,
+    )
+    .unwrap();
     let mut c2 = DMatrix::zeros(joints, nx);
     c2.view_mut((0, 0), (joints, joints)).fill_with_identity();
-    let reachable = LinearResidual::new("reachable", Timing::Final, c2, DMatrix::zeros(joints, joints), DVector::from_element(joints, 0.3), 1.0).unwrap();
+    let reachable = LinearResidual::new(
+        "reachable",
+        Timing::Final,
+        c2,
+        DMatrix::zeros(joints, joints),
+        DVector::from_element(joints, 0.3),
+        1.0,
+    )
+    .unwrap();
     let tasks = vec![boxed(unreachable), boxed(reachable), boxed(Effort::new(joints, 1e-3).unwrap())];
     let st = settings(30);
     let s = Hddp::new(lq_problem(system, 20, tasks), st.clone()).unwrap().solve().unwrap();
     assert_sane("linear unreachable", &s, &st);
     assert_eq!(s.status, Status::Converged, "the best reachable point is a converged solve");
     let initial = s.log[0].costs_before[0];
-    assert!((s.costs[0] - initial).abs() <= 1e-12 * initial, "the unreachable task cannot change: {} -> {}", initial, s.costs[0]);
+    assert!(
+        (s.costs[0] - initial).abs() <= 1e-12 * initial,
+        "the unreachable task cannot change: {} -> {}",
+        initial,
+        s.costs[0]
+    );
     assert!(s.costs[1] < st.tol_abs, "the reachable task below it is still solved: {:e}", s.costs[1]);
 
     // CoMan: both wrists sent 3 m away (the arms are about 0.5 m long).
-    let far = PaperTest { number: 0, description: "unreachable", reaches: vec![("l_wrist", [3.0, 1.0, 1.0]), ("r_wrist", [3.0, -1.0, 1.0])] };
+    let far = PaperTest {
+        number: 0,
+        description: "unreachable",
+        reaches: vec![("l_wrist", [3.0, 1.0, 1.0]), ("r_wrist", [3.0, -1.0, 1.0])],
+    };
     let st = settings(40);
     let s = Hddp::new(coman_problem(&far, paper::HORIZON), st.clone()).unwrap().solve().unwrap();
     assert_sane("CoMan unreachable", &s, &st);
@@ -220,9 +261,20 @@ fn singular_problem(kind: Singular, seed: u64) -> Problem<LinearSystem> {
     let top: Vec<Box<dyn Task>> = match kind {
         Singular::Identical => vec![boxed(reach(seed)), boxed(reach(seed))],
         Singular::Satisfied => vec![boxed(satisfied_final(joints, seed)), boxed(reach(seed + 1))],
-        Singular::ZeroCurvature => vec![boxed(LinearCost { g: (0..joints).map(|i| (seed as f64 + i as f64).sin()).collect() }), boxed(reach(seed))],
+        Singular::ZeroCurvature => vec![
+            boxed(LinearCost { g: (0..joints).map(|i| (seed as f64 + i as f64).sin()).collect() }),
+            boxed(reach(seed)),
+        ],
         Singular::Constant => {
-            let constant = LinearResidual::new("constant", Timing::Running, DMatrix::zeros(1, nx), DMatrix::zeros(1, joints), DVector::from_element(1, 2.0), 1.0).unwrap();
+            let constant = LinearResidual::new(
+                "constant",
+                Timing::Running,
+                DMatrix::zeros(1, nx),
+                DMatrix::zeros(1, joints),
+                DVector::from_element(1, 2.0),
+                1.0,
+            )
+            .unwrap();
             vec![boxed(constant), boxed(reach(seed))]
         }
     };
@@ -289,8 +341,8 @@ fn two_identical_reaches_on_coman_do_not_break_the_solve() {
     let robot = coman();
     let target = [0.25, 0.2, 0.1];
     let tasks: Vec<Box<dyn Task>> = vec![
-        boxed(FrameReach::generated(robot, "l_wrist", target, Timing::Final, 1.0).unwrap()),
-        boxed(FrameReach::generated(robot, "l_wrist", target, Timing::Final, 1.0).unwrap()),
+        boxed(FrameReach::new(robot.frame("l_wrist").unwrap(), target, Timing::Final, 1.0).unwrap()),
+        boxed(FrameReach::new(robot.frame("l_wrist").unwrap(), target, Timing::Final, 1.0).unwrap()),
         boxed(Effort::new(robot.nv(), paper::EFFORT_WEIGHT).unwrap()),
     ];
     let st = settings(30);
@@ -325,7 +377,11 @@ fn a_horizon_of_2000_steps_on_coman_is_solved_or_refused_with_the_reason() {
     let st = settings(3);
     let err = Hddp::new(coman_problem(&paper::test1(), 2000), st.clone()).unwrap().solve().unwrap_err();
     assert!(matches!(&err, Error::Numerical { what, .. } if what == "initial rollout"), "{err}");
-    assert!(err.to_string().contains("the initial controls drive the state beyond 1e8") && err.to_string().contains("the open-loop guess is unstable over this horizon"), "{err}");
+    assert!(
+        err.to_string().contains("the initial controls drive the state beyond 1e8")
+            && err.to_string().contains("the open-loop guess is unstable over this horizon"),
+        "{err}"
+    );
 
     // Hanging down (torso and arms below their joints) the posture is stable: N = 2000 solves.
     let robot = coman();
@@ -351,8 +407,13 @@ fn native_problem(dt: f64, horizon: usize) -> Problem<SemiImplicitEuler> {
     let n = model.nv();
     let g = dynamics::gravity_torques(&model, &mut model.create_data(), &vec![0.0; n]).unwrap().as_slice().to_vec();
     let tasks = vec![
-        boxed(FrameReach::native(&model, "l_wrist", [0.25, 0.2, 0.1], Timing::Final, 1.0).unwrap()),
-        boxed(FrameReach::native(&model, "r_wrist", [0.25, -0.2, 0.1], Timing::Final, 1.0).unwrap()),
+        boxed(
+            FrameReach::new(ModelFrame::new(&model, "l_wrist").unwrap(), [0.25, 0.2, 0.1], Timing::Final, 1.0).unwrap(),
+        ),
+        boxed(
+            FrameReach::new(ModelFrame::new(&model, "r_wrist").unwrap(), [0.25, -0.2, 0.1], Timing::Final, 1.0)
+                .unwrap(),
+        ),
         boxed(Effort::new(n, paper::EFFORT_WEIGHT).unwrap()),
     ];
     Problem::new(SemiImplicitEuler::new(model, dt).unwrap(), vec![0.0; 2 * n], horizon, tasks, g).unwrap()
@@ -400,7 +461,10 @@ fn scaled_problem(weights: [f64; 3], seed: u64) -> Problem<LinearSystem> {
 }
 
 fn controls(s: &Solution) -> DVector<f64> {
-    DVector::from_iterator(s.trajectory.controls.len() * s.trajectory.controls[0].len(), s.trajectory.controls.iter().flat_map(|u| u.iter().copied()))
+    DVector::from_iterator(
+        s.trajectory.controls.len() * s.trajectory.controls[0].len(),
+        s.trajectory.controls.iter().flat_map(|u| u.iter().copied()),
+    )
 }
 
 proptest! {
@@ -433,8 +497,10 @@ fn badly_scaled_coman_costs_keep_priorities() {
     let robot = coman();
     for (w_reach, w_effort) in [(1e12, 1e-12), (1e-6, 1e6)] {
         let tasks: Vec<Box<dyn Task>> = vec![
-            boxed(FrameReach::generated(robot, "l_wrist", [0.3, 0.1, 0.35], Timing::Final, w_reach).unwrap()),
-            boxed(FrameReach::generated(robot, "r_wrist", [0.3, -0.1, -0.45], Timing::Final, w_reach).unwrap()),
+            boxed(FrameReach::new(robot.frame("l_wrist").unwrap(), [0.3, 0.1, 0.35], Timing::Final, w_reach).unwrap()),
+            boxed(
+                FrameReach::new(robot.frame("r_wrist").unwrap(), [0.3, -0.1, -0.45], Timing::Final, w_reach).unwrap(),
+            ),
             boxed(Effort::new(robot.nv(), w_effort).unwrap()),
         ];
         let st = settings(25);
@@ -513,7 +579,15 @@ impl DiscreteDynamics for Fragile {
         }
         Ok(())
     }
-    fn derivatives(&self, ws: &mut (), x: &[f64], u: &[f64], x_next: &mut [f64], fx: &mut DMatrix<f64>, fu: &mut DMatrix<f64>) -> hddp::Result<()> {
+    fn derivatives(
+        &self,
+        ws: &mut (),
+        x: &[f64],
+        u: &[f64],
+        x_next: &mut [f64],
+        fx: &mut DMatrix<f64>,
+        fu: &mut DMatrix<f64>,
+    ) -> hddp::Result<()> {
         self.inner.derivatives(ws, x, u, x_next, fx, fu)
     }
 }
@@ -560,7 +634,10 @@ fn a_blow_up_in_the_forward_pass_is_detected_and_the_step_rejected() {
         solver.linearize().unwrap();
         assert_eq!(solver.backward_pass().unwrap(), hddp::solver::BackwardOutcome::Solved);
         let costs = solver.forward_pass(&[1.0, 1.0]).unwrap().to_vec();
-        assert!(costs.iter().all(|c| *c == f64::INFINITY), "blow-up {blow_up}: a divergent rollout costs infinity, got {costs:?}");
+        assert!(
+            costs.iter().all(|c| *c == f64::INFINITY),
+            "blow-up {blow_up}: a divergent rollout costs infinity, got {costs:?}"
+        );
         // The same policy with a zero step is the nominal trajectory: finite.
         let costs = solver.forward_pass(&[0.0, 0.0]).unwrap().to_vec();
         assert!(costs.iter().all(|c| c.is_finite()), "{costs:?}");
@@ -580,7 +657,11 @@ fn the_regularization_schedule_recovers_from_divergent_rollouts() {
         assert!(first_accepted > 0, "{what}: the unregularized full step must have been rejected first");
         let (rejected, accepted) = (&s.log[first_accepted - 1], &s.log[first_accepted]);
         assert!(!rejected.accepted && rejected.rollouts > 0, "{what}: rejected after trying rollouts");
-        assert!(accepted.lambda[0] > 0.0 && accepted.lambda[0] > s.log[0].lambda[0], "{what}: accepted with more regularization: {:?}", accepted.lambda);
+        assert!(
+            accepted.lambda[0] > 0.0 && accepted.lambda[0] > s.log[0].lambda[0],
+            "{what}: accepted with more regularization: {:?}",
+            accepted.lambda
+        );
         assert!(s.costs[0] < 1e-3 * s.log[0].costs_before[0], "{what}: task 1 converges anyway {:?}", s.costs);
         assert_eq!(s.status, Status::Converged, "{what}");
         let max_u = s.trajectory.controls.iter().map(|u| u.amax()).fold(0.0, f64::max);
@@ -607,7 +688,11 @@ fn a_diverging_initial_guess_is_an_error_that_says_so() {
     // Controls beyond the plant's limit from the start: the initial rollout itself blows up.
     let p = fragile_problem(0.5, f64::NAN).with_initial_controls(vec![vec![1.0, 1.0]; 10]).unwrap();
     let err = Hddp::new(p, settings(5)).unwrap().solve().unwrap_err();
-    assert!(err.to_string().starts_with("numerical failure in initial rollout: the initial controls drive the state beyond 1e8"), "{err}");
+    assert!(
+        err.to_string()
+            .starts_with("numerical failure in initial rollout: the initial controls drive the state beyond 1e8"),
+        "{err}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -653,7 +738,15 @@ impl DiscreteDynamics for BrokenJacobian {
     fn step(&self, ws: &mut (), x: &[f64], u: &[f64], x_next: &mut [f64]) -> hddp::Result<()> {
         self.0.step(ws, x, u, x_next)
     }
-    fn derivatives(&self, ws: &mut (), x: &[f64], u: &[f64], x_next: &mut [f64], fx: &mut DMatrix<f64>, fu: &mut DMatrix<f64>) -> hddp::Result<()> {
+    fn derivatives(
+        &self,
+        ws: &mut (),
+        x: &[f64],
+        u: &[f64],
+        x_next: &mut [f64],
+        fx: &mut DMatrix<f64>,
+        fu: &mut DMatrix<f64>,
+    ) -> hddp::Result<()> {
         self.0.derivatives(ws, x, u, x_next, fx, fu)?;
         fx[(0, 0)] = f64::NAN;
         Ok(())
@@ -668,7 +761,12 @@ fn assert_broken_derivatives_reported(what: &str, r: hddp::Result<Solution>, st:
         Err(e) => panic!("{what}: unexpected error {e}"),
         Ok(s) => {
             assert_sane(what, &s, st);
-            assert_ne!(s.status, Status::Converged, "{what}: a solve whose derivatives are NaN did not converge (costs {:?})", s.costs);
+            assert_ne!(
+                s.status,
+                Status::Converged,
+                "{what}: a solve whose derivatives are NaN did not converge (costs {:?})",
+                s.costs
+            );
         }
     }
 }

@@ -1,17 +1,17 @@
 //! Generated code under concurrency: evaluating the generated dynamics, derivatives, gravity
-//! and reaching functions from several threads at once gives bit-for-bit the results of one
+//! and frame kinematics from several threads at once gives bit-for-bit the results of one
 //! thread. Work arrays belong to each caller's workspace, so nothing is shared between calls
 //! (a generated file with static work memory, or a workspace shared behind the wrappers' back,
 //! would make the threads overwrite each other's intermediates and fail this test).
 
-use hddp::dynamics::{DiscreteDynamics, SemiImplicitEuler};
-use hddp::generated::{self, check, GeneratedRobot};
-use nalgebra::DMatrix;
+use hddp::dynamics::{DiscreteDynamics, FrameKinematics, SemiImplicitEuler};
+use hddp::robots::{self, check, Robot};
+use nalgebra::{DMatrix, Matrix3xX};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 
 /// Every output of every generated function of `robot` at one state, concatenated.
-fn evaluate(robot: GeneratedRobot, ws: &mut Workspaces, x: &[f64], u: &[f64]) -> Vec<f64> {
+fn evaluate(robot: Robot, ws: &mut Workspaces, x: &[f64], u: &[f64]) -> Vec<f64> {
     let (n, nx) = (robot.nv(), robot.nx());
     let dynamics = robot.dynamics();
     let mut out = Vec::new();
@@ -26,38 +26,32 @@ fn evaluate(robot: GeneratedRobot, ws: &mut Workspaces, x: &[f64], u: &[f64]) ->
     let mut g = vec![0.0; n];
     robot.gravity(&mut ws.gravity, &x[..n], &mut g).unwrap();
     out.extend_from_slice(&g);
-    for (frame, fws) in robot.frame_names().zip(&mut ws.frames) {
-        let f = robot.frame(frame).unwrap();
-        let mut h = [0.0; 3];
-        f.position(fws, &x[..n], &mut h).unwrap();
-        out.extend_from_slice(&h);
-        let target = [h[0] + 0.1, h[1] - 0.05, h[2] + 0.2];
-        let (mut grad, mut hess) = (vec![0.0; nx], vec![0.0; nx * nx]);
-        let phi = f.reach(fws, x, &target, &mut grad, &mut hess).unwrap();
-        out.push(phi);
-        out.extend_from_slice(&grad);
-        out.extend_from_slice(&hess);
+    let mut jacobian = Matrix3xX::zeros(n);
+    for frame in &mut ws.frames {
+        out.extend_from_slice(frame.position(&x[..n]).unwrap().as_slice());
+        out.extend_from_slice(frame.position_jacobian(&x[..n], &mut jacobian).unwrap().as_slice());
+        out.extend_from_slice(jacobian.as_slice());
     }
     out
 }
 
 struct Workspaces {
-    dynamics: <generated::GeneratedDynamics as DiscreteDynamics>::Workspace,
-    gravity: generated::Workspace,
-    frames: Vec<generated::FrameWorkspace>,
+    dynamics: <robots::RobotDynamics as DiscreteDynamics>::Workspace,
+    gravity: robots::Workspace,
+    frames: Vec<robots::RobotFrame>,
 }
 
 impl Workspaces {
-    fn new(robot: GeneratedRobot) -> Self {
+    fn new(robot: Robot) -> Self {
         Workspaces {
             dynamics: robot.dynamics().workspace().unwrap(),
             gravity: robot.gravity_workspace().unwrap(),
-            frames: robot.frame_names().map(|f| robot.frame(f).unwrap().workspace().unwrap()).collect(),
+            frames: robot.frame_names().map(|f| robot.frame(f).unwrap()).collect(),
         }
     }
 }
 
-fn states(robot: GeneratedRobot, count: usize, seed: u64) -> Vec<(Vec<f64>, Vec<f64>)> {
+fn states(robot: Robot, count: usize, seed: u64) -> Vec<(Vec<f64>, Vec<f64>)> {
     let model = robot.native_model().unwrap();
     let mut rng = StdRng::seed_from_u64(seed);
     (0..count).map(|_| check::random_state(&model, &mut rng).unwrap()).collect()
@@ -71,7 +65,7 @@ const THREADS: usize = 4;
 
 #[test]
 fn generated_functions_give_the_same_bits_from_several_threads() {
-    for robot in generated::robots() {
+    for robot in robots::all() {
         let samples = states(robot, 500, 11);
         let start = std::sync::Barrier::new(THREADS);
         let mut ws = Workspaces::new(robot);
@@ -109,7 +103,7 @@ fn generated_functions_give_the_same_bits_from_several_threads() {
 
 #[test]
 fn the_native_dynamics_give_the_same_bits_from_several_threads() {
-    let robot = generated::robot("coman").unwrap();
+    let robot = robots::robot("coman").unwrap();
     let native = SemiImplicitEuler::new(robot.native_model().unwrap(), robot.dt()).unwrap();
     let samples = states(robot, 40, 5);
     let (nx, nu) = (native.nx(), native.nu());

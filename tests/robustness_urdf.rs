@@ -8,7 +8,7 @@ use hddp::dynamics;
 use hddp::model::{Frame, FrameKind, Joint, JointKind, JointLimits};
 use hddp::spatial::{Inertia, Se3};
 use hddp::{Error, LoadOptions, Model};
-use nalgebra::{Vector3, Matrix3};
+use nalgebra::{Matrix3, Vector3};
 use std::path::{Path, PathBuf};
 
 fn repo(path: &str) -> PathBuf {
@@ -86,7 +86,8 @@ fn errors_read_from_a_file_name_the_file_and_the_line() {
     let text = one_joint(&inertial("-2", GOOD_INERTIA));
     std::fs::write(&path, &text).unwrap();
     let e = Model::from_urdf_file(&path, &LoadOptions::default()).unwrap_err().to_string();
-    let expected = format!("{}:{}: link 'b' has mass -2; a mass must be >= 0 kg", path.display(), line_of(&text, "<mass"));
+    let expected =
+        format!("{}:{}: link 'b' has mass -2; a mass must be >= 0 kg", path.display(), line_of(&text, "<mass"));
     assert_eq!(e, expected);
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -120,9 +121,15 @@ fn principal_moments_that_violate_the_triangle_inequality_are_refused() {
     let text = one_joint(&inertial("1", r#"ixx="0.01" iyy="0.01" izz="0.05""#));
     let (line, e) = urdf_error(&text);
     assert_eq!(line, line_of(&text, "<inertia "));
-    assert!(e.contains("link 'b' has principal moments of inertia [1e-2, 1e-2, 5e-2] kg m^2 that violate the triangle inequality"), "{e}");
+    assert!(
+        e.contains(
+            "link 'b' has principal moments of inertia [1e-2, 1e-2, 5e-2] kg m^2 that violate the triangle inequality"
+        ),
+        "{e}"
+    );
     // On the boundary (a thin rod: Izz = 0, Ixx = Iyy) it is a physical body, and loads.
-    Model::from_urdf_str(&one_joint(&inertial("1", r#"ixx="0.01" iyy="0.01" izz="0""#)), &LoadOptions::default()).unwrap();
+    Model::from_urdf_str(&one_joint(&inertial("1", r#"ixx="0.01" iyy="0.01" izz="0""#)), &LoadOptions::default())
+        .unwrap();
 }
 
 #[test]
@@ -168,7 +175,9 @@ fn a_joint_whose_subtree_has_no_mass_is_refused_at_load_time() {
 </robot>"#;
     Model::from_urdf_str(chain, &LoadOptions::default()).unwrap();
     // A massless middle link of a chain whose tip has mass loads as well.
-    let middle = chain.replace(r#"type="fixed""#, r#"type="revolute""#).replace(r#"<child link="c"/></joint>"#, r#"<child link="c"/><axis xyz="0 1 0"/></joint>"#);
+    let middle = chain
+        .replace(r#"type="fixed""#, r#"type="revolute""#)
+        .replace(r#"<child link="c"/></joint>"#, r#"<child link="c"/><axis xyz="0 1 0"/></joint>"#);
     Model::from_urdf_str(&middle, &LoadOptions::default()).unwrap();
     // The massless tip of a chain is refused, naming its own joint.
     let tip = r#"<robot name="t">
@@ -187,13 +196,15 @@ fn a_joint_whose_subtree_has_no_mass_is_refused_at_load_time() {
 
 #[test]
 fn a_joint_spinning_a_point_mass_on_its_axis_is_refused() {
-    let text = one_joint(r#"<inertial><origin xyz="0 0 0.3"/><mass value="2"/><inertia ixx="0" iyy="0" izz="0"/></inertial>"#);
+    let text =
+        one_joint(r#"<inertial><origin xyz="0 0 0.3"/><mass value="2"/><inertia ixx="0" iyy="0" izz="0"/></inertial>"#);
     let (line, e) = urdf_error(&text);
     assert_eq!(line, line_of(&text, "<joint"));
     assert!(e.contains("revolute joint 'j' moves link 'b', which has no inertia along the joint's motion (a point mass on the joint axis"), "{e}");
     assert!(e.contains("give link 'b' its rotational <inertia>, or make the joint fixed"), "{e}");
     // Off the axis, the same point mass has inertia about it: fine.
-    let text = one_joint(r#"<inertial><origin xyz="0.3 0 0"/><mass value="2"/><inertia ixx="0" iyy="0" izz="0"/></inertial>"#);
+    let text =
+        one_joint(r#"<inertial><origin xyz="0.3 0 0"/><mass value="2"/><inertia ixx="0" iyy="0" izz="0"/></inertial>"#);
     Model::from_urdf_str(&text, &LoadOptions::default()).unwrap();
 }
 
@@ -261,9 +272,18 @@ fn impossible_limits_are_refused() {
         )
     };
     let cases = [
-        (r#"<limit lower="1" upper="-1" effort="5" velocity="2"/>"#, "joint 'j' has <limit lower=\"1\" upper=\"-1\">; lower must not exceed upper (swap them?)"),
-        (r#"<limit lower="-1" upper="1" effort="-5" velocity="2"/>"#, "joint 'j' has <limit effort=\"-5\">; the effort limit is a magnitude: write it >= 0"),
-        (r#"<limit lower="-1" upper="1" effort="5" velocity="-2"/>"#, "joint 'j' has <limit velocity=\"-2\">; the velocity limit is a magnitude: write it >= 0"),
+        (
+            r#"<limit lower="1" upper="-1" effort="5" velocity="2"/>"#,
+            "joint 'j' has <limit lower=\"1\" upper=\"-1\">; lower must not exceed upper (swap them?)",
+        ),
+        (
+            r#"<limit lower="-1" upper="1" effort="-5" velocity="2"/>"#,
+            "joint 'j' has <limit effort=\"-5\">; the effort limit is a magnitude: write it >= 0",
+        ),
+        (
+            r#"<limit lower="-1" upper="1" effort="5" velocity="-2"/>"#,
+            "joint 'j' has <limit velocity=\"-2\">; the velocity limit is a magnitude: write it >= 0",
+        ),
         (r#"<limit lower="-1" upper="1" effort="inf" velocity="2"/>"#, "<limit effort=\"inf\"> must be finite"),
     ];
     for (limit, expected) in cases {

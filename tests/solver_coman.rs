@@ -1,22 +1,22 @@
 //! The solvers on the CoMan upper body (generated derivatives), the paper's setting:
 //! N = 50, dt = 5 ms, gravity-compensation initial guess, effort at the bottom.
 
-use hddp::generated::{self, GeneratedRobot};
 use hddp::problem::Problem;
+use hddp::robots::{self, Robot};
 use hddp::solver::{higher_bound, Hddp, Ilqr, Settings, Status};
 use hddp::tasks::{Effort, FrameReach, Task, Timing, WeightedSum};
 
-fn coman() -> GeneratedRobot {
-    generated::robot("coman").unwrap()
+fn coman() -> Robot {
+    robots::robot("coman").unwrap()
 }
 
-fn reach(robot: GeneratedRobot, frame: &str, target: [f64; 3]) -> Box<dyn Task> {
-    Box::new(FrameReach::generated(robot, frame, target, Timing::Final, 1.0).unwrap())
+fn reach(robot: Robot, frame: &str, target: [f64; 3]) -> Box<dyn Task> {
+    Box::new(FrameReach::new(robot.frame(frame).unwrap(), target, Timing::Final, 1.0).unwrap())
 }
 
 /// A Test 2-like hierarchy: left wrist, right wrist (reachable together), the top of the
 /// torso (conflicting with them), then effort.
-fn test2_tasks(robot: GeneratedRobot) -> Vec<Box<dyn Task>> {
+fn test2_tasks(robot: Robot) -> Vec<Box<dyn Task>> {
     vec![
         reach(robot, "l_wrist", [0.25, 0.3, 0.1]),
         reach(robot, "r_wrist", [0.25, -0.3, 0.1]),
@@ -26,8 +26,8 @@ fn test2_tasks(robot: GeneratedRobot) -> Vec<Box<dyn Task>> {
 }
 
 /// The paper's setting: x0 = 0, N = 50, gravity compensation as initial controls.
-fn problem(robot: GeneratedRobot, tasks: Vec<Box<dyn Task>>) -> Problem<hddp::generated::GeneratedDynamics> {
-    hddp::paper::problem(robot, tasks).unwrap()
+fn problem(robot: Robot, tasks: Vec<Box<dyn Task>>) -> Problem<hddp::robots::RobotDynamics> {
+    hddp::experiments::paper::problem(robot, tasks).unwrap()
 }
 
 #[test]
@@ -44,7 +44,10 @@ fn with_one_task_hddp_and_ilqr_give_the_same_iterates() {
         vec![Box::new(WeightedSum::of_hierarchy(10.0, t, effort).unwrap())]
     };
     let one = Settings::builder().max_iterations(1).tol_abs(0.0).tol_rel(0.0).build().unwrap();
-    let (mut hddp, mut ilqr) = (Hddp::new(problem(robot, weighted()), one.clone()).unwrap(), Ilqr::new(problem(robot, weighted()), one).unwrap());
+    let (mut hddp, mut ilqr) = (
+        Hddp::new(problem(robot, weighted()), one.clone()).unwrap(),
+        Ilqr::new(problem(robot, weighted()), one).unwrap(),
+    );
     hddp.reset().unwrap();
     let mut controls = hddp.current().0.controls.clone();
     let mut accepted = 0;
@@ -84,7 +87,14 @@ fn test2_reaches_task_one_and_never_trades_a_higher_task_for_a_lower_one() {
         for k in 1..e.steps.len() {
             for j in 0..k {
                 let bound = higher_bound(e.after_task[k - 1][j], e.costs_before[j], tol);
-                assert!(e.after_task[k][j] <= bound, "iteration {}: task {} raised task {} to {:e} (bound {bound:e})", e.iteration, k + 1, j + 1, e.after_task[k][j]);
+                assert!(
+                    e.after_task[k][j] <= bound,
+                    "iteration {}: task {} raised task {} to {:e} (bound {bound:e})",
+                    e.iteration,
+                    k + 1,
+                    j + 1,
+                    e.after_task[k][j]
+                );
             }
         }
         // Task 1 is only moved by its own step, which must not make it worse (each of the K - 1

@@ -29,7 +29,8 @@ fn locking_the_reference_coman_gives_the_derived_model() {
     let q: Vec<f64> = (0..11).map(|i| 0.1 * i as f64 - 0.4).collect();
     let v: Vec<f64> = (0..11).map(|i| 0.3 - 0.05 * i as f64).collect();
     let tau: Vec<f64> = (0..11).map(|i| (i as f64).sin()).collect();
-    let (x, y) = (dynamics::aba(&locked, &mut a, &q, &v, &tau).unwrap(), dynamics::aba(&derived, &mut b, &q, &v, &tau).unwrap());
+    let (x, y) =
+        (dynamics::aba(&locked, &mut a, &q, &v, &tau).unwrap(), dynamics::aba(&derived, &mut b, &q, &v, &tau).unwrap());
     assert!((x - y).amax() < 1e-10 * x.amax().max(1.0), "{x} vs {y}");
     for frame in ["l_wrist", "r_wrist", "torso", "l_sole"] {
         let pa = dynamics::frame_placement(&locked, &mut a, &q, locked.frame_id(frame).unwrap()).unwrap();
@@ -51,7 +52,10 @@ fn a_locked_joint_behaves_as_a_joint_held_still() {
     let v: Vec<f64> = (0..7).map(|i| 0.4 - 0.1 * i as f64).collect();
     let a: Vec<f64> = (0..7).map(|i| (i as f64).cos()).collect();
     let extend = |x: &[f64], finger: f64| x.iter().copied().chain([finger, finger]).collect::<Vec<_>>();
-    let tau_full = dynamics::rnea(&full, &mut full.create_data(), &extend(&q, 0.02), &extend(&v, 0.0), &extend(&a, 0.0)).unwrap().clone();
+    let tau_full =
+        dynamics::rnea(&full, &mut full.create_data(), &extend(&q, 0.02), &extend(&v, 0.0), &extend(&a, 0.0))
+            .unwrap()
+            .clone();
     let tau_arm = dynamics::rnea(&arm, &mut arm.create_data(), &q, &v, &a).unwrap().clone();
     assert!((tau_full.rows(0, 7) - &tau_arm).amax() < 1e-12, "{tau_full} vs {tau_arm}");
 }
@@ -91,35 +95,48 @@ fn structural_errors_are_named() {
     let cases = [
         ("<robt/>", "the root element is <robt>, expected <robot>"),
         ("<robot/>", "the robot has no <link>"),
+        (r#"<robot><link name="a"/><link name="a"/></robot>"#, "two links are named 'a'"),
         (
-            r#"<robot><link name="a"/><link name="a"/></robot>"#,
-            "two links are named 'a'",
+            &two_links(r#"<joint name="j" type="revolute"><parent link="a"/><child link="c"/></joint>"#),
+            "names child link 'c', which is not a <link>",
         ),
-        (&two_links(r#"<joint name="j" type="revolute"><parent link="a"/><child link="c"/></joint>"#), "names child link 'c', which is not a <link>"),
-        (&two_links(r#"<joint name="j" type="screw"><parent link="a"/><child link="b"/></joint>"#), "unknown type 'screw'"),
-        (&two_links(r#"<joint name="j" type="revolute"><parent link="a"/></joint>"#), "joint 'j' has no <child link=...>"),
         (
-            &two_links(r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/></joint><joint name="k" type="fixed"><parent link="b"/><child link="a"/></joint>"#),
+            &two_links(r#"<joint name="j" type="screw"><parent link="a"/><child link="b"/></joint>"#),
+            "unknown type 'screw'",
+        ),
+        (
+            &two_links(r#"<joint name="j" type="revolute"><parent link="a"/></joint>"#),
+            "joint 'j' has no <child link=...>",
+        ),
+        (
+            &two_links(
+                r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/></joint><joint name="k" type="fixed"><parent link="b"/><child link="a"/></joint>"#,
+            ),
             "the joints form a cycle",
         ),
+        (r#"<robot><link name="a"/><link name="b"/></robot>"#, "several root links (a, b)"),
         (
-            r#"<robot><link name="a"/><link name="b"/></robot>"#,
-            "several root links (a, b)",
-        ),
-        (
-            &two_links(r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 0"/></joint>"#),
+            &two_links(
+                r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 0"/></joint>"#,
+            ),
             "axis [0.0, 0.0, 0.0] of length 0; write a unit vector",
         ),
         (
-            &two_links(r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 2"/></joint>"#),
+            &two_links(
+                r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 0 2"/></joint>"#,
+            ),
             "of length 2; write a unit vector",
         ),
         (
-            &two_links(r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 nan 0"/></joint>"#),
+            &two_links(
+                r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 nan 0"/></joint>"#,
+            ),
             "must be finite",
         ),
         (
-            &two_links(r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0"/></joint>"#),
+            &two_links(
+                r#"<joint name="j" type="revolute"><parent link="a"/><child link="b"/><origin xyz="0 0"/></joint>"#,
+            ),
             "has 2 numbers, expected 3",
         ),
         (

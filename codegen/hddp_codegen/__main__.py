@@ -98,6 +98,34 @@ def cmd_generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_starts(spec: str) -> tuple[float, ...]:
+    from .reference import ProblemError
+
+    try:
+        starts = tuple(float(s) for s in spec.split(","))
+    except ValueError:
+        raise ProblemError("--starts", f"'{spec}': give positive numbers separated by commas, e.g. 1e1,1e3,1e5") from None
+    if not starts or not all(s > 0 and s < float("inf") for s in starts):
+        raise ProblemError("--starts", f"'{spec}': give positive numbers separated by commas, e.g. 1e1,1e3,1e5")
+    return starts
+
+
+def cmd_reference(args: argparse.Namespace) -> int:
+    from . import reference
+
+    try:
+        starts = reference.RHO_STARTS if args.starts is None else _parse_starts(args.starts)
+        failed = reference.run_batch(args.problems, args.out_dir, args.verbose, args.tol_abs, args.max_iter, args.jobs,
+                                     rho_starts=starts)
+    except reference.ProblemError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    if failed:
+        print(f"error: {failed} of the problems failed (see above)", file=sys.stderr)
+        return 1
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="scripts/codegen", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -124,6 +152,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--lock", nargs="+", default=[], metavar="JOINT=VALUE", help="joints to lock at a value")
     p.add_argument("--out-dir", help="parent folder of the output (default: generated/)")
     p.set_defaults(run=cmd_generate)
+
+    p = sub.add_parser(
+        "reference",
+        help="reference solutions of problem files: a lexicographic cascade of NLPs solved by IPOPT",
+        description="Solves hddp problem files (TOML, see src/bin/hddp/problem_file.rs) as a cascade of NLPs "
+        "(stage k: min G_k s.t. dynamics and G_j <= G_j* + tol_abs for j < k) with IPOPT, re-simulates the "
+        "optimal controls with Pinocchio, and writes one JSON per problem.",
+    )
+    p.add_argument("problems", nargs="+", metavar="PROBLEM", help="problem files, or folders of *.toml")
+    p.add_argument("--out-dir", help="output folder (default: tests/reference/); each output is <stem>.json")
+    p.add_argument("--verbose", action="store_true", help="IPOPT's iteration log and each penalty step")
+    p.add_argument("--tol-abs", type=float, help="override settings.tol_abs, the slack of every hierarchy constraint")
+    p.add_argument("--max-iter", type=int, default=1000, help="IPOPT iteration cap of each solve (default 1000)")
+    p.add_argument("--jobs", type=int, default=1, help="problems solved in parallel (one process each)")
+    p.add_argument("--starts", help="first penalties of the continuations of each constrained stage, relative to its "
+                   "objective, comma-separated (default 1e1,1e4,1e6); the lowest optimum wins")
+    p.set_defaults(run=cmd_reference)
 
     args = parser.parse_args(argv)
     try:

@@ -1,5 +1,6 @@
 """Generates the C of one robot: discrete dynamics, their Jacobians, gravity torques and the
-reaching costs of its task frames, with a header and a manifest, into ``generated/<name>/``.
+position kinematics of its task frames, with a header and a manifest, into
+``generated/<name>/``.
 
 Functions (symbols prefixed by the robot name, so that several robots link into one binary;
 all arguments dense, matrices column-major):
@@ -8,10 +9,8 @@ all arguments dense, matrices column-major):
 - ``<name>_step_derivatives(x, u) -> (x_next, fx, fu)``;
 - ``<name>_gravity(q) -> g``;
 - ``<name>_<frame>_position(q) -> h`` (world position of the frame origin);
-- ``<name>_<frame>_reach(x, target) -> (phi, phi_x, phi_xx)`` for ``phi = |h(q) - target|^2``,
-  with the Gauss-Newton Hessian ``phi_xx = 2 J^T J``: it is positive semidefinite and of the
-  task's rank (3), so null spaces of the task hierarchy are exact; the exact Hessian adds
-  ``2 sum_a r_a d2h_a/dq2``, indefinite away from the target, for no gain in the solver.
+- ``<name>_<frame>_jacobian(q) -> (h, J)`` with ``J = dh/dq`` (3 x nv, world-aligned), from
+  which the Rust tasks form their costs and Gauss-Newton derivatives.
 """
 
 from __future__ import annotations
@@ -84,8 +83,8 @@ def _options() -> dict:
     return {"cse": True}
 
 
-def build_functions(sym: SymbolicModel, spec: RobotSpec) -> dict[str, list[tuple[ca.Function, dict]]]:
-    """CasADi Functions by C file, each with its manifest entry (role, frame)."""
+def build_functions(sym: SymbolicModel, spec: RobotSpec) -> dict[str, list[ca.Function]]:
+    """The CasADi Functions of each C file, by file name."""
     n = sym.nv
     x, u = ca.SX.sym("x", 2 * n), ca.SX.sym("u", n)
     q, v = x[:n], x[n:]
@@ -98,7 +97,6 @@ def build_functions(sym: SymbolicModel, spec: RobotSpec) -> dict[str, list[tuple
     ]
     derivs = [ca.Function(f"{p}_step_derivatives", [x, u], [xn, ca.densify(fx), ca.densify(fu)], ["x", "u"], ["x_next", "fx", "fu"], _options())]
     tasks = []
-    target = ca.SX.sym("target", 3)
     seen: dict[str, str] = {}
     for frame in spec.frames:
         ident = c_identifier(frame)
@@ -110,19 +108,8 @@ def build_functions(sym: SymbolicModel, spec: RobotSpec) -> dict[str, list[tuple
             jac = sym.frame_jacobian(q, frame)[:3, :]
         except UnknownFrameError as e:
             raise RobotError(str(e)) from None
-        r = h - target
-        jx = ca.horzcat(jac, ca.SX(3, n))
         tasks.append(ca.Function(f"{p}_{ident}_position", [q], [h], ["q"], ["h"], _options()))
-        tasks.append(
-            ca.Function(
-                f"{p}_{ident}_reach",
-                [x, target],
-                [ca.dot(r, r), ca.densify(2 * ca.mtimes(jx.T, r)), ca.densify(2 * ca.mtimes(jx.T, jx))],
-                ["x", "target"],
-                ["phi", "phi_x", "phi_xx"],
-                _options(),
-            )
-        )
+        tasks.append(ca.Function(f"{p}_{ident}_jacobian", [q], [h, ca.densify(jac)], ["q"], ["h", "J"], _options()))
     return {f"{p}_dynamics.c": dynamics, f"{p}_derivatives.c": derivs, f"{p}_tasks.c": tasks}
 
 
@@ -206,11 +193,11 @@ def generate_files(spec: RobotSpec, root: Path = ROOT) -> dict[str, str]:
         "dt": spec.dt,
         "gravity": [float(g) for g in model.gravity.linear],
         "joints": list(model.names)[1:],
-        "frames": [{"name": f, "position": f"{p}_{c_identifier(f)}_position", "reach": f"{p}_{c_identifier(f)}_reach"} for f in spec.frames],
+        "frames": [{"name": f, "position": f"{p}_{c_identifier(f)}_position", "jacobian": f"{p}_{c_identifier(f)}_jacobian"} for f in spec.frames],
         "conventions": {
             "state": "x = (q, v); u = tau; matrices dense, column-major",
             "step": "semi-implicit Euler: v' = v + dt * aba(q, v, u), q' = q + dt * v'",
-            "reach_hessian": "Gauss-Newton, 2 J^T J",
+            "frame_jacobian": "J = dh/dq of the frame origin, 3 x nv, world-aligned",
         },
         "formulation": FORMULATION,
         "functions": functions,

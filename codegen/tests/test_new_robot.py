@@ -64,6 +64,6 @@ def test_a_new_urdf_is_generated_built_and_checked(tmp_path):
     expected = ["synth_step.x_next", "synth_step_derivatives.x_next", "synth_step_derivatives.fx", "synth_step_derivatives.fu",
                 "synth_gravity.g"]
     for frame in FRAMES:
-        expected += [f"synth_{frame}_position.h", f"synth_{frame}_reach.phi", f"synth_{frame}_reach.phi_x", f"synth_{frame}_reach.phi_xx"]
+        expected += [f"synth_{frame}_position.h", f"synth_{frame}_jacobian.h", f"synth_{frame}_jacobian.J"]
     assert sorted(rows) == sorted(expected), run.stdout
     assert all(result == "PASS" for result in rows.values()), run.stdout

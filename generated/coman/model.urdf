@@ -1,8 +1,8 @@
 <?xml version="1.0"?>
 <!--
-  coman: the lumped model of generated/coman, made by hddp codegen (format 1); do not edit.
+  coman: the lumped model of generated/coman, made by hddp codegen (format 2); do not edit.
   Command: scripts/codegen generate coman
-  Input: models/coman.urdf (sha256 739815a0db34b24e9f60888ecc9d5e4faa3dba7ec409c969acf2d5c1c4925349), read with Pinocchio 4.1.0.
+  Input: models/coman.urdf (sha256 c9e02e08f4121fefba13f5690dc606ee2b8f5bd1d199f2e94c0a28afeabd0ca2), read with Pinocchio 4.1.0.
 -->
 <robot name="coman">
   <link name="world"/>

@@ -1,8 +1,8 @@
 <?xml version="1.0"?>
 <!--
-  panda: the lumped model of generated/panda, made by hddp codegen (format 1); do not edit.
+  panda: the lumped model of generated/panda, made by hddp codegen (format 2); do not edit.
   Command: scripts/codegen generate panda
-  Input: models/panda.urdf (sha256 9570efca2daed3386905e85fa307961e499ddaa8107b7f7285ebae848ffd17a3), read with Pinocchio 4.1.0.
+  Input: models/panda.urdf (sha256 c61a8c60ae13619a3dd1bccf20d58999a9e8aa0fbcd5dc8d03ad8195e1b2c806), read with Pinocchio 4.1.0.
 -->
 <robot name="panda">
   <link name="panda_link0"/>

@@ -1,7 +1,7 @@
 //! Discrete-time dynamics `x' = f(x, u)`: the interface the solvers consume, and its native
 //! implementation on a [`Model`].
 //!
-//! Convention (stated once): the state is `x = (q, v)` (length `2 nv`), the control is the
+//! Convention (the crate's, see its top-level docs): the state is `x = (q, v)` (length `2 nv`), the control is the
 //! joint torque `u = tau` (length `nv`), and one step of length `dt` is **semi-implicit Euler**:
 //! `v' = v + dt * a(q, v, u)`, then `q' = q + dt * v'`, with `a` from ABA.
 
@@ -122,7 +122,12 @@ impl DiscreteDynamics for SemiImplicitEuler {
 
     fn workspace(&self) -> Result<EulerWorkspace> {
         let n = self.model.nv();
-        Ok(EulerWorkspace { data: self.model.create_data(), z: vec![0.0; 3 * n], plus: vec![0.0; 2 * n], minus: vec![0.0; 2 * n] })
+        Ok(EulerWorkspace {
+            data: self.model.create_data(),
+            z: vec![0.0; 3 * n],
+            plus: vec![0.0; 2 * n],
+            minus: vec![0.0; 2 * n],
+        })
     }
 
     fn step(&self, ws: &mut EulerWorkspace, x: &[f64], u: &[f64], x_next: &mut [f64]) -> Result<()> {

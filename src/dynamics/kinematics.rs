@@ -54,7 +54,12 @@ pub fn world_placement(model: &Model, data: &Data, frame: FrameId) -> Se3 {
 /// Jacobian of `frame` at `q`, 6 x nv, in the *local world-aligned* convention: rows 0..3 map
 /// `v` to the linear velocity of the frame origin, rows 3..6 to the angular velocity, both in
 /// world axes. Written into (and returned from) `data.jacobian`.
-pub fn frame_jacobian<'d>(model: &Model, data: &'d mut Data, q: &[f64], frame: FrameId) -> Result<&'d nalgebra::DMatrix<f64>> {
+pub fn frame_jacobian<'d>(
+    model: &Model,
+    data: &'d mut Data,
+    q: &[f64],
+    frame: FrameId,
+) -> Result<&'d nalgebra::DMatrix<f64>> {
     forward_kinematics(model, data, q)?;
     let o_m_f = world_placement(model, data, frame);
     data.jacobian.fill(0.0);

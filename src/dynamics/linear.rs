@@ -20,7 +20,12 @@ impl LinearSystem {
         if a.ncols() != nx || b.nrows() != nx || c.len() != nx {
             return Err(Error::invalid(
                 "linear system",
-                format!("A is {:?}, B {:?}, c {}; need A nx x nx, B nx x nu, c of length nx", a.shape(), b.shape(), c.len()),
+                format!(
+                    "A is {:?}, B {:?}, c {}; need A nx x nx, B nx x nu, c of length nx",
+                    a.shape(),
+                    b.shape(),
+                    c.len()
+                ),
             ));
         }
         for (what, m) in [("A", a.as_slice()), ("B", b.as_slice()), ("c", c.as_slice())] {
@@ -86,7 +91,15 @@ impl DiscreteDynamics for LinearSystem {
         Ok(())
     }
 
-    fn derivatives(&self, ws: &mut (), x: &[f64], u: &[f64], x_next: &mut [f64], fx: &mut DMatrix<f64>, fu: &mut DMatrix<f64>) -> Result<()> {
+    fn derivatives(
+        &self,
+        ws: &mut (),
+        x: &[f64],
+        u: &[f64],
+        x_next: &mut [f64],
+        fx: &mut DMatrix<f64>,
+        fu: &mut DMatrix<f64>,
+    ) -> Result<()> {
         check_jacobian_shapes(fx, fu, self.nx(), self.nu())?;
         self.step(ws, x, u, x_next)?;
         fx.copy_from(&self.a);

@@ -12,6 +12,7 @@
 mod aba;
 mod crba;
 mod discrete;
+mod frame;
 mod kinematics;
 mod linear;
 mod rnea;
@@ -20,8 +21,9 @@ pub use aba::aba;
 pub use crba::crba;
 pub(crate) use discrete::check_jacobian_shapes;
 pub use discrete::{DiscreteDynamics, EulerWorkspace, SemiImplicitEuler, FD_STEP};
-pub use linear::LinearSystem;
+pub use frame::{FrameKinematics, ModelFrame};
 pub use kinematics::{forward_kinematics, frame_jacobian, frame_placement, update_frame_placements, world_placement};
+pub use linear::LinearSystem;
 pub use rnea::{gravity_torques, rnea};
 
 use crate::error::{check_vector, Error, Result};

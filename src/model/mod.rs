@@ -68,12 +68,7 @@ pub struct JointLimits {
 
 impl Default for JointLimits {
     fn default() -> Self {
-        Self {
-            lower: f64::NEG_INFINITY,
-            upper: f64::INFINITY,
-            velocity: f64::INFINITY,
-            effort: f64::INFINITY,
-        }
+        Self { lower: f64::NEG_INFINITY, upper: f64::INFINITY, velocity: f64::INFINITY, effort: f64::INFINITY }
     }
 }
 
@@ -159,9 +154,8 @@ impl Model {
                 return Err(Error::invalid("model", format!("frame '{}' names a joint that does not exist", f.name)));
             }
         }
-        let supports = (0..joints.len())
-            .map(|i| std::iter::successors(Some(i), |&k| joints[k].parent).collect())
-            .collect();
+        let supports =
+            (0..joints.len()).map(|i| std::iter::successors(Some(i), |&k| joints[k].parent).collect()).collect();
         Ok(Model { name: name.into(), joints, frames, gravity, supports })
     }
 
@@ -231,19 +225,19 @@ impl Model {
     /// The frame named `name`; a link wins over a joint of the same name.
     pub fn frame_id(&self, name: &str) -> Result<FrameId> {
         let by_kind = |kind| self.frames.iter().position(|f| f.kind == kind && f.name == name);
-        by_kind(FrameKind::Body)
-            .or_else(|| self.frames.iter().position(|f| f.name == name))
-            .map(FrameId)
-            .ok_or_else(|| {
+        by_kind(FrameKind::Body).or_else(|| self.frames.iter().position(|f| f.name == name)).map(FrameId).ok_or_else(
+            || {
                 let close = suggest(name, self.frames.iter().map(|f| f.name.as_str()));
                 let hint = if close.is_empty() {
-                    let all: Vec<&str> = self.frames.iter().filter(|f| f.kind == FrameKind::Body).map(|f| f.name.as_str()).collect();
+                    let all: Vec<&str> =
+                        self.frames.iter().filter(|f| f.kind == FrameKind::Body).map(|f| f.name.as_str()).collect();
                     format!(" (the model's links are: {})", all.join(", "))
                 } else {
                     format!(" (did you mean {}?)", close.join(", "))
                 };
                 Error::UnknownFrame { name: name.to_string(), hint }
-            })
+            },
+        )
     }
 
     /// The frame with index `id`.

@@ -158,9 +158,8 @@ impl<'a> Parser<'a> {
     }
 
     fn required_attr(&self, node: roxmltree::Node<'a, 'a>, attr: &str) -> Result<&'a str> {
-        node.attribute(attr).ok_or_else(|| {
-            self.error(node, format!("<{}> needs a '{attr}' attribute", node.tag_name().name()))
-        })
+        node.attribute(attr)
+            .ok_or_else(|| self.error(node, format!("<{}> needs a '{attr}' attribute", node.tag_name().name())))
     }
 
     fn child(&self, node: roxmltree::Node<'a, 'a>, tag: &str) -> Option<roxmltree::Node<'a, 'a>> {
@@ -201,19 +200,22 @@ impl<'a> Parser<'a> {
             return Ok(RawLink { name, inertia: Inertia::zero(), node });
         };
         let frame = self.pose(inertial)?;
-        let mass_node = self
-            .child(inertial, "mass")
-            .ok_or_else(|| self.error(inertial, format!("<inertial> of link '{name}' has no <mass value=...>; add its mass in kg")))?;
+        let mass_node = self.child(inertial, "mass").ok_or_else(|| {
+            self.error(inertial, format!("<inertial> of link '{name}' has no <mass value=...>; add its mass in kg"))
+        })?;
         if mass_node.attribute("value").is_none() {
-            return Err(self.error(mass_node, format!("<mass> of link '{name}' has no value attribute; write <mass value=\"...\"/> in kg")));
+            return Err(self.error(
+                mass_node,
+                format!("<mass> of link '{name}' has no value attribute; write <mass value=\"...\"/> in kg"),
+            ));
         }
         let mass = self.float(mass_node, "value", f64::NAN)?;
         if !(mass >= 0.0) {
             return Err(self.error(mass_node, format!("link '{name}' has mass {mass}; a mass must be >= 0 kg")));
         }
-        let inode = self
-            .child(inertial, "inertia")
-            .ok_or_else(|| self.error(inertial, format!("<inertial> of link '{name}' has no <inertia ixx=... .../>")))?;
+        let inode = self.child(inertial, "inertia").ok_or_else(|| {
+            self.error(inertial, format!("<inertial> of link '{name}' has no <inertia ixx=... .../>"))
+        })?;
         let mut c = [0.0; 6];
         for (k, attr) in ["ixx", "ixy", "ixz", "iyy", "iyz", "izz"].iter().enumerate() {
             c[k] = self.float(inode, attr, 0.0)?;
@@ -280,7 +282,9 @@ impl<'a> Parser<'a> {
             }
         };
         let link_of = |tag: &str| -> Result<&'a str> {
-            let n = self.child(node, tag).ok_or_else(|| self.error(node, format!("joint '{name}' has no <{tag} link=...>")))?;
+            let n = self
+                .child(node, tag)
+                .ok_or_else(|| self.error(node, format!("joint '{name}' has no <{tag} link=...>")))?;
             self.required_attr(n, "link")
         };
         let axis_raw = match self.child(node, "axis") {
@@ -307,7 +311,12 @@ impl<'a> Parser<'a> {
             }
             for (what, v) in [("effort", limits.effort), ("velocity", limits.velocity)] {
                 if v < 0.0 {
-                    return Err(self.error(l, format!("joint '{name}' has <limit {what}=\"{v}\">; the {what} limit is a magnitude: write it >= 0")));
+                    return Err(self.error(
+                        l,
+                        format!(
+                            "joint '{name}' has <limit {what}=\"{v}\">; the {what} limit is a magnitude: write it >= 0"
+                        ),
+                    ));
                 }
             }
             if limits.lower > limits.upper {
@@ -317,7 +326,16 @@ impl<'a> Parser<'a> {
                 ));
             }
         }
-        Ok(RawJoint { name, kind, origin: self.pose(node)?, parent: link_of("parent")?, child: link_of("child")?, axis, limits, node })
+        Ok(RawJoint {
+            name,
+            kind,
+            origin: self.pose(node)?,
+            parent: link_of("parent")?,
+            child: link_of("child")?,
+            axis,
+            limits,
+            node,
+        })
     }
 }
 
@@ -329,7 +347,12 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
         if let Some(first) = link_index.insert(l.name, i) {
             return Err(p.error(
                 l.node,
-                format!("two links are named '{}' (lines {} and {}); link names must be unique: rename one", l.name, p.line(robot.links[first].node), p.line(l.node)),
+                format!(
+                    "two links are named '{}' (lines {} and {}); link names must be unique: rename one",
+                    l.name,
+                    p.line(robot.links[first].node),
+                    p.line(l.node)
+                ),
             ));
         }
     }
@@ -340,19 +363,30 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
         if let Some(first) = joint_names.insert(j.name, k) {
             return Err(p.error(
                 j.node,
-                format!("two joints are named '{}' (lines {} and {}); joint names must be unique: rename one", j.name, p.line(robot.joints[first].node), p.line(j.node)),
+                format!(
+                    "two joints are named '{}' (lines {} and {}); joint names must be unique: rename one",
+                    j.name,
+                    p.line(robot.joints[first].node),
+                    p.line(j.node)
+                ),
             ));
         }
         let find = |link: &str, role: &str| {
             link_index.get(link).copied().ok_or_else(|| {
-                p.error(j.node, format!("joint '{}' names {role} link '{link}', which is not a <link> of the robot", j.name))
+                p.error(
+                    j.node,
+                    format!("joint '{}' names {role} link '{link}', which is not a <link> of the robot", j.name),
+                )
             })
         };
         let (parent, child) = (find(j.parent, "parent")?, find(j.child, "child")?);
         if let Some(other) = parent_joint[child] {
             return Err(p.error(
                 j.node,
-                format!("link '{}' is the child of two joints ('{}' and '{}'); a URDF must be a tree", j.child, robot.joints[other].name, j.name),
+                format!(
+                    "link '{}' is the child of two joints ('{}' and '{}'); a URDF must be a tree",
+                    j.child, robot.joints[other].name, j.name
+                ),
             ));
         }
         parent_joint[child] = Some(k);
@@ -377,7 +411,12 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
     let mut joints: Vec<Joint> = Vec::new();
     // The URDF joint of each model joint, for errors.
     let mut raw_of: Vec<usize> = Vec::new();
-    let mut frames = vec![Frame { name: robot.links[root].name.to_string(), parent: None, placement: Se3::identity(), kind: FrameKind::Body }];
+    let mut frames = vec![Frame {
+        name: robot.links[root].name.to_string(),
+        parent: None,
+        placement: Se3::identity(),
+        kind: FrameKind::Body,
+    }];
     // For each link reached: the joint whose body it belongs to, and its placement in that joint's frame.
     let mut attach: Vec<Option<(Option<usize>, Se3)>> = vec![None; robot.links.len()];
     attach[root] = Some((None, Se3::identity()));
@@ -391,7 +430,14 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
         let lock = locks.get(j.name).copied();
         let kind = if let Some(value) = lock {
             if matches!(j.kind, RawKind::Floating | RawKind::Planar) && value != 0.0 {
-                return Err(p.error(j.node, format!("joint '{}' is {}; it can only be locked at its neutral position 0", j.name, j.kind.as_str())));
+                return Err(p.error(
+                    j.node,
+                    format!(
+                        "joint '{}' is {}; it can only be locked at its neutral position 0",
+                        j.name,
+                        j.kind.as_str()
+                    ),
+                ));
             }
             None
         } else {
@@ -415,14 +461,28 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
         match kind {
             Some(kind) => {
                 let index = joints.len();
-                joints.push(Joint { name: j.name.to_string(), parent: body, placement, kind, inertia: child_inertia, limits: j.limits });
+                joints.push(Joint {
+                    name: j.name.to_string(),
+                    parent: body,
+                    placement,
+                    kind,
+                    inertia: child_inertia,
+                    limits: j.limits,
+                });
                 raw_of.push(k);
-                frames.push(Frame { name: j.name.to_string(), parent: Some(index), placement: Se3::identity(), kind: FrameKind::Joint });
+                frames.push(Frame {
+                    name: j.name.to_string(),
+                    parent: Some(index),
+                    placement: Se3::identity(),
+                    kind: FrameKind::Joint,
+                });
                 attach[child_link] = Some((Some(index), Se3::identity()));
             }
             None => {
                 let motion = match (j.kind, lock) {
-                    (RawKind::Revolute | RawKind::Continuous, Some(v)) => JointKind::Revolute { axis: j.axis }.transform(v),
+                    (RawKind::Revolute | RawKind::Continuous, Some(v)) => {
+                        JointKind::Revolute { axis: j.axis }.transform(v)
+                    }
                     (RawKind::Prismatic, Some(v)) => JointKind::Prismatic { axis: j.axis }.transform(v),
                     _ => Se3::identity(),
                 };
@@ -431,7 +491,12 @@ fn build(p: &Parser<'_>, robot: RawRobot<'_>, options: &LoadOptions) -> Result<M
                     let lumped = child_inertia.transformed(&child_placement);
                     joints[b].inertia = joints[b].inertia.combined(&lumped);
                 }
-                frames.push(Frame { name: j.name.to_string(), parent: body, placement: child_placement, kind: FrameKind::Fixed });
+                frames.push(Frame {
+                    name: j.name.to_string(),
+                    parent: body,
+                    placement: child_placement,
+                    kind: FrameKind::Fixed,
+                });
                 attach[child_link] = Some((body, child_placement));
             }
         }
@@ -478,7 +543,8 @@ fn check_moved_inertia(p: &Parser<'_>, robot: &RawRobot<'_>, joints: &[Joint], r
         if leaf[i] {
             let s = joint.kind.subspace().to_vector();
             let d = s.dot(&(joint.inertia.matrix() * s));
-            let scale = joint.inertia.rotational.trace().abs() + joint.inertia.mass * (1.0 + joint.inertia.com.norm_squared());
+            let scale =
+                joint.inertia.rotational.trace().abs() + joint.inertia.mass * (1.0 + joint.inertia.com.norm_squared());
             if !(d > 1e-12 * scale) {
                 return Err(p.error(
                     raw.node,
@@ -497,7 +563,13 @@ fn check_moved_inertia(p: &Parser<'_>, robot: &RawRobot<'_>, joints: &[Joint], r
 fn lock_table<'a>(p: &Parser<'_>, robot: &RawRobot<'a>, options: &LoadOptions) -> Result<HashMap<&'a str, f64>> {
     let unknown = |name: &str| Error::UnknownJoint {
         name: name.to_string(),
-        available: robot.joints.iter().filter(|j| j.kind != RawKind::Fixed).map(|j| j.name).collect::<Vec<_>>().join(", "),
+        available: robot
+            .joints
+            .iter()
+            .filter(|j| j.kind != RawKind::Fixed)
+            .map(|j| j.name)
+            .collect::<Vec<_>>()
+            .join(", "),
     };
     let find = |name: &str| robot.joints.iter().find(|j| j.name == name).ok_or_else(|| unknown(name));
     let mut table = HashMap::new();

@@ -46,7 +46,13 @@ pub(crate) mod sealed {
         fn for_problem<D: DiscreteDynamics>(problem: &Problem<D>) -> Result<Self>;
 
         /// Writes the policy of the current linearization.
-        fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], settings: &Settings, policy: &mut Policy) -> Result<BackwardOutcome>;
+        fn run(
+            &mut self,
+            lin: &Linearization,
+            reg: &[TaskRegularization],
+            settings: &Settings,
+            policy: &mut Policy,
+        ) -> Result<BackwardOutcome>;
 
         /// Per-task predictions of the last solved pass.
         fn stats(&self) -> &[TaskStats];

@@ -83,7 +83,13 @@ impl sealed::Pass for Hierarchical {
         Ok(Hierarchical::new(problem.num_tasks(), problem.dynamics().nx(), problem.dynamics().nu()))
     }
 
-    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], settings: &Settings, policy: &mut Policy) -> Result<BackwardOutcome> {
+    fn run(
+        &mut self,
+        lin: &Linearization,
+        reg: &[TaskRegularization],
+        settings: &Settings,
+        policy: &mut Policy,
+    ) -> Result<BackwardOutcome> {
         Hierarchical::run(self, lin, reg, settings.rank_tol, policy)
     }
 
@@ -135,7 +141,13 @@ impl Hierarchical {
 
     /// Runs the pass over the whole horizon, writing the policy. `rank_tol` is the relative
     /// rank threshold; `reg[k]` the regularisation of task `k`.
-    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], rank_tol: f64, policy: &mut Policy) -> Result<BackwardOutcome> {
+    fn run(
+        &mut self,
+        lin: &Linearization,
+        reg: &[TaskRegularization],
+        rank_tol: f64,
+        policy: &mut Policy,
+    ) -> Result<BackwardOutcome> {
         let tasks = self.vx.len();
         for k in 0..tasks {
             self.vx[k].copy_from(&lin.final_[k].x);
@@ -146,7 +158,9 @@ impl Hierarchical {
             let lxx = &lin.final_[k].xx;
             self.factor_rank[k] = None;
             if lin.running[k].is_none() {
-                if let Some(rank) = psd_factor(lxx, FACTOR_TOL * lxx.trace().max(0.0), &mut self.factor_m[k], &mut self.vxx[k]) {
+                if let Some(rank) =
+                    psd_factor(lxx, FACTOR_TOL * lxx.trace().max(0.0), &mut self.factor_m[k], &mut self.vxx[k])
+                {
                     if 2 * rank <= self.nx {
                         self.factor_rank[k] = Some(rank);
                         continue;
@@ -164,7 +178,14 @@ impl Hierarchical {
     }
 
     /// Step `i` of the pass; `Some(k)` if the curvature of task `k` was not positive on its range.
-    fn step(&mut self, lin: &Linearization, i: usize, reg: &[TaskRegularization], rank_tol: f64, policy: &mut Policy) -> Option<usize> {
+    fn step(
+        &mut self,
+        lin: &Linearization,
+        i: usize,
+        reg: &[TaskRegularization],
+        rank_tol: f64,
+        policy: &mut Policy,
+    ) -> Option<usize> {
         let nu = self.nu;
         let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
         let tasks = self.vx.len();
@@ -222,7 +243,17 @@ impl Hierarchical {
         for k in 0..tasks {
             let (a, b) = (&self.a, &self.b);
             match self.factor_rank[k] {
-                Some(r) => factored_value_update(&self.q[k], a, &mut self.vx[k], &mut self.vxx[k], r, &mut self.scratch, &self.factor_m[k], &self.factor_g[k], &mut self.factor_ga),
+                Some(r) => factored_value_update(
+                    &self.q[k],
+                    a,
+                    &mut self.vx[k],
+                    &mut self.vxx[k],
+                    r,
+                    &mut self.scratch,
+                    &self.factor_m[k],
+                    &self.factor_g[k],
+                    &mut self.factor_ga,
+                ),
                 None => value_update(&self.q[k], a, b, &mut self.vx[k], &mut self.vxx[k], &mut self.scratch),
             }
         }
@@ -277,7 +308,11 @@ impl Hierarchical {
         // `step`): where later steps can fully correct a task, its value function cancels to
         // round-off, and a threshold relative to that round-off would read noise as rank.
         let threshold = rank_tol * self.quu_scale[k];
-        let rank = if threshold > 0.0 { range_basis(&self.h_proj, free, threshold, &mut self.range, &mut self.basis) } else { 0 };
+        let rank = if threshold > 0.0 {
+            range_basis(&self.h_proj, free, threshold, &mut self.range, &mut self.basis)
+        } else {
+            0
+        };
         if rank == 0 {
             return Some(0);
         }
@@ -285,7 +320,13 @@ impl Hierarchical {
         let z = self.z.columns(0, free);
         matmul(1.0, &z, &self.basis.view((0, 0), (free, rank)), 0.0, &mut self.p.columns_mut(0, rank));
         if rank < free {
-            matmul(1.0, &z, &self.basis.view((0, rank), (free, free - rank)), 0.0, &mut self.z_next.columns_mut(0, free - rank));
+            matmul(
+                1.0,
+                &z,
+                &self.basis.view((0, rank), (free, free - rank)),
+                0.0,
+                &mut self.z_next.columns_mut(0, free - rank),
+            );
         }
         // Regularised model: Quu + lambda fu^T fu, Qux + lambda fu^T fx (Levenberg on x_{i+1}).
         self.quu_reg.copy_from(&q.uu);
@@ -354,7 +395,8 @@ fn psd_factor(h: &DMatrix<f64>, threshold: f64, work: &mut DMatrix<f64>, l: &mut
     l.fill(0.0);
     let mut rank = 0;
     while rank < n {
-        let p = (rank..n).max_by(|&a, &b| work[(perm[a], perm[a])].total_cmp(&work[(perm[b], perm[b])])).unwrap_or(rank);
+        let p =
+            (rank..n).max_by(|&a, &b| work[(perm[a], perm[a])].total_cmp(&work[(perm[b], perm[b])])).unwrap_or(rank);
         let d = work[(perm[p], perm[p])];
         if !(d > threshold) {
             break;
@@ -402,4 +444,3 @@ fn factored_value_update(
     l.copy_from(&m);
     matmul(1.0, &sc.bt, &g, 1.0, &mut l);
 }
-

@@ -70,7 +70,12 @@ pub(crate) struct RangeWorkspace {
 
 impl RangeWorkspace {
     pub(crate) fn new(m: usize) -> Self {
-        RangeWorkspace { work: DMatrix::zeros(m, m), factor: DMatrix::zeros(m, m), perm: vec![0; m], tau: DVector::zeros(m) }
+        RangeWorkspace {
+            work: DMatrix::zeros(m, m),
+            factor: DMatrix::zeros(m, m),
+            perm: vec![0; m],
+            tau: DVector::zeros(m),
+        }
     }
 }
 
@@ -78,7 +83,13 @@ impl RangeWorkspace {
 /// `h[..n, ..n]`: writes an orthogonal `basis[..n, ..n]` whose first `r` columns span the
 /// range, the others the null space, and returns `r`. Directions of curvature at or below
 /// `threshold` count as null.
-pub(crate) fn range_basis(h: &DMatrix<f64>, n: usize, threshold: f64, ws: &mut RangeWorkspace, basis: &mut DMatrix<f64>) -> usize {
+pub(crate) fn range_basis(
+    h: &DMatrix<f64>,
+    n: usize,
+    threshold: f64,
+    ws: &mut RangeWorkspace,
+    basis: &mut DMatrix<f64>,
+) -> usize {
     let w = &mut ws.work;
     for c in 0..n {
         for r in 0..n {
@@ -263,7 +274,7 @@ mod tests {
             let null = q.columns(rank, n - rank);
             assert!((&h * null).amax() < 1e-13 * h.amax().max(1.0));
             let range = q.columns(0, rank);
-            let projected = &range * (range.transpose() * &h * &range) * range.transpose();
+            let projected = range * (range.transpose() * &h * range) * range.transpose();
             assert!((projected - &h).amax() < 1e-13 * h.amax().max(1.0));
         }
     }

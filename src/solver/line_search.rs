@@ -76,15 +76,26 @@ impl LineSearch {
                 while nu >= settings.step_min {
                     self.steps[k] = nu;
                     self.rollouts += 1;
-                    let outcome = rollout(problem, ws, nominal, Some((policy, &self.steps)), settings.state_bound, &mut self.dx, &mut self.trial)?;
+                    let outcome = rollout(
+                        problem,
+                        ws,
+                        nominal,
+                        Some((policy, &self.steps)),
+                        settings.state_bound,
+                        &mut self.dx,
+                        &mut self.trial,
+                    )?;
                     if let Rollout::Diverged(_) = outcome {
                         self.diverged += 1;
                     }
                     if outcome == Rollout::Finite {
                         task_costs(&mut problem.tasks, &self.trial, &mut self.trial_costs)?;
-                        let own = self.trial_costs[k] <= self.costs[k] - settings.armijo * predicted_decrease(&stats[k], nu)
+                        let own = self.trial_costs[k]
+                            <= self.costs[k] - settings.armijo * predicted_decrease(&stats[k], nu)
                             && self.trial_costs[k] < self.costs[k];
-                        let higher = (0..k).all(|j| self.trial_costs[j] <= higher_bound(self.costs[j], nominal_costs[j], settings.tol_abs));
+                        let higher = (0..k).all(|j| {
+                            self.trial_costs[j] <= higher_bound(self.costs[j], nominal_costs[j], settings.tol_abs)
+                        });
                         if own && higher {
                             self.costs.copy_from_slice(&self.trial_costs);
                             std::mem::swap(&mut self.trial, &mut self.best);

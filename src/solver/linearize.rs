@@ -36,7 +36,12 @@ impl Linearization {
 
     /// Evaluates every derivative at `traj`; a non-finite derivative is an error naming its
     /// source and step (it would otherwise pass for a missing curvature).
-    pub(crate) fn compute<D: DiscreteDynamics>(&mut self, problem: &mut Problem<D>, ws: &mut D::Workspace, traj: &Trajectory) -> Result<()> {
+    pub(crate) fn compute<D: DiscreteDynamics>(
+        &mut self,
+        problem: &mut Problem<D>,
+        ws: &mut D::Workspace,
+        traj: &Trajectory,
+    ) -> Result<()> {
         for i in 0..problem.horizon {
             let (x, u) = (traj.states[i].as_slice(), traj.controls[i].as_slice());
             problem.dynamics.derivatives(ws, x, u, self.x_next.as_mut_slice(), &mut self.fx[i], &mut self.fu[i])?;
@@ -50,7 +55,10 @@ impl Linearization {
                     q.clear();
                     task.add_running_derivatives(i, traj.states[i].as_slice(), traj.controls[i].as_slice(), 1.0, q)?;
                     if !quadratic_finite(q) {
-                        return Err(not_finite(&format!("the running-cost derivatives of task {} ('{}')", k + 1, task.name()), i));
+                        return Err(not_finite(
+                            &format!("the running-cost derivatives of task {} ('{}')", k + 1, task.name()),
+                            i,
+                        ));
                     }
                 }
             }
@@ -59,7 +67,10 @@ impl Linearization {
             if task.timing().final_() {
                 task.add_final_derivatives(traj.states[problem.horizon].as_slice(), 1.0, q)?;
                 if !quadratic_finite(q) {
-                    return Err(not_finite(&format!("the final-cost derivatives of task {} ('{}')", k + 1, task.name()), problem.horizon));
+                    return Err(not_finite(
+                        &format!("the final-cost derivatives of task {} ('{}')", k + 1, task.name()),
+                        problem.horizon,
+                    ));
                 }
             }
         }
@@ -69,7 +80,9 @@ impl Linearization {
 
 /// Whether every entry is finite: a vectorised sum first (finite for almost every input), the
 /// entry-wise test only when the sum overflowed or met a NaN.
-fn finite<R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::RawStorage<f64, R, C>>(m: &nalgebra::Matrix<f64, R, C, S>) -> bool {
+fn finite<R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::RawStorage<f64, R, C>>(
+    m: &nalgebra::Matrix<f64, R, C, S>,
+) -> bool {
     m.iter().sum::<f64>().is_finite() || m.iter().all(|v| v.is_finite())
 }
 
@@ -80,6 +93,8 @@ fn quadratic_finite(q: &Quadratic) -> bool {
 fn not_finite(what: &str, step: usize) -> Error {
     Error::Numerical {
         what: "linearization".into(),
-        message: format!("{what} at step {step} are not finite (NaN or infinite); check the model and the task's derivatives there"),
+        message: format!(
+            "{what} at step {step} are not finite (NaN or infinite); check the model and the task's derivatives there"
+        ),
     }
 }

@@ -16,8 +16,8 @@
 
 mod backward;
 mod hierarchical;
-mod line_search;
 mod linalg;
+mod line_search;
 mod linearize;
 mod outer_loop;
 mod poc;

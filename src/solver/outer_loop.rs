@@ -80,7 +80,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     pub fn new(problem: Problem<D>, settings: Settings) -> Result<Self> {
         settings.validate()?;
         let backward = B::for_problem(&problem)?;
-        let (nx, nu, horizon, tasks) = (problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon, problem.tasks.len());
+        let (nx, nu, horizon, tasks) =
+            (problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon, problem.tasks.len());
         let policy = Policy::zeros(tasks, nx, nu, horizon);
         Ok(Solver {
             backward,
@@ -138,7 +139,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             u.copy_from(u0);
         }
         self.nominal.copy_from(initial);
-        if let Rollout::Diverged(step) = rollout(problem, &mut self.ws, initial, None, settings.state_bound, &mut self.dx, &mut self.nominal)? {
+        if let Rollout::Diverged(step) =
+            rollout(problem, &mut self.ws, initial, None, settings.state_bound, &mut self.dx, &mut self.nominal)?
+        {
             return Err(Error::Numerical {
                 what: "initial rollout".into(),
                 message: format!(
@@ -149,7 +152,14 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         }
         task_costs(&mut problem.tasks, &self.nominal, &mut self.costs)?;
         if let Some(k) = self.costs.iter().position(|c| !c.is_finite()) {
-            return Err(Error::Numerical { what: "initial costs".into(), message: format!("task {} ('{}') is not finite on the initial trajectory", k + 1, problem.tasks[k].name()) });
+            return Err(Error::Numerical {
+                what: "initial costs".into(),
+                message: format!(
+                    "task {} ('{}') is not finite on the initial trajectory",
+                    k + 1,
+                    problem.tasks[k].name()
+                ),
+            });
         }
         Ok(())
     }
@@ -178,10 +188,22 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// returns the task costs (infinite if the rollout diverged).
     pub fn forward_pass(&mut self, steps: &[f64]) -> Result<&[f64]> {
         if steps.len() != self.problem.tasks.len() {
-            return Err(Error::Dimension { what: "steps".into(), expected: self.problem.tasks.len(), got: steps.len() });
+            return Err(Error::Dimension {
+                what: "steps".into(),
+                expected: self.problem.tasks.len(),
+                got: steps.len(),
+            });
         }
         let out = &mut self.search.trial;
-        match rollout(&self.problem, &mut self.ws, &self.nominal, Some((&self.policy, steps)), self.settings.state_bound, &mut self.dx, out)? {
+        match rollout(
+            &self.problem,
+            &mut self.ws,
+            &self.nominal,
+            Some((&self.policy, steps)),
+            self.settings.state_bound,
+            &mut self.dx,
+            out,
+        )? {
             Rollout::Finite => task_costs(&mut self.problem.tasks, out, &mut self.search.costs)?,
             Rollout::Diverged(_) => self.search.costs.fill(f64::INFINITY),
         }
@@ -267,7 +289,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let (costs, reg, predicted) = (&self.costs, &self.reg, &entry.predicted);
         let satisfied = |k: usize, change: f64| {
             let undamped = reg[k].lambda <= TRUSTED_REGULARIZATION && reg[k].mu <= TRUSTED_REGULARIZATION;
-            costs[k] < settings.tol_abs || (undamped && change <= settings.tol_rel * costs[k] && predicted[k] <= settings.tol_rel * costs[k])
+            costs[k] < settings.tol_abs
+                || (undamped && change <= settings.tol_rel * costs[k] && predicted[k] <= settings.tol_rel * costs[k])
         };
         if (0..tasks).all(|k| satisfied(k, 0.0)) {
             return Ok(Some(Status::Converged));
@@ -282,10 +305,16 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         }
         if self.search.steps.iter().all(|&s| s == 0.0) {
             // Every trial diverged: the regularization could not tame the rollouts.
-            let why = if self.search.rollouts > 0 && self.search.diverged == self.search.rollouts { Status::Diverged } else { Status::NoProgress };
+            let why = if self.search.rollouts > 0 && self.search.diverged == self.search.rollouts {
+                Status::Diverged
+            } else {
+                Status::NoProgress
+            };
             return Ok(self.raise_all().then_some(why));
         }
-        let converged = (0..tasks).all(|k| satisfied(k, (self.costs[k] - self.search.costs[k]).abs()) || self.search.costs[k] < settings.tol_abs);
+        let converged = (0..tasks).all(|k| {
+            satisfied(k, (self.costs[k] - self.search.costs[k]).abs()) || self.search.costs[k] < settings.tol_abs
+        });
         // Tasks that improved, or had nothing to improve, relax their regularization; tasks
         // whose predicted progress the line search could not realise tighten it.
         let settings = &self.settings;
@@ -308,7 +337,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         entry.costs.copy_from_slice(&self.costs);
         Ok(converged.then_some(Status::Converged))
     }
-
 }
 
 /// Rows of the verbose table between two repetitions of its header.
@@ -320,11 +348,12 @@ fn report(settings: &Settings, e: &IterationLog) {
     }
     let tasks = e.costs.len();
     if (e.iteration - 1) % HEADER_EVERY == 0 {
-        let columns = |name: &str, width: usize| (1..=tasks).map(|k| format!("{:>width$}", format!("{name} {k}"))).collect::<Vec<_>>().join(" ");
+        let columns = |name: &str, width: usize| {
+            (1..=tasks).map(|k| format!("{:>width$}", format!("{name} {k}"))).collect::<Vec<_>>().join(" ")
+        };
         eprintln!(
-            "{:>4} {} | {} | {} | {} | {} | {:>8} {:>9}",
+            "{:>4} acc | {} | {} | {} | {} | {:>8} {:>9}",
             "iter",
-            "acc",
             columns("cost", 10),
             columns("lambda", 10),
             columns("mu", 10),
@@ -346,4 +375,3 @@ fn report(settings: &Settings, e: &IterationLog) {
         e.time.as_secs_f64() * 1e3
     );
 }
-

@@ -138,7 +138,13 @@ impl sealed::Pass for DenseCascade {
         Ok(DenseCascade::new(tasks, problem.dynamics().nx(), nu, horizon))
     }
 
-    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], settings: &Settings, policy: &mut Policy) -> Result<BackwardOutcome> {
+    fn run(
+        &mut self,
+        lin: &Linearization,
+        reg: &[TaskRegularization],
+        settings: &Settings,
+        policy: &mut Policy,
+    ) -> Result<BackwardOutcome> {
         self.condense(lin);
         let (nu, n) = (self.nu, self.horizon);
         let m = nu * n;
@@ -162,7 +168,12 @@ impl sealed::Pass for DenseCascade {
                 let z = self.z.columns(0, free);
                 self.p.columns_mut(0, rank).gemm(1.0, &z, &self.basis.view((0, 0), (free, rank)), 0.0);
                 if rank < free {
-                    self.z_next.columns_mut(0, free - rank).gemm(1.0, &z, &self.basis.view((0, rank), (free, free - rank)), 0.0);
+                    self.z_next.columns_mut(0, free - rank).gemm(
+                        1.0,
+                        &z,
+                        &self.basis.view((0, rank), (free, free - rank)),
+                        0.0,
+                    );
                 }
                 let p = self.p.columns(0, rank);
                 self.hp.columns_mut(0, rank).gemm(1.0, h, &p, 0.0);

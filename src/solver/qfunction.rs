@@ -87,7 +87,14 @@ pub(crate) fn levenberg_scale(vxx: &DMatrix<f64>) -> f64 {
 
 /// `V_x`, `V_xx` of one task for the policy `du = a + B dx` (eqs. 9-10, with the Q of eq. 12).
 /// `sc.bt` must hold `B^T`.
-pub(crate) fn value_update(q: &Quadratic, a: &DVector<f64>, b: &DMatrix<f64>, vx: &mut DVector<f64>, vxx: &mut DMatrix<f64>, sc: &mut Scratch) {
+pub(crate) fn value_update(
+    q: &Quadratic,
+    a: &DVector<f64>,
+    b: &DMatrix<f64>,
+    vx: &mut DVector<f64>,
+    vxx: &mut DMatrix<f64>,
+    sc: &mut Scratch,
+) {
     // V_x = Q_x + Q_ux^T a + B^T (Q_u + Q_uu a)
     vx.copy_from(&q.x);
     vx.gemv_tr(1.0, &q.ux, a, 1.0);

@@ -60,13 +60,22 @@ impl sealed::Pass for Riccati {
         if problem.num_tasks() != 1 {
             return Err(Error::invalid(
                 "iLQR problem",
-                format!("{} tasks; iLQR takes one cost: combine the hierarchy with tasks::WeightedSum", problem.num_tasks()),
+                format!(
+                    "{} tasks; iLQR takes one cost: combine the hierarchy with tasks::WeightedSum",
+                    problem.num_tasks()
+                ),
             ));
         }
         Ok(Riccati::new(problem.dynamics().nx(), problem.dynamics().nu()))
     }
 
-    fn run(&mut self, lin: &Linearization, reg: &[TaskRegularization], _settings: &Settings, policy: &mut Policy) -> Result<BackwardOutcome> {
+    fn run(
+        &mut self,
+        lin: &Linearization,
+        reg: &[TaskRegularization],
+        _settings: &Settings,
+        policy: &mut Policy,
+    ) -> Result<BackwardOutcome> {
         let (nx, nu) = (self.vx.len(), self.a.len());
         self.vx.copy_from(&lin.final_[0].x);
         self.vxx.copy_from(&lin.final_[0].xx);
@@ -120,4 +129,3 @@ impl sealed::Pass for Riccati {
         &self.stats
     }
 }
-

@@ -38,7 +38,17 @@ struct Spec {
 
 impl Spec {
     fn task(&self, k: usize) -> Box<dyn Task> {
-        Box::new(LinearResidual::new(format!("task {}", k + 1), self.timing, self.c.clone(), self.d.clone(), self.r.clone(), self.w).unwrap())
+        Box::new(
+            LinearResidual::new(
+                format!("task {}", k + 1),
+                self.timing,
+                self.c.clone(),
+                self.d.clone(),
+                self.r.clone(),
+                self.w,
+            )
+            .unwrap(),
+        )
     }
 }
 
@@ -113,7 +123,13 @@ impl Lq {
 }
 
 /// `A dU - b` stacking the task's weighted residuals, at `dU` around `u0`.
-fn stacked_residual(spec: &Spec, phi: &[DVector<f64>], s: &[DMatrix<f64>], u0: &[Vec<f64>], n: usize) -> (DMatrix<f64>, DVector<f64>) {
+fn stacked_residual(
+    spec: &Spec,
+    phi: &[DVector<f64>],
+    s: &[DMatrix<f64>],
+    u0: &[Vec<f64>],
+    n: usize,
+) -> (DMatrix<f64>, DVector<f64>) {
     let sw = spec.w.sqrt();
     let nu = spec.d.ncols();
     let m = nu * n;
@@ -160,9 +176,21 @@ fn robot_like(joints: usize, horizon: usize, dt: f64, running: bool, seed: u64) 
     if running {
         let mut c = DMatrix::zeros(2, nx);
         c.view_mut((0, 0), (2, joints)).copy_from(&rng.matrix(2, joints));
-        specs.push(Spec { timing: Timing::Running, c, d: DMatrix::zeros(2, joints), r: rng.matrix(2, 1).column(0) * 0.1, w: 3.0 });
+        specs.push(Spec {
+            timing: Timing::Running,
+            c,
+            d: DMatrix::zeros(2, joints),
+            r: rng.matrix(2, 1).column(0) * 0.1,
+            w: 3.0,
+        });
     }
-    specs.push(Spec { timing: Timing::Running, c: DMatrix::zeros(joints, nx), d: DMatrix::identity(joints, joints), r: DVector::zeros(joints), w: 1e-4 });
+    specs.push(Spec {
+        timing: Timing::Running,
+        c: DMatrix::zeros(joints, nx),
+        d: DMatrix::identity(joints, joints),
+        r: DVector::zeros(joints),
+        w: 1e-4,
+    });
     let x0 = rng.matrix(nx, 1).column(0) * 0.1;
     let u0 = vec![rng.matrix(joints, 1).column(0).as_slice().to_vec(); horizon];
     Lq { system, x0, u0, horizon, specs }
@@ -228,9 +256,21 @@ fn underactuated(seed: u64) -> Lq {
     let b = full.b() * rng.matrix(joints, 2);
     let system = LinearSystem::new(full.a().clone(), b, DVector::zeros(2 * joints)).unwrap();
     let mut specs: Vec<Spec> = (0..2)
-        .map(|_| Spec { timing: Timing::Final, c: rng.matrix(3, 2 * joints) * 0.3, d: DMatrix::zeros(3, 2), r: rng.matrix(3, 1).column(0) * 0.2, w: 1.0 })
+        .map(|_| Spec {
+            timing: Timing::Final,
+            c: rng.matrix(3, 2 * joints) * 0.3,
+            d: DMatrix::zeros(3, 2),
+            r: rng.matrix(3, 1).column(0) * 0.2,
+            w: 1.0,
+        })
         .collect();
-    specs.push(Spec { timing: Timing::Running, c: DMatrix::zeros(2, 2 * joints), d: DMatrix::identity(2, 2), r: DVector::zeros(2), w: 1e-3 });
+    specs.push(Spec {
+        timing: Timing::Running,
+        c: DMatrix::zeros(2, 2 * joints),
+        d: DMatrix::identity(2, 2),
+        r: DVector::zeros(2),
+        w: 1e-3,
+    });
     let x0 = rng.matrix(2 * joints, 1).column(0) * 0.1;
     let u0 = vec![rng.matrix(2, 1).column(0).as_slice().to_vec(); 15];
     Lq { system, x0, u0, horizon: 15, specs }

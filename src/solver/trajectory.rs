@@ -43,7 +43,10 @@ pub(crate) struct Policy {
 
 impl Policy {
     pub(crate) fn zeros(tasks: usize, nx: usize, nu: usize, horizon: usize) -> Self {
-        Policy { feedforward: vec![vec![DVector::zeros(nu); horizon]; tasks], gains: vec![DMatrix::zeros(nu, nx); horizon] }
+        Policy {
+            feedforward: vec![vec![DVector::zeros(nu); horizon]; tasks],
+            gains: vec![DMatrix::zeros(nu, nx); horizon],
+        }
     }
 }
 

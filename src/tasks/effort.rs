@@ -41,7 +41,14 @@ impl Task for Effort {
         Ok(self.weight * u.iter().zip(&self.reference).map(|(a, b)| (a - b) * (a - b)).sum::<f64>())
     }
 
-    fn add_running_derivatives(&mut self, _i: usize, _x: &[f64], u: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+    fn add_running_derivatives(
+        &mut self,
+        _i: usize,
+        _x: &[f64],
+        u: &[f64],
+        scale: f64,
+        out: &mut Quadratic,
+    ) -> Result<()> {
         check_vector("u", u, self.reference.len())?;
         let s = 2.0 * self.weight * scale;
         for (k, (a, b)) in u.iter().zip(&self.reference).enumerate() {

@@ -30,7 +30,14 @@ macro_rules! state_task {
                 self.cost(x)
             }
 
-            fn add_running_derivatives(&mut self, _i: usize, x: &[f64], _u: &[f64], scale: f64, out: &mut $crate::tasks::Quadratic) -> $crate::Result<()> {
+            fn add_running_derivatives(
+                &mut self,
+                _i: usize,
+                x: &[f64],
+                _u: &[f64],
+                scale: f64,
+                out: &mut $crate::tasks::Quadratic,
+            ) -> $crate::Result<()> {
                 self.add(x, scale, out)
             }
 
@@ -38,7 +45,12 @@ macro_rules! state_task {
                 self.cost(x)
             }
 
-            fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut $crate::tasks::Quadratic) -> $crate::Result<()> {
+            fn add_final_derivatives(
+                &mut self,
+                x: &[f64],
+                scale: f64,
+                out: &mut $crate::tasks::Quadratic,
+            ) -> $crate::Result<()> {
                 self.add(x, scale, out)
             }
         }
@@ -54,7 +66,7 @@ mod weighted;
 
 pub use effort::Effort;
 pub use posture::StatePosture;
-pub use reach::{FrameReach, ReachKinematics};
+pub use reach::FrameReach;
 pub use residual::LinearResidual;
 pub use weighted::WeightedSum;
 
@@ -106,7 +118,13 @@ pub struct Quadratic {
 impl Quadratic {
     /// Zeros for state dimension `nx` and control dimension `nu`.
     pub fn zeros(nx: usize, nu: usize) -> Self {
-        Quadratic { x: DVector::zeros(nx), u: DVector::zeros(nu), xx: DMatrix::zeros(nx, nx), uu: DMatrix::zeros(nu, nu), ux: DMatrix::zeros(nu, nx) }
+        Quadratic {
+            x: DVector::zeros(nx),
+            u: DVector::zeros(nu),
+            xx: DMatrix::zeros(nx, nx),
+            uu: DMatrix::zeros(nu, nu),
+            ux: DMatrix::zeros(nu, nx),
+        }
     }
 
     /// Sets every entry to zero.
@@ -136,7 +154,14 @@ pub trait Task: Send {
     }
 
     /// Adds `scale *` the derivatives of `phi(x_i, u_i)` into `out` (default: none).
-    fn add_running_derivatives(&mut self, _i: usize, _x: &[f64], _u: &[f64], _scale: f64, _out: &mut Quadratic) -> Result<()> {
+    fn add_running_derivatives(
+        &mut self,
+        _i: usize,
+        _x: &[f64],
+        _u: &[f64],
+        _scale: f64,
+        _out: &mut Quadratic,
+    ) -> Result<()> {
         Ok(())
     }
 
@@ -152,8 +177,8 @@ pub trait Task: Send {
     }
 }
 
-/// Checks a task weight: finite and positive.
-pub(crate) fn check_weight(what: &str, w: f64) -> Result<()> {
+/// Checks a task weight: finite and positive (the one check of every task's weight).
+pub fn check_weight(what: &str, w: f64) -> Result<()> {
     if !(w > 0.0 && w.is_finite()) {
         return Err(crate::Error::invalid(what, format!("{w}; a weight must be finite and > 0")));
     }

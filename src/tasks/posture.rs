@@ -19,8 +19,14 @@ impl StatePosture {
     pub fn new(name: impl Into<String>, timing: Timing, reference: Vec<f64>, weights: Vec<f64>) -> Result<Self> {
         check_vector("posture reference", &reference, reference.len())?;
         check_vector("posture weights", &weights, reference.len())?;
-        if weights.iter().any(|w| *w < 0.0) || weights.iter().all(|w| *w == 0.0) {
-            return Err(Error::invalid("posture weights", "weights must be >= 0 and not all zero"));
+        if let Some(j) = weights.iter().position(|w| *w < 0.0) {
+            return Err(Error::invalid(
+                "posture weights",
+                format!("weights[{j}] = {}; weights must be >= 0", weights[j]),
+            ));
+        }
+        if weights.iter().all(|w| *w == 0.0) {
+            return Err(Error::invalid("posture weights", "all zero; give at least one positive weight"));
         }
         Ok(StatePosture { name: name.into(), timing, reference, weights })
     }

@@ -19,10 +19,20 @@ pub struct LinearResidual {
 
 impl LinearResidual {
     /// The task; `c` is rows x nx, `d` rows x nu, `r` has `rows` entries.
-    pub fn new(name: impl Into<String>, timing: Timing, c: DMatrix<f64>, d: DMatrix<f64>, r: DVector<f64>, weight: f64) -> Result<Self> {
+    pub fn new(
+        name: impl Into<String>,
+        timing: Timing,
+        c: DMatrix<f64>,
+        d: DMatrix<f64>,
+        r: DVector<f64>,
+        weight: f64,
+    ) -> Result<Self> {
         check_weight("residual weight", weight)?;
         if c.nrows() != r.len() || d.nrows() != r.len() {
-            return Err(Error::invalid("linear residual", format!("C has {} rows, D {}, r {}; they must agree", c.nrows(), d.nrows(), r.len())));
+            return Err(Error::invalid(
+                "linear residual",
+                format!("C has {} rows, D {}, r {}; they must agree", c.nrows(), d.nrows(), r.len()),
+            ));
         }
         let res = DVector::zeros(r.len());
         Ok(LinearResidual { name: name.into(), timing, c, d, r, weight, res })
@@ -68,7 +78,14 @@ impl Task for LinearResidual {
         Ok(self.weight * self.res.norm_squared())
     }
 
-    fn add_running_derivatives(&mut self, _i: usize, x: &[f64], u: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+    fn add_running_derivatives(
+        &mut self,
+        _i: usize,
+        x: &[f64],
+        u: &[f64],
+        scale: f64,
+        out: &mut Quadratic,
+    ) -> Result<()> {
         self.add(x, Some(u), scale, out)
     }
 

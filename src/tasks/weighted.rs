@@ -34,7 +34,8 @@ impl WeightedSum {
     /// `last` task (the effort): the paper's weighting of a hierarchy.
     pub fn of_hierarchy(w: f64, tasks: Vec<Box<dyn Task>>, last: Box<dyn Task>) -> Result<Self> {
         let k = tasks.len() as i32;
-        let mut terms: Vec<(f64, Box<dyn Task>)> = tasks.into_iter().enumerate().map(|(j, t)| (w.powi(k - j as i32), t)).collect();
+        let mut terms: Vec<(f64, Box<dyn Task>)> =
+            tasks.into_iter().enumerate().map(|(j, t)| (w.powi(k - j as i32), t)).collect();
         terms.push((1.0, last));
         Self::new(format!("weighted (w = {w:e})"), terms)
     }
@@ -57,7 +58,14 @@ impl Task for WeightedSum {
         Ok(total)
     }
 
-    fn add_running_derivatives(&mut self, i: usize, x: &[f64], u: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+    fn add_running_derivatives(
+        &mut self,
+        i: usize,
+        x: &[f64],
+        u: &[f64],
+        scale: f64,
+        out: &mut Quadratic,
+    ) -> Result<()> {
         for (w, t) in self.terms.iter_mut().filter(|(_, t)| t.timing().running()) {
             t.add_running_derivatives(i, x, u, scale * *w, out)?;
         }

@@ -1,10 +1,9 @@
 //! `hddp`: the command line of the toolchain (`hddp --help`).
 
-mod generated_cmds;
 mod model_info;
 mod output;
 mod reproduce;
-mod problem_file;
+mod robot_cmds;
 mod solve;
 
 use clap::{Parser, Subcommand};
@@ -25,11 +24,11 @@ enum Command {
     /// List the generated robots compiled into this build: joints, time step, task frames.
     Robots,
     /// Check a generated robot's functions against the native model and finite differences.
-    CheckDerivatives(generated_cmds::CheckArgs),
+    CheckDerivatives(robot_cmds::CheckArgs),
     /// Reproduce the paper's section V on CoMan: Table I (HDDP vs dense POC), Table II (weighted costs), scaling.
     Reproduce(reproduce::Args),
     /// Evaluate a generated robot's step and Jacobians at one state; prints JSON (rows of fx are dx'_r/dx).
-    Eval(generated_cmds::EvalArgs),
+    Eval(robot_cmds::EvalArgs),
     /// Solve a problem described in a TOML file (robot, horizon, tasks, settings); --out writes the trajectory, gains and log as JSON.
     Solve(solve::Args),
 }
@@ -42,7 +41,9 @@ fn split_negative_lists(args: impl IntoIterator<Item = OsString>) -> Vec<OsStrin
     let mut out = Vec::new();
     for arg in args {
         match arg.to_str() {
-            Some(s) if s.starts_with('-') && s.contains(',') && s.split(',').all(|p| p.trim().parse::<f64>().is_ok()) => {
+            Some(s)
+                if s.starts_with('-') && s.contains(',') && s.split(',').all(|p| p.trim().parse::<f64>().is_ok()) =>
+            {
                 out.extend(s.split(',').map(|p| OsString::from(p.trim())));
             }
             _ => out.push(arg),
@@ -55,9 +56,9 @@ fn main() -> ExitCode {
     let cli = Cli::parse_from(split_negative_lists(std::env::args_os()));
     let result = match cli.command {
         Command::Model(args) => model_info::run(&args),
-        Command::Robots => generated_cmds::robots(),
-        Command::CheckDerivatives(args) => generated_cmds::check_derivatives(&args),
-        Command::Eval(args) => generated_cmds::eval(&args),
+        Command::Robots => robot_cmds::robots(),
+        Command::CheckDerivatives(args) => robot_cmds::check_derivatives(&args),
+        Command::Eval(args) => robot_cmds::eval(&args),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::Solve(args) => solve::run(&args),
     };
@@ -77,7 +78,8 @@ mod tests {
     #[test]
     fn only_lists_of_numbers_that_start_with_a_minus_sign_are_split() {
         let args = ["hddp", "eval", "--q", "-0.1,0.2,-3e-2", "--v=-1,2", "--u", "0,1", "-x,1", "--flag"];
-        let split: Vec<String> = split_negative_lists(args.iter().map(Into::into)).into_iter().map(|s| s.into_string().unwrap()).collect();
+        let split: Vec<String> =
+            split_negative_lists(args.iter().map(Into::into)).into_iter().map(|s| s.into_string().unwrap()).collect();
         assert_eq!(split, ["hddp", "eval", "--q", "-0.1", "0.2", "-3e-2", "--v=-1,2", "--u", "0,1", "-x,1", "--flag"]);
     }
 }

@@ -29,7 +29,13 @@ pub fn run(args: &Args) -> Result<()> {
     let mut data = model.create_data();
     let q = vec![0.0; model.nq()];
     println!("robot {} from {}", model.name(), args.urdf.display());
-    println!("  nq = {}, nv = {}, moving mass = {:.4} kg, {} frames", model.nq(), model.nv(), model.moving_mass(), model.frames().len());
+    println!(
+        "  nq = {}, nv = {}, moving mass = {:.4} kg, {} frames",
+        model.nq(),
+        model.nv(),
+        model.moving_mass(),
+        model.frames().len()
+    );
     let g = dynamics::gravity_torques(&model, &mut data, &q)?.clone();
     println!("  {:<4} {:<22} {:>10} {:>14}", "idx", "joint", "effort", "gravity(q=0)");
     for (i, joint) in model.joints().iter().enumerate() {

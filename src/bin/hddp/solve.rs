@@ -1,5 +1,5 @@
-//! `hddp solve PROBLEM.toml`: solves a problem described in a file (see [`crate::problem_file`]
-//! for the format) and writes the problem as solved, the trajectory, the feedback gains and the
+//! `hddp solve PROBLEM.toml`: solves a problem described in a file (see
+//! [`hddp::problem::file`] for the format) and writes the problem as solved, the trajectory, the feedback gains and the
 //! iteration log as JSON.
 //!
 //! Output (`--out FILE`, written atomically, only after a successful solve):
@@ -12,7 +12,7 @@
 //! `u = u_bar - K (x - x_bar)`.
 
 use crate::output::write_atomic;
-use crate::problem_file::{self, FileError, Overrides, SolverKind, Spec, TaskSpec};
+use hddp::problem::file::{self, Overrides, ProblemSpec, SolverKind, SpecError, TaskSpec};
 use hddp::solver::Solution;
 use hddp::tasks::FrameReach;
 use hddp::{Error, Result};
@@ -39,16 +39,20 @@ pub struct Args {
 
 /// Reads, checks and solves the problem; prints a summary; writes the JSON.
 pub fn run(args: &Args) -> Result<()> {
-    let text = std::fs::read_to_string(&args.problem).map_err(|source| Error::Io { path: args.problem.clone(), source })?;
-    let invalid = |e: FileError| Error::invalid(format!("problem file {}", args.problem.display()), e.to_string());
+    let text =
+        std::fs::read_to_string(&args.problem).map_err(|source| Error::Io { path: args.problem.clone(), source })?;
+    let invalid = |e: SpecError| Error::invalid(format!("problem file {}", args.problem.display()), e.to_string());
     let overrides = Overrides { max_iterations: args.max_iterations, verbose: args.verbose };
-    let spec = problem_file::parse(&text).and_then(|f| f.resolve(overrides)).map_err(invalid)?;
+    let spec = file::parse(&text).and_then(|f| f.resolve(overrides)).map_err(invalid)?;
     if let Some(out) = &args.out {
         if same_file(out, &args.problem) {
-            return Err(Error::invalid("--out", format!("{} is the problem file itself; write the solution elsewhere", out.display())));
+            return Err(Error::invalid(
+                "--out",
+                format!("{} is the problem file itself; write the solution elsewhere", out.display()),
+            ));
         }
     }
-    let solution = spec.solver()?.solve()?;
+    let solution = spec.solve()?;
     let terms = match spec.solver {
         SolverKind::Ilqr => Some(term_costs(&spec, &solution)?),
         _ => None,
@@ -81,7 +85,7 @@ struct Terms {
 }
 
 /// The cost of every task of the file on the solution (for iLQR, whose single task is their sum).
-fn term_costs(spec: &Spec, solution: &Solution) -> Result<Terms> {
+fn term_costs(spec: &ProblemSpec, solution: &Solution) -> Result<Terms> {
     let traj = &solution.trajectory;
     let mut terms = Terms { names: Vec::new(), costs: Vec::new() };
     for mut task in spec.build_tasks()? {
@@ -105,7 +109,7 @@ fn list(names: &[String], costs: &[f64]) -> String {
 }
 
 /// The one-line summary: status, iterations, time, final cost of each task.
-fn summary(file: &Path, spec: &Spec, s: &Solution, terms: Option<&Terms>) -> String {
+fn summary(file: &Path, spec: &ProblemSpec, s: &Solution, terms: Option<&Terms>) -> String {
     let mut line = format!(
         "{}: {} {} after {} iterations in {:.3} s; final costs: {}",
         file.display(),
@@ -122,7 +126,7 @@ fn summary(file: &Path, spec: &Spec, s: &Solution, terms: Option<&Terms>) -> Str
 }
 
 /// The human summary without `--out`: each task's cost, and where each reaching frame ended.
-fn details(spec: &Spec, s: &Solution, terms: Option<&Terms>) -> Result<()> {
+fn details(spec: &ProblemSpec, s: &Solution, terms: Option<&Terms>) -> Result<()> {
     let (names, costs) = match terms {
         Some(t) => (&t.names, &t.costs),
         None => (&s.task_names, &s.costs),
@@ -132,9 +136,15 @@ fn details(spec: &Spec, s: &Solution, terms: Option<&Terms>) -> Result<()> {
     for (k, (task, (name, cost))) in spec.tasks.iter().zip(names.iter().zip(costs)).enumerate() {
         let mut line = format!("  task {}: {name:<20} cost {cost:.4e}", k + 1);
         if let TaskSpec::Reach { frame, target, timing, weight } = task {
-            let p = FrameReach::generated(spec.robot, frame, *target, *timing, *weight)?.position(q_final)?;
+            let p = FrameReach::new(spec.robot.frame(frame)?, *target, *timing, *weight)?.position(q_final)?;
             let d = (p - nalgebra::Vector3::from(*target)).norm();
-            line.push_str(&format!("  (x_N at [{:+.4}, {:+.4}, {:+.4}] m, {:.2} mm from the target)", p.x, p.y, p.z, d * 1e3));
+            line.push_str(&format!(
+                "  (x_N at [{:+.4}, {:+.4}, {:+.4}] m, {:.2} mm from the target)",
+                p.x,
+                p.y,
+                p.z,
+                d * 1e3
+            ));
         }
         println!("{line}");
     }
@@ -142,10 +152,11 @@ fn details(spec: &Spec, s: &Solution, terms: Option<&Terms>) -> Result<()> {
     Ok(())
 }
 
-fn to_json(spec: &Spec, s: &Solution, terms: Option<&Terms>) -> Result<Value> {
+fn to_json(spec: &ProblemSpec, s: &Solution, terms: Option<&Terms>) -> Result<Value> {
     let problem = serde_json::to_value(&spec.resolved).map_err(|e| Error::invalid("JSON output", e.to_string()))?;
     let vectors = |v: &[nalgebra::DVector<f64>]| v.iter().map(|x| x.as_slice().to_vec()).collect::<Vec<_>>();
-    let gains: Vec<Vec<Vec<f64>>> = s.gains.iter().map(|k| k.row_iter().map(|r| r.iter().copied().collect()).collect()).collect();
+    let gains: Vec<Vec<Vec<f64>>> =
+        s.gains.iter().map(|k| k.row_iter().map(|r| r.iter().copied().collect()).collect()).collect();
     let log: Vec<Value> = s
         .log
         .iter()

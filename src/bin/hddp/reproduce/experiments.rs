@@ -1,7 +1,7 @@
 //! Running the experiments: Table I trials, the Table II weight sweep, and the scaling study.
 
-use hddp::generated::GeneratedRobot;
-use hddp::paper::{self, Ending, PaperTest};
+use hddp::experiments::paper::{self, Ending, PaperTest};
+use hddp::robots::Robot;
 use hddp::solver::{DensePoc, Hddp, Ilqr, Settings, Solution};
 use hddp::tasks::{FrameReach, Timing};
 use hddp::Result;
@@ -52,7 +52,14 @@ impl MethodResult {
         let mean_iterations = runs.iter().map(|r| r.iterations as f64).sum::<f64>() / n;
         let mean_time_s = runs.iter().map(|r| r.time_s).sum::<f64>() / n;
         let mean_final_joint_speed = runs.iter().map(|r| r.final_joint_speed).sum::<f64>() / n;
-        MethodResult { method: method.to_string(), runs, mean_errors, mean_iterations, mean_time_s, mean_final_joint_speed }
+        MethodResult {
+            method: method.to_string(),
+            runs,
+            mean_errors,
+            mean_iterations,
+            mean_time_s,
+            mean_final_joint_speed,
+        }
     }
 }
 
@@ -127,7 +134,9 @@ pub struct Config {
 /// Offsets in [0, MAX_OFFSET] per axis, for `trials` trials of `reaches` targets.
 pub fn offsets(seed: u64, test: u8, trials: usize, reaches: usize) -> Vec<Vec<[f64; 3]>> {
     let mut rng = StdRng::seed_from_u64(seed.wrapping_add(u64::from(test)));
-    (0..trials).map(|_| (0..reaches).map(|_| std::array::from_fn(|_| rng.random_range(0.0..=paper::MAX_OFFSET))).collect()).collect()
+    (0..trials)
+        .map(|_| (0..reaches).map(|_| std::array::from_fn(|_| rng.random_range(0.0..=paper::MAX_OFFSET))).collect())
+        .collect()
 }
 
 fn summarise(solution: &Solution, errors: Vec<f64>) -> Run {
@@ -144,13 +153,19 @@ fn summarise(solution: &Solution, errors: Vec<f64>) -> Run {
 }
 
 /// Final squared error of each reach of `test` (targets shifted by `offsets`) at `x_n`.
-pub fn reach_errors(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], x_n: &[f64]) -> Result<Vec<f64>> {
+pub fn reach_errors(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], x_n: &[f64]) -> Result<Vec<f64>> {
     let mut tasks = paper::reach_tasks(robot, test, offsets, Timing::Final)?;
     tasks.iter_mut().map(|t| t.final_cost(x_n)).collect()
 }
 
 /// HDDP on one trial of `test`.
-pub fn hddp_trial(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], ending: Ending, settings: &Settings) -> Result<(Run, Solution)> {
+pub fn hddp_trial(
+    robot: Robot,
+    test: &PaperTest,
+    offsets: &[[f64; 3]],
+    ending: Ending,
+    settings: &Settings,
+) -> Result<(Run, Solution)> {
     let problem = paper::problem(robot, paper::hierarchy(robot, test, offsets, ending)?)?;
     let solution = Hddp::new(problem, settings.clone())?.solve()?;
     let errors = solution.costs[..test.reaches.len()].to_vec();
@@ -158,7 +173,13 @@ pub fn hddp_trial(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]],
 }
 
 /// Dense POC on one trial of `test`.
-pub fn poc_trial(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], ending: Ending, settings: &Settings) -> Result<Run> {
+pub fn poc_trial(
+    robot: Robot,
+    test: &PaperTest,
+    offsets: &[[f64; 3]],
+    ending: Ending,
+    settings: &Settings,
+) -> Result<Run> {
     let problem = paper::problem(robot, paper::hierarchy(robot, test, offsets, ending)?)?;
     let solution = DensePoc::new(problem, settings.clone())?.solve()?;
     let errors = solution.costs[..test.reaches.len()].to_vec();
@@ -166,7 +187,7 @@ pub fn poc_trial(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], 
 }
 
 /// The weighted single cost of Table II with HDDP and with iLQR, at the nominal targets.
-pub fn weighted_pair(robot: GeneratedRobot, test: &PaperTest, w: f64, settings: &Settings) -> Result<(WeightResult, Solution)> {
+pub fn weighted_pair(robot: Robot, test: &PaperTest, w: f64, settings: &Settings) -> Result<(WeightResult, Solution)> {
     let run = |solution: &Solution| -> Result<Run> {
         let x_n = solution.trajectory.states.last().expect("N >= 1").as_slice();
         Ok(summarise(solution, reach_errors(robot, test, &[], x_n)?))
@@ -177,7 +198,7 @@ pub fn weighted_pair(robot: GeneratedRobot, test: &PaperTest, w: f64, settings: 
 }
 
 /// Per-iteration reach errors of the weighted iLQR on Test 2 (for the convergence figure).
-pub fn ilqr_error_history(robot: GeneratedRobot, test: &PaperTest, w: f64, settings: &Settings) -> Result<Vec<Vec<f64>>> {
+pub fn ilqr_error_history(robot: Robot, test: &PaperTest, w: f64, settings: &Settings) -> Result<Vec<Vec<f64>>> {
     let mut solver = Ilqr::new(paper::problem(robot, paper::weighted(robot, test, &[], w)?)?, settings.clone())?;
     solver.reset()?;
     let mut history = Vec::new();
@@ -194,18 +215,22 @@ pub fn ilqr_error_history(robot: GeneratedRobot, test: &PaperTest, w: f64, setti
 /// Mean time per iteration (and of its backward pass) of `test` at horizon `n`, for HDDP (20
 /// iterations) and, if `with_poc`, dense POC (3 iterations, 1 from N = 200 on: they take tens
 /// of seconds each there).
-pub fn scaling_row(robot: GeneratedRobot, test: &PaperTest, n: usize, with_poc: bool) -> Result<ScalingRow> {
+pub fn scaling_row(robot: Robot, test: &PaperTest, n: usize, with_poc: bool) -> Result<ScalingRow> {
     let limit = |iterations| Settings::builder().max_iterations(iterations).tol_abs(0.0).tol_rel(0.0).build();
     let settings = limit(20)?;
     let tasks = || paper::hierarchy(robot, test, &[], Ending::Paper);
     let mean = |s: &Solution| {
         let k = s.log.len().max(1) as f64;
-        (s.log.iter().map(|e| e.time.as_secs_f64()).sum::<f64>() / k, s.log.iter().map(|e| e.phases.backward.as_secs_f64()).sum::<f64>() / k)
+        (
+            s.log.iter().map(|e| e.time.as_secs_f64()).sum::<f64>() / k,
+            s.log.iter().map(|e| e.phases.backward.as_secs_f64()).sum::<f64>() / k,
+        )
     };
     let h = Hddp::new(paper::problem_with_horizon(robot, tasks()?, n)?, settings.clone())?.solve()?;
     let (hddp_s, hddp_backward_s) = mean(&h);
     let (poc_s, poc_backward_s) = if with_poc {
-        let p = DensePoc::new(paper::problem_with_horizon(robot, tasks()?, n)?, limit(if n < 200 { 3 } else { 1 })?)?.solve()?;
+        let p = DensePoc::new(paper::problem_with_horizon(robot, tasks()?, n)?, limit(if n < 200 { 3 } else { 1 })?)?
+            .solve()?;
         let (a, b) = mean(&p);
         (Some(a), Some(b))
     } else {
@@ -215,11 +240,11 @@ pub fn scaling_row(robot: GeneratedRobot, test: &PaperTest, n: usize, with_poc: 
 }
 
 /// World positions of `frames` along a trajectory (one `[x, y, z]` per state).
-pub fn frame_paths(robot: GeneratedRobot, frames: &[&str], states: &[nalgebra::DVector<f64>]) -> Result<Vec<Vec<[f64; 3]>>> {
+pub fn frame_paths(robot: Robot, frames: &[&str], states: &[nalgebra::DVector<f64>]) -> Result<Vec<Vec<[f64; 3]>>> {
     frames
         .iter()
         .map(|f| {
-            let mut task = FrameReach::generated(robot, f, [0.0; 3], Timing::Final, 1.0)?;
+            let mut task = FrameReach::new(robot.frame(f)?, [0.0; 3], Timing::Final, 1.0)?;
             states.iter().map(|x| task.position(&x.as_slice()[..robot.nv()]).map(|p| [p.x, p.y, p.z])).collect()
         })
         .collect()

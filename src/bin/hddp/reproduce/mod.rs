@@ -10,8 +10,8 @@ mod plots;
 
 use crate::output::write_atomic;
 use experiments::{Config, MethodResult, ScalingRow, TestResult, WeightResult};
-use hddp::generated;
-use hddp::paper::{self, Ending};
+use hddp::experiments::paper::{self, Ending};
+use hddp::robots::{self, Robot};
 use hddp::solver::Settings;
 use hddp::{Error, Result};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -97,154 +97,224 @@ struct Report {
     scaling_exponents: Option<(f64, Option<f64>)>,
 }
 
-pub fn run(args: &Args) -> Result<()> {
-    let mut a = args.clone();
-    if a.quick {
-        a.trials = a.trials.min(5);
-        a.poc_trials = a.poc_trials.min(1);
-        a.max_iterations = a.max_iterations.min(150);
-        a.poc_max_iterations = a.poc_max_iterations.min(10);
-        a.scaling_n = vec![25, 50, 100];
-        a.poc_max_n = a.poc_max_n.min(50);
-    }
-    if a.trials == 0 {
-        return Err(Error::invalid("--trials", "0; run at least one trial"));
-    }
-    let robot = generated::robot("coman")?;
-    let settings = Settings::builder().max_iterations(a.max_iterations).verbose(a.verbose).build()?;
-    let poc_settings = Settings::builder().max_iterations(a.poc_max_iterations).verbose(a.verbose).build()?;
-    let tests: Vec<u8> = if a.tests.is_empty() { vec![1, 2, 3] } else { a.tests.clone() };
-    let tables: Vec<u8> = match (a.tables.is_empty(), a.tests.is_empty()) {
-        (false, _) => a.tables.clone(),
-        (true, true) => vec![1, 2],
-        (true, false) => vec![1],
-    };
-    a.scaling |= tables.contains(&3);
-    let endings: Vec<Ending> = match a.ending {
-        EndingArg::Paper => vec![Ending::Paper],
-        EndingArg::AtRest => vec![Ending::AtRest],
-        EndingArg::Both => vec![Ending::Paper, Ending::AtRest],
-    };
-    let poc_trials = a.poc_trials.min(a.trials);
-    let weights = [1e1, 1e2, 1e3, 1e4, 1e5, 1e6];
-    let mut solves = 0;
-    if tables.contains(&1) {
-        solves += endings.len() * tests.len() * (a.trials + poc_trials);
-    }
-    if tables.contains(&2) {
-        solves += 2 * weights.len() + 1;
-    }
-    if a.scaling {
-        solves += a.scaling_n.len();
-    }
-    let bar = ProgressBar::new(solves as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:40} {pos}/{len} solves, {elapsed} elapsed, ~{eta} left: {msg}").expect("valid template"));
+/// What a run will do, from the arguments: every choice made once, before any solve.
+struct Plan {
+    args: Args,
+    robot: Robot,
+    settings: Settings,
+    poc_settings: Settings,
+    tests: Vec<u8>,
+    tables: Vec<u8>,
+    endings: Vec<Ending>,
+    poc_trials: usize,
+}
 
-    let mut report = Report {
-        config: Config {
-            seed: a.seed,
-            trials: a.trials,
-            poc_trials,
-            max_iterations: a.max_iterations,
-            poc_max_iterations: a.poc_max_iterations,
-            tol_abs: settings.tol_abs,
-            tol_rel: settings.tol_rel,
+/// The weights of Table II.
+const WEIGHTS: [f64; 6] = [1e1, 1e2, 1e3, 1e4, 1e5, 1e6];
+
+impl Plan {
+    fn new(args: &Args) -> Result<Self> {
+        let mut a = args.clone();
+        if a.quick {
+            a.trials = a.trials.min(5);
+            a.poc_trials = a.poc_trials.min(1);
+            a.max_iterations = a.max_iterations.min(150);
+            a.poc_max_iterations = a.poc_max_iterations.min(10);
+            a.scaling_n = vec![25, 50, 100];
+            a.poc_max_n = a.poc_max_n.min(50);
+        }
+        if a.trials == 0 {
+            return Err(Error::invalid("--trials", "0; run at least one trial"));
+        }
+        let robot = robots::robot("coman")?;
+        let settings = Settings::builder().max_iterations(a.max_iterations).verbose(a.verbose).build()?;
+        let poc_settings = Settings::builder().max_iterations(a.poc_max_iterations).verbose(a.verbose).build()?;
+        let tests: Vec<u8> = if a.tests.is_empty() { vec![1, 2, 3] } else { a.tests.clone() };
+        let tables: Vec<u8> = match (a.tables.is_empty(), a.tests.is_empty()) {
+            (false, _) => a.tables.clone(),
+            (true, true) => vec![1, 2],
+            (true, false) => vec![1],
+        };
+        a.scaling |= tables.contains(&3);
+        let endings = match a.ending {
+            EndingArg::Paper => vec![Ending::Paper],
+            EndingArg::AtRest => vec![Ending::AtRest],
+            EndingArg::Both => vec![Ending::Paper, Ending::AtRest],
+        };
+        let poc_trials = a.poc_trials.min(a.trials);
+        Ok(Plan { args: a, robot, settings, poc_settings, tests, tables, endings, poc_trials })
+    }
+
+    /// Number of solves, for the progress bar.
+    fn solves(&self) -> usize {
+        let mut n = 0;
+        if self.tables.contains(&1) {
+            n += self.endings.len() * self.tests.len() * (self.args.trials + self.poc_trials);
+        }
+        if self.tables.contains(&2) {
+            n += 2 * WEIGHTS.len() + 1;
+        }
+        if self.args.scaling {
+            n += self.args.scaling_n.len();
+        }
+        n
+    }
+
+    fn config(&self) -> Config {
+        Config {
+            seed: self.args.seed,
+            trials: self.args.trials,
+            poc_trials: self.poc_trials,
+            max_iterations: self.args.max_iterations,
+            poc_max_iterations: self.args.poc_max_iterations,
+            tol_abs: self.settings.tol_abs,
+            tol_rel: self.settings.tol_rel,
             horizon: paper::HORIZON,
-            dt: robot.dt(),
-        },
+            dt: self.robot.dt(),
+        }
+    }
+}
+
+/// What the figures need beyond the report: the iteration history of one Test 2 solve of
+/// each method, and the task frames' paths of the HDDP one.
+#[derive(Default)]
+struct FigureData {
+    hddp_history: Option<Vec<Vec<f64>>>,
+    ilqr_history: Option<Vec<Vec<f64>>>,
+    paths: Option<plots::Paths>,
+}
+
+pub fn run(args: &Args) -> Result<()> {
+    let plan = Plan::new(args)?;
+    let bar = ProgressBar::new(plan.solves() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} solves, {elapsed} elapsed, ~{eta} left: {msg}")
+            .expect("valid template"),
+    );
+    let mut report = Report {
+        config: plan.config(),
         table1: Vec::new(),
         table2: Vec::new(),
         table2_strict_hddp: None,
         scaling: Vec::new(),
         scaling_exponents: None,
     };
-    let mut convergence = None;
-    let mut paths = None;
-
-    if tables.contains(&1) {
-        for &ending in &endings {
-            for &n in &tests {
-                let test = paper::test(n)?;
-                let offsets = experiments::offsets(a.seed, n, a.trials, test.reaches.len());
-                let mut hddp = Vec::new();
-                for (t, off) in offsets.iter().enumerate() {
-                    bar.set_message(format!("Test {n} HDDP trial {}", t + 1));
-                    let (run, solution) = experiments::hddp_trial(robot, &test, off, ending, &settings)?;
-                    if n == 2 && t == 0 && ending == Ending::Paper {
-                        let frames: Vec<&str> = test.reaches.iter().map(|r| r.0).collect();
-                        paths = Some((experiments::frame_paths(robot, &frames, &solution.trajectory.states)?, test.clone(), off.clone()));
-                        convergence = Some(solution.log.iter().map(|e| e.costs[..test.reaches.len()].to_vec()).collect::<Vec<_>>());
-                    }
-                    hddp.push(run);
-                    bar.inc(1);
-                }
-                let mut poc = Vec::new();
-                for (t, off) in offsets.iter().take(poc_trials).enumerate() {
-                    bar.set_message(format!("Test {n} POC trial {}", t + 1));
-                    poc.push(experiments::poc_trial(robot, &test, off, ending, &poc_settings)?);
-                    bar.inc(1);
-                }
-                report.table1.push(TestResult {
-                    test: n,
-                    description: test.description.to_string(),
-                    ending: ending_name(ending).to_string(),
-                    targets: test.reaches.iter().map(|(f, t)| (f.to_string(), *t)).collect(),
-                    offsets,
-                    hddp: MethodResult::new("HDDP", hddp),
-                    poc: (!poc.is_empty()).then(|| MethodResult::new("POC", poc)),
-                });
-            }
-        }
+    let mut figures = FigureData::default();
+    if plan.tables.contains(&1) {
+        table1(&plan, &bar, &mut report, &mut figures)?;
     }
-
-    let mut ilqr_history = None;
-    if tables.contains(&2) {
-        let test = paper::test2();
-        bar.set_message("Table II: strict HDDP at the nominal targets");
-        let (strict, _) = experiments::hddp_trial(robot, &test, &[], Ending::Paper, &settings)?;
-        report.table2_strict_hddp = Some(strict.errors.clone());
-        bar.inc(1);
-        for w in weights {
-            bar.set_message(format!("Table II: w = {w:e}"));
-            let (row, _) = experiments::weighted_pair(robot, &test, w, &settings)?;
-            report.table2.push(row);
-            bar.inc(2);
-        }
-        if a.plots.is_some() {
-            bar.set_message("iLQR error history for the figure");
-            ilqr_history = Some(experiments::ilqr_error_history(robot, &test, 1e3, &settings)?);
-        }
+    if plan.tables.contains(&2) {
+        table2(&plan, &bar, &mut report, &mut figures)?;
     }
-
-    if a.scaling {
-        let test = paper::test2();
-        for &n in &a.scaling_n {
-            bar.set_message(format!("scaling: N = {n}"));
-            report.scaling.push(experiments::scaling_row(robot, &test, n, n <= a.poc_max_n)?);
-            bar.inc(1);
-        }
-        let hddp: Vec<(f64, f64)> = report.scaling.iter().map(|r| (r.horizon as f64, r.hddp_backward_s)).collect();
-        let poc: Vec<(f64, f64)> = report.scaling.iter().filter_map(|r| r.poc_backward_s.map(|t| (r.horizon as f64, t))).collect();
-        if hddp.len() >= 2 {
-            report.scaling_exponents = Some((experiments::loglog_slope(&hddp), (poc.len() >= 2).then(|| experiments::loglog_slope(&poc))));
-        }
+    if plan.args.scaling {
+        scaling(&plan, &bar, &mut report)?;
     }
     bar.finish_and_clear();
+    outputs(&plan.args, &report, &figures)
+}
 
-    print!("{}", render(&report));
+/// Table I: HDDP and dense POC on every test and ending, over the seeded target offsets.
+fn table1(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut FigureData) -> Result<()> {
+    let a = &plan.args;
+    for &ending in &plan.endings {
+        for &n in &plan.tests {
+            let test = paper::test(n)?;
+            let offsets = experiments::offsets(a.seed, n, a.trials, test.reaches.len());
+            let mut hddp = Vec::new();
+            for (t, off) in offsets.iter().enumerate() {
+                bar.set_message(format!("Test {n} HDDP trial {}", t + 1));
+                let (run, solution) = experiments::hddp_trial(plan.robot, &test, off, ending, &plan.settings)?;
+                if n == 2 && t == 0 && ending == Ending::Paper {
+                    let frames: Vec<&str> = test.reaches.iter().map(|r| r.0).collect();
+                    let path = experiments::frame_paths(plan.robot, &frames, &solution.trajectory.states)?;
+                    figures.paths = Some(plots::Paths { paths: path, test: test.clone(), offsets: off.clone() });
+                    figures.hddp_history =
+                        Some(solution.log.iter().map(|e| e.costs[..test.reaches.len()].to_vec()).collect::<Vec<_>>());
+                }
+                hddp.push(run);
+                bar.inc(1);
+            }
+            let mut poc = Vec::new();
+            for (t, off) in offsets.iter().take(plan.poc_trials).enumerate() {
+                bar.set_message(format!("Test {n} POC trial {}", t + 1));
+                poc.push(experiments::poc_trial(plan.robot, &test, off, ending, &plan.poc_settings)?);
+                bar.inc(1);
+            }
+            report.table1.push(TestResult {
+                test: n,
+                description: test.description.to_string(),
+                ending: ending_name(ending).to_string(),
+                targets: test.reaches.iter().map(|(f, t)| (f.to_string(), *t)).collect(),
+                offsets,
+                hddp: MethodResult::new("HDDP", hddp),
+                poc: (!poc.is_empty()).then(|| MethodResult::new("POC", poc)),
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Table II: Test 2 with one weighted cost, weighted HDDP and iLQR at every weight, beside
+/// strict HDDP.
+fn table2(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut FigureData) -> Result<()> {
+    let test = paper::test2();
+    bar.set_message("Table II: strict HDDP at the nominal targets");
+    let (strict, _) = experiments::hddp_trial(plan.robot, &test, &[], Ending::Paper, &plan.settings)?;
+    report.table2_strict_hddp = Some(strict.errors.clone());
+    bar.inc(1);
+    for w in WEIGHTS {
+        bar.set_message(format!("Table II: w = {w:e}"));
+        let (row, _) = experiments::weighted_pair(plan.robot, &test, w, &plan.settings)?;
+        report.table2.push(row);
+        bar.inc(2);
+    }
+    if plan.args.plots.is_some() {
+        bar.set_message("iLQR error history for the figure");
+        figures.ilqr_history = Some(experiments::ilqr_error_history(plan.robot, &test, 1e3, &plan.settings)?);
+    }
+    Ok(())
+}
+
+/// The time per iteration against the horizon, and its log-log slopes.
+fn scaling(plan: &Plan, bar: &ProgressBar, report: &mut Report) -> Result<()> {
+    let test = paper::test2();
+    for &n in &plan.args.scaling_n {
+        bar.set_message(format!("scaling: N = {n}"));
+        report.scaling.push(experiments::scaling_row(plan.robot, &test, n, n <= plan.args.poc_max_n)?);
+        bar.inc(1);
+    }
+    let hddp: Vec<(f64, f64)> = report.scaling.iter().map(|r| (r.horizon as f64, r.hddp_backward_s)).collect();
+    let poc: Vec<(f64, f64)> =
+        report.scaling.iter().filter_map(|r| r.poc_backward_s.map(|t| (r.horizon as f64, t))).collect();
+    if hddp.len() >= 2 {
+        report.scaling_exponents =
+            Some((experiments::loglog_slope(&hddp), (poc.len() >= 2).then(|| experiments::loglog_slope(&poc))));
+    }
+    Ok(())
+}
+
+/// The printed tables, and the JSON, CSV and SVG files asked for.
+fn outputs(a: &Args, report: &Report, figures: &FigureData) -> Result<()> {
+    print!("{}", render(report));
     if let Some(path) = &a.json {
-        let text = serde_json::to_string_pretty(&report).map_err(|e| Error::invalid("JSON", e.to_string()))?;
+        let text = serde_json::to_string_pretty(report).map_err(|e| Error::invalid("JSON", e.to_string()))?;
         write_atomic(path, text.as_bytes())?;
         println!("wrote {}", path.display());
     }
     if let Some(dir) = &a.csv {
-        for (name, text) in csv_tables(&report) {
+        for (name, text) in csv_tables(report) {
             write_atomic(&dir.join(name), text.as_bytes())?;
         }
         println!("wrote table1.csv, table2.csv, scaling.csv in {}", dir.display());
     }
     if let Some(dir) = &a.plots {
-        let written = plots::write_all(dir, &report, convergence.as_deref(), ilqr_history.as_deref(), paths.as_ref())?;
+        let written = plots::write_all(
+            dir,
+            report,
+            figures.hddp_history.as_deref(),
+            figures.ilqr_history.as_deref(),
+            figures.paths.as_ref(),
+        )?;
         if written.is_empty() {
             println!("no figure to draw: the figures need Test 2 of Table I (paper ending), Table II or --scaling");
         } else {
@@ -270,15 +340,28 @@ fn errors_cell(errors: &[f64], width: usize) -> String {
 fn render(r: &Report) -> String {
     let mut out = String::new();
     let c = &r.config;
-    let _ = writeln!(out, "CoMan upper body, N = {}, dt = {} s, seed {}, tolerances {:e} abs / {:e} rel", c.horizon, c.dt, c.seed, c.tol_abs, c.tol_rel);
+    let _ = writeln!(
+        out,
+        "CoMan upper body, N = {}, dt = {} s, seed {}, tolerances {:e} abs / {:e} rel",
+        c.horizon, c.dt, c.seed, c.tol_abs, c.tol_rel
+    );
     if !r.table1.is_empty() {
         let _ = writeln!(out, "\nTable I: final squared errors [m^2] (means), iterations, time, largest final joint speed [rad/s]; paper figures in brackets");
-        let _ = writeln!(out, "{:<14} {:<6} {:>9} {:>9} {:>9} {:>8} {:>10} {:>9}   paper: task 1..3, iterations, time", "test", "method", "task 1", "task 2", "task 3", "iter.", "time [s]", "|v_N| max");
+        let _ = writeln!(
+            out,
+            "{:<14} {:<6} {:>9} {:>9} {:>9} {:>8} {:>10} {:>9}   paper: task 1..3, iterations, time",
+            "test", "method", "task 1", "task 2", "task 3", "iter.", "time [s]", "|v_N| max"
+        );
         for t in &r.table1 {
             let label = format!("Test {} {}", t.test, if t.ending == "paper" { "" } else { "(rest)" });
             for m in std::iter::once(&t.hddp).chain(&t.poc) {
                 let paper = paper_figures::table1(t.test, &m.method)
-                    .map(|(e, it, s)| format!("[{}, {it:.0}, {s:.0} s]", e.iter().map(|x| format!("{x:.2e}")).collect::<Vec<_>>().join(", ")))
+                    .map(|(e, it, s)| {
+                        format!(
+                            "[{}, {it:.0}, {s:.0} s]",
+                            e.iter().map(|x| format!("{x:.2e}")).collect::<Vec<_>>().join(", ")
+                        )
+                    })
                     .unwrap_or_default();
                 let _ = writeln!(
                     out,
@@ -296,13 +379,28 @@ fn render(r: &Report) -> String {
         }
     }
     if !r.table2.is_empty() {
-        let _ = writeln!(out, "\nTable II: Test 2 with one weighted cost w^3 g1 + w^2 g2 + w g3 + g_e, final errors [m^2]");
-        let _ = writeln!(out, "{:<8} {:<14} {:>9} {:>9} {:>9} {:>6}   paper", "w", "method", "task 1", "task 2", "task 3", "iter.");
+        let _ =
+            writeln!(out, "\nTable II: Test 2 with one weighted cost w^3 g1 + w^2 g2 + w g3 + g_e, final errors [m^2]");
+        let _ = writeln!(
+            out,
+            "{:<8} {:<14} {:>9} {:>9} {:>9} {:>6}   paper",
+            "w", "method", "task 1", "task 2", "task 3", "iter."
+        );
         for row in &r.table2 {
             let paper = paper_figures::TABLE2.iter().find(|p| p.0 == row.w);
-            for (name, run, p) in [("weighted HDDP", &row.weighted_hddp, paper.map(|p| p.1)), ("iLQR", &row.weighted_ilqr, paper.map(|p| p.2))] {
+            for (name, run, p) in [
+                ("weighted HDDP", &row.weighted_hddp, paper.map(|p| p.1)),
+                ("iLQR", &row.weighted_ilqr, paper.map(|p| p.2)),
+            ] {
                 let p = p.map(|p| format!("[{:.2e}, {:.2e}, {:.2e}]", p[0], p[1], p[2])).unwrap_or_default();
-                let _ = writeln!(out, "{:<8.0e} {:<14} {} {:>6}   {p}", row.w, name, errors_cell(&run.errors, 3), run.iterations);
+                let _ = writeln!(
+                    out,
+                    "{:<8.0e} {:<14} {} {:>6}   {p}",
+                    row.w,
+                    name,
+                    errors_cell(&run.errors, 3),
+                    run.iterations
+                );
             }
         }
         if let Some(strict) = &r.table2_strict_hddp {
@@ -314,10 +412,22 @@ fn render(r: &Report) -> String {
         let _ = writeln!(out, "{:>6} {:>12} {:>14} {:>12} {:>14}", "N", "HDDP", "HDDP backward", "POC", "POC backward");
         for s in &r.scaling {
             let ms = |t: Option<f64>| t.map(|t| format!("{:.3}", t * 1e3)).unwrap_or_else(|| "-".into());
-            let _ = writeln!(out, "{:>6} {:>12.3} {:>14.3} {:>12} {:>14}", s.horizon, s.hddp_s * 1e3, s.hddp_backward_s * 1e3, ms(s.poc_s), ms(s.poc_backward_s));
+            let _ = writeln!(
+                out,
+                "{:>6} {:>12.3} {:>14.3} {:>12} {:>14}",
+                s.horizon,
+                s.hddp_s * 1e3,
+                s.hddp_backward_s * 1e3,
+                ms(s.poc_s),
+                ms(s.poc_backward_s)
+            );
         }
         if let Some((h, p)) = r.scaling_exponents {
-            let _ = writeln!(out, "backward pass grows as N^{h:.2} for HDDP{}", p.map(|p| format!(" and N^{p:.2} for dense POC")).unwrap_or_default());
+            let _ = writeln!(
+                out,
+                "backward pass grows as N^{h:.2} for HDDP{}",
+                p.map(|p| format!(" and N^{p:.2} for dense POC")).unwrap_or_default()
+            );
         }
     }
     out
@@ -327,8 +437,19 @@ fn csv_tables(r: &Report) -> Vec<(&'static str, String)> {
     let mut t1 = String::from("test,ending,method,trials,task1,task2,task3,mean_iterations,mean_time_s\n");
     for t in &r.table1 {
         for m in std::iter::once(&t.hddp).chain(&t.poc) {
-            let e: Vec<String> = (0..3).map(|k| m.mean_errors.get(k).map(|x| format!("{x:e}")).unwrap_or_default()).collect();
-            let _ = writeln!(t1, "{},{},{},{},{},{},{}", t.test, t.ending, m.method, m.runs.len(), e.join(","), m.mean_iterations, m.mean_time_s);
+            let e: Vec<String> =
+                (0..3).map(|k| m.mean_errors.get(k).map(|x| format!("{x:e}")).unwrap_or_default()).collect();
+            let _ = writeln!(
+                t1,
+                "{},{},{},{},{},{},{}",
+                t.test,
+                t.ending,
+                m.method,
+                m.runs.len(),
+                e.join(","),
+                m.mean_iterations,
+                m.mean_time_s
+            );
         }
     }
     let mut t2 = String::from("w,method,task1,task2,task3,iterations,time_s\n");
@@ -341,7 +462,15 @@ fn csv_tables(r: &Report) -> Vec<(&'static str, String)> {
     let mut sc = String::from("horizon,hddp_s,hddp_backward_s,poc_s,poc_backward_s\n");
     for s in &r.scaling {
         let opt = |t: Option<f64>| t.map(|t| format!("{t:e}")).unwrap_or_default();
-        let _ = writeln!(sc, "{},{:e},{:e},{},{}", s.horizon, s.hddp_s, s.hddp_backward_s, opt(s.poc_s), opt(s.poc_backward_s));
+        let _ = writeln!(
+            sc,
+            "{},{:e},{:e},{},{}",
+            s.horizon,
+            s.hddp_s,
+            s.hddp_backward_s,
+            opt(s.poc_s),
+            opt(s.poc_backward_s)
+        );
     }
     vec![("table1.csv", t1), ("table2.csv", t2), ("scaling.csv", sc)]
 }

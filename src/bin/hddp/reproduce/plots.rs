@@ -3,16 +3,30 @@
 //! end-effector paths of one Test 2 solution.
 
 use super::Report;
-use hddp::paper::PaperTest;
+use hddp::experiments::paper::PaperTest;
 use hddp::{Error, Result};
 use plotters::prelude::*;
 use std::path::Path;
 
-const COLORS: [RGBColor; 4] = [RGBColor(214, 150, 0), RGBColor(200, 30, 30), RGBColor(30, 140, 60), RGBColor(40, 80, 200)];
+const COLORS: [RGBColor; 4] =
+    [RGBColor(214, 150, 0), RGBColor(200, 30, 30), RGBColor(30, 140, 60), RGBColor(40, 80, 200)];
 
 fn plot_error(e: impl std::fmt::Display) -> Error {
     Error::invalid("plot", e.to_string())
 }
+
+/// The task frames' paths of one solve of a test, with the target offsets of that trial.
+pub struct Paths {
+    /// One path per reaching frame, priority order: the frame origin at every step, m.
+    pub paths: Vec<Vec<[f64; 3]>>,
+    /// The test.
+    pub test: PaperTest,
+    /// The trial's target offsets, m.
+    pub offsets: Vec<[f64; 3]>,
+}
+
+/// One curve: its label, colour and points.
+type Series = (&'static str, RGBColor, Vec<(f64, f64)>);
 
 /// Writes every figure it has data for into `dir`; returns the file names.
 pub fn write_all(
@@ -20,7 +34,7 @@ pub fn write_all(
     report: &Report,
     hddp_history: Option<&[Vec<f64>]>,
     ilqr_history: Option<&[Vec<f64>]>,
-    paths: Option<&(Vec<Vec<[f64; 3]>>, PaperTest, Vec<[f64; 3]>)>,
+    paths: Option<&Paths>,
 ) -> Result<Vec<String>> {
     std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
     let mut written = Vec::new();
@@ -38,8 +52,8 @@ pub fn write_all(
     if !report.scaling.is_empty() {
         save("scaling.svg", scaling(report)?)?;
     }
-    if let Some((p, test, offsets)) = paths {
-        save("paths.svg", end_effector_paths(p, test, offsets)?)?;
+    if let Some(p) = paths {
+        save("paths.svg", end_effector_paths(&p.paths, &p.test, &p.offsets)?)?;
     }
     Ok(written)
 }
@@ -53,7 +67,8 @@ fn exponent(v: &f64) -> String {
 }
 
 fn log_range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
-    let (lo, hi) = values.filter(|v| *v > 0.0 && v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) =
+        values.filter(|v| *v > 0.0 && v.is_finite()).fold((f64::MAX, f64::MIN), |(lo, hi), v| (lo.min(v), hi.max(v)));
     if lo > hi {
         return 1e-12..1.0;
     }
@@ -76,11 +91,18 @@ fn convergence(hddp: &[Vec<f64>], ilqr: &[Vec<f64>]) -> Result<String> {
             .y_label_area_size(70)
             .build_cartesian_2d(1..iterations, y.log_scale())
             .map_err(plot_error)?;
-        chart.configure_mesh().x_desc("iteration").y_desc("squared error [m^2]").y_label_formatter(&exponent).draw().map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .x_desc("iteration")
+            .y_desc("squared error [m^2]")
+            .y_label_formatter(&exponent)
+            .draw()
+            .map_err(plot_error)?;
         let tasks = hddp.first().map_or(0, Vec::len);
         for k in 0..tasks {
             let color = COLORS[k % COLORS.len()];
-            let series = |h: &[Vec<f64>]| h.iter().enumerate().map(move |(i, e)| (i + 1, e[k].max(FLOOR))).collect::<Vec<_>>();
+            let series =
+                |h: &[Vec<f64>]| h.iter().enumerate().map(move |(i, e)| (i + 1, e[k].max(FLOOR))).collect::<Vec<_>>();
             chart
                 .draw_series(LineSeries::new(series(hddp), color.stroke_width(2)))
                 .map_err(plot_error)?
@@ -93,7 +115,12 @@ fn convergence(hddp: &[Vec<f64>], ilqr: &[Vec<f64>]) -> Result<String> {
                 .label(format!("task {} iLQR", k + 1))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], color.stroke_width(1)));
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_error)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_error)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
@@ -106,7 +133,10 @@ fn weights(report: &Report) -> Result<String> {
         let root = SVGBackend::with_string(&mut svg, (800, 500)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
         let rows = &report.table2;
-        let all = rows.iter().flat_map(|r| r.weighted_hddp.errors.iter().chain(&r.weighted_ilqr.errors).copied()).chain(report.table2_strict_hddp.iter().flatten().copied());
+        let all = rows
+            .iter()
+            .flat_map(|r| r.weighted_hddp.errors.iter().chain(&r.weighted_ilqr.errors).copied())
+            .chain(report.table2_strict_hddp.iter().flatten().copied());
         let y = log_range(all);
         let (wmin, wmax) = (rows.first().map_or(1.0, |r| r.w), rows.last().map_or(10.0, |r| r.w));
         let mut chart = ChartBuilder::on(&root)
@@ -116,20 +146,40 @@ fn weights(report: &Report) -> Result<String> {
             .y_label_area_size(70)
             .build_cartesian_2d((wmin / 2.0..wmax * 2.0).log_scale(), y.log_scale())
             .map_err(plot_error)?;
-        chart.configure_mesh().x_desc("weight w").y_desc("final squared error [m^2]").x_label_formatter(&exponent).y_label_formatter(&exponent).draw().map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .x_desc("weight w")
+            .y_desc("final squared error [m^2]")
+            .x_label_formatter(&exponent)
+            .y_label_formatter(&exponent)
+            .draw()
+            .map_err(plot_error)?;
         for k in 0..3 {
             let color = COLORS[k];
-            let pts = |f: fn(&super::WeightResult) -> &Vec<f64>| rows.iter().filter_map(move |r| f(r).get(k).map(|e| (r.w, e.max(1e-32)))).collect::<Vec<_>>();
+            let pts = |f: fn(&super::WeightResult) -> &Vec<f64>| {
+                rows.iter().filter_map(move |r| f(r).get(k).map(|e| (r.w, e.max(1e-32)))).collect::<Vec<_>>()
+            };
             let h = pts(|r| &r.weighted_hddp.errors);
-            chart.draw_series(LineSeries::new(h.clone(), color.stroke_width(2))).map_err(plot_error)?.label(format!("task {}", k + 1)).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            chart
+                .draw_series(LineSeries::new(h.clone(), color.stroke_width(2)))
+                .map_err(plot_error)?
+                .label(format!("task {}", k + 1))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
             chart.draw_series(h.iter().map(|p| Circle::new(*p, 4, color.filled()))).map_err(plot_error)?;
-            chart.draw_series(pts(|r| &r.weighted_ilqr.errors).iter().map(|p| Cross::new(*p, 5, color.stroke_width(2)))).map_err(plot_error)?;
+            chart
+                .draw_series(pts(|r| &r.weighted_ilqr.errors).iter().map(|p| Cross::new(*p, 5, color.stroke_width(2))))
+                .map_err(plot_error)?;
             if let Some(e) = report.table2_strict_hddp.as_ref().and_then(|s| s.get(k)) {
                 let line = vec![(wmin / 2.0, e.max(1e-32)), (wmax * 2.0, e.max(1e-32))];
                 chart.draw_series(DashedLineSeries::new(line, 2, 4, color.stroke_width(1))).map_err(plot_error)?;
             }
         }
-        chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_error)?;
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_error)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
@@ -143,7 +193,8 @@ fn scaling(report: &Report) -> Result<String> {
         root.fill(&WHITE).map_err(plot_error)?;
         let rows = &report.scaling;
         let y = log_range(rows.iter().flat_map(|r| [Some(r.hddp_backward_s), r.poc_backward_s]).flatten());
-        let (nmin, nmax) = (rows.first().map_or(10, |r| r.horizon) as f64, rows.last().map_or(100, |r| r.horizon) as f64);
+        let (nmin, nmax) =
+            (rows.first().map_or(10, |r| r.horizon) as f64, rows.last().map_or(100, |r| r.horizon) as f64);
         let mut chart = ChartBuilder::on(&root)
             .caption("Backward pass time per iteration against the horizon (Test 2)", ("sans-serif", 18))
             .margin(15)
@@ -151,16 +202,37 @@ fn scaling(report: &Report) -> Result<String> {
             .y_label_area_size(70)
             .build_cartesian_2d((nmin / 1.5..nmax * 1.5).log_scale(), y.log_scale())
             .map_err(plot_error)?;
-        chart.configure_mesh().x_desc("horizon N").y_desc("time [s]").x_label_formatter(&|v| format!("{v:.0}")).y_label_formatter(&exponent).draw().map_err(plot_error)?;
-        let series: [(&str, RGBColor, Vec<(f64, f64)>); 2] = [
+        chart
+            .configure_mesh()
+            .x_desc("horizon N")
+            .y_desc("time [s]")
+            .x_label_formatter(&|v| format!("{v:.0}"))
+            .y_label_formatter(&exponent)
+            .draw()
+            .map_err(plot_error)?;
+        let series: [Series; 2] = [
             ("HDDP", COLORS[3], rows.iter().map(|r| (r.horizon as f64, r.hddp_backward_s)).collect()),
-            ("dense POC", COLORS[1], rows.iter().filter_map(|r| r.poc_backward_s.map(|t| (r.horizon as f64, t))).collect()),
+            (
+                "dense POC",
+                COLORS[1],
+                rows.iter().filter_map(|r| r.poc_backward_s.map(|t| (r.horizon as f64, t))).collect(),
+            ),
         ];
         for (name, color, pts) in series {
-            chart.draw_series(LineSeries::new(pts.clone(), color.stroke_width(2))).map_err(plot_error)?.label(name).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            chart
+                .draw_series(LineSeries::new(pts.clone(), color.stroke_width(2)))
+                .map_err(plot_error)?
+                .label(name)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
             chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, color.filled()))).map_err(plot_error)?;
         }
-        chart.configure_series_labels().position(SeriesLabelPosition::UpperLeft).background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_error)?;
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_error)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
@@ -175,7 +247,9 @@ fn end_effector_paths(paths: &[Vec<[f64; 3]>], test: &PaperTest, offsets: &[[f64
         let (top, side) = root.split_horizontally(500);
         for (area, (a, b), name) in [(top, (0, 1), "top view (x, y)"), (side, (0, 2), "side view (x, z)")] {
             let pts = paths.iter().flatten().chain(test.reaches.iter().map(|r| &r.1));
-            let (lo, hi) = pts.fold(([f64::MAX; 2], [f64::MIN; 2]), |(lo, hi), p| ([lo[0].min(p[a]), lo[1].min(p[b])], [hi[0].max(p[a]), hi[1].max(p[b])]));
+            let (lo, hi) = pts.fold(([f64::MAX; 2], [f64::MIN; 2]), |(lo, hi), p| {
+                ([lo[0].min(p[a]), lo[1].min(p[b])], [hi[0].max(p[a]), hi[1].max(p[b])])
+            });
             let pad = 0.05;
             let mut chart = ChartBuilder::on(&area)
                 .caption(format!("Test 2 paths, {name}"), ("sans-serif", 16))
@@ -194,9 +268,16 @@ fn end_effector_paths(paths: &[Vec<[f64; 3]>], test: &PaperTest, offsets: &[[f64
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
                 let off = offsets.get(k).copied().unwrap_or([0.0; 3]);
                 let t = [target[0] + off[0], target[1] + off[1], target[2] + off[2]];
-                chart.draw_series(std::iter::once(Cross::new((t[a], t[b]), 7, color.stroke_width(3)))).map_err(plot_error)?;
+                chart
+                    .draw_series(std::iter::once(Cross::new((t[a], t[b]), 7, color.stroke_width(3))))
+                    .map_err(plot_error)?;
             }
-            chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_error)?;
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .draw()
+                .map_err(plot_error)?;
         }
         root.present().map_err(plot_error)?;
     }

@@ -6,11 +6,11 @@
 //! the report keeps the worst sample. Finite differences use [`FD_STEP`] (relative) on every
 //! coordinate of `x = (q, v)` and `u`.
 
-use super::GeneratedRobot;
-use crate::dynamics::{self, DiscreteDynamics, SemiImplicitEuler, FD_STEP};
+use super::Robot;
+use crate::dynamics::{self, DiscreteDynamics, FrameKinematics, SemiImplicitEuler, FD_STEP};
 use crate::error::Result;
 use crate::model::Model;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::{DMatrix, Matrix3xX};
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 
@@ -92,7 +92,7 @@ impl Worst {
 }
 
 /// Checks every generated function of `robot` at `samples` random states drawn from `seed`.
-pub fn check_derivatives(robot: GeneratedRobot, samples: usize, seed: u64) -> Result<CheckReport> {
+pub fn check_derivatives(robot: Robot, samples: usize, seed: u64) -> Result<CheckReport> {
     if samples == 0 {
         return Err(crate::Error::invalid("samples", "0; check at least one random state"));
     }
@@ -103,9 +103,9 @@ pub fn check_derivatives(robot: GeneratedRobot, samples: usize, seed: u64) -> Re
     let (mut nws, mut gws) = (native.workspace()?, generated.workspace()?);
     let mut gravity_ws = robot.gravity_workspace()?;
     let mut data = model.create_data();
-    let frames: Vec<_> = robot.frame_names().map(|f| robot.frame(f)).collect::<Result<_>>()?;
-    let mut frame_ws: Vec<_> = frames.iter().map(|f| f.workspace()).collect::<Result<_>>()?;
-    let frame_ids: Vec<_> = frames.iter().map(|f| model.frame_id(f.name())).collect::<Result<_>>()?;
+    let mut frames: Vec<_> = robot.frame_names().map(|f| robot.frame(f)).collect::<Result<_>>()?;
+    let frame_ids: Vec<_> = frames.iter().map(|f| model.frame_id(f.frame_name())).collect::<Result<_>>()?;
+    let mut jac = Matrix3xX::zeros(n);
     let mut rng = StdRng::seed_from_u64(seed);
     let mut worst = Worst(Vec::new());
     let name = robot.name();
@@ -121,44 +121,58 @@ pub fn check_derivatives(robot: GeneratedRobot, samples: usize, seed: u64) -> Re
         native.derivatives(&mut nws, &x, &u, &mut xn, &mut fxn, &mut fun)?;
         let d = format!("{name}_step_derivatives");
         worst.record(format!("{d}.x_next"), "native ABA step", VALUE_TOLERANCE, relative_error(&xg, &xn));
-        worst.record(format!("{d}.fx"), "central FD of native step", DERIVATIVE_TOLERANCE, relative_error(fxg.as_slice(), fxn.as_slice()));
-        worst.record(format!("{d}.fu"), "central FD of native step", DERIVATIVE_TOLERANCE, relative_error(fug.as_slice(), fun.as_slice()));
+        worst.record(
+            format!("{d}.fx"),
+            "central FD of native step",
+            DERIVATIVE_TOLERANCE,
+            relative_error(fxg.as_slice(), fxn.as_slice()),
+        );
+        worst.record(
+            format!("{d}.fu"),
+            "central FD of native step",
+            DERIVATIVE_TOLERANCE,
+            relative_error(fug.as_slice(), fun.as_slice()),
+        );
         let mut g = vec![0.0; n];
         robot.gravity(&mut gravity_ws, &x[..n], &mut g)?;
         let gn = dynamics::gravity_torques(&model, &mut data, &x[..n])?;
         worst.record(format!("{name}_gravity.g"), "native RNEA", VALUE_TOLERANCE, relative_error(&g, gn.as_slice()));
-        for ((frame, ws), &id) in frames.iter().zip(&mut frame_ws).zip(&frame_ids) {
-            let tag = format!("{name}_{}", frame.name());
-            let mut h = [0.0; 3];
-            frame.position(ws, &x[..n], &mut h)?;
-            let hn = dynamics::frame_placement(&model, &mut data, &x[..n], id)?.translation;
-            worst.record(format!("{tag}_position.h"), "native kinematics", VALUE_TOLERANCE, relative_error(&h, hn.as_slice()));
-            let target: [f64; 3] = std::array::from_fn(|a| hn[a] + rng.random_range(-0.3..=0.3));
-            let (mut grad, mut hess) = (vec![0.0; 2 * n], vec![0.0; 4 * n * n]);
-            let phi = frame.reach(ws, &x, &target, &mut grad, &mut hess)?;
-            let position = |data: &mut crate::model::Data, z: &[f64]| -> Result<DVector<f64>> {
-                Ok(DVector::from_column_slice(dynamics::frame_placement(&model, data, &z[..n], id)?.translation.as_slice()))
-            };
-            let t = DVector::from_column_slice(&target);
-            let phi_native = (position(&mut data, &x)? - &t).norm_squared();
-            worst.record(format!("{tag}_reach.phi"), "native kinematics", VALUE_TOLERANCE, relative_error(&[phi], &[phi_native]));
-            // Central differences of the native position give phi_x and J; phi_xx = 2 J^T J.
-            let mut jac = DMatrix::zeros(3, 2 * n);
-            let mut grad_fd = vec![0.0; 2 * n];
-            let mut z = x.clone();
-            for k in 0..2 * n {
-                let step = FD_STEP * x[k].abs().max(1.0);
-                z[k] = x[k] + step;
-                let plus = position(&mut data, &z)?;
-                z[k] = x[k] - step;
-                let minus = position(&mut data, &z)?;
-                z[k] = x[k];
-                jac.set_column(k, &((&plus - &minus) / (2.0 * step)));
-                grad_fd[k] = ((&plus - &t).norm_squared() - (&minus - &t).norm_squared()) / (2.0 * step);
+        for (frame, &id) in frames.iter_mut().zip(&frame_ids) {
+            let tag = format!("{name}_{}", frame.frame_name());
+            let q = &x[..n];
+            let hn = dynamics::frame_placement(&model, &mut data, q, id)?.translation;
+            let h = frame.position(q)?;
+            worst.record(
+                format!("{tag}_position.h"),
+                "native kinematics",
+                VALUE_TOLERANCE,
+                relative_error(h.as_slice(), hn.as_slice()),
+            );
+            let h = frame.position_jacobian(q, &mut jac)?;
+            worst.record(
+                format!("{tag}_jacobian.h"),
+                "native kinematics",
+                VALUE_TOLERANCE,
+                relative_error(h.as_slice(), hn.as_slice()),
+            );
+            // Central differences of the native position.
+            let mut jac_fd = Matrix3xX::zeros(n);
+            let mut z = q.to_vec();
+            for k in 0..n {
+                let step = FD_STEP * q[k].abs().max(1.0);
+                z[k] = q[k] + step;
+                let plus = dynamics::frame_placement(&model, &mut data, &z, id)?.translation;
+                z[k] = q[k] - step;
+                let minus = dynamics::frame_placement(&model, &mut data, &z, id)?.translation;
+                z[k] = q[k];
+                jac_fd.set_column(k, &((plus - minus) / (2.0 * step)));
             }
-            let hess_fd = jac.transpose() * &jac * 2.0;
-            worst.record(format!("{tag}_reach.phi_x"), "central FD of native kinematics", DERIVATIVE_TOLERANCE, relative_error(&grad, &grad_fd));
-            worst.record(format!("{tag}_reach.phi_xx"), "2 J^T J, J by central FD", DERIVATIVE_TOLERANCE, relative_error(&hess, hess_fd.as_slice()));
+            worst.record(
+                format!("{tag}_jacobian.J"),
+                "central FD of native kinematics",
+                DERIVATIVE_TOLERANCE,
+                relative_error(jac.as_slice(), jac_fd.as_slice()),
+            );
         }
     }
     Ok(CheckReport { robot: name, samples, rows: worst.0 })

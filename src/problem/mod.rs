@@ -1,5 +1,10 @@
 //! The optimal-control problem with a task hierarchy (eq. 3): dynamics, initial state, horizon,
-//! tasks in priority order and the initial control trajectory.
+//! tasks in priority order and the initial control trajectory; and [`file`], the problem
+//! files that describe one on a compiled robot ([`ProblemSpec`]).
+
+pub mod file;
+
+pub use file::{ProblemFile, ProblemSpec, SpecError};
 
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{check_vector, Error, Result};
@@ -44,7 +49,11 @@ impl<D: DiscreteDynamics> Problem<D> {
     /// previous solution's controls).
     pub fn set_initial_controls(&mut self, controls: &[DVector<f64>]) -> Result<()> {
         if controls.len() != self.horizon {
-            return Err(Error::Dimension { what: "initial controls".into(), expected: self.horizon, got: controls.len() });
+            return Err(Error::Dimension {
+                what: "initial controls".into(),
+                expected: self.horizon,
+                got: controls.len(),
+            });
         }
         for (i, u) in controls.iter().enumerate() {
             check_vector(&format!("initial control {i}"), u.as_slice(), self.dynamics.nu())?;
@@ -80,7 +89,8 @@ impl<D: DiscreteDynamics> Problem<D> {
         self.tasks.iter().map(|t| t.name().to_string()).collect()
     }
 
-    /// The tasks, for inspection (for instance a reaching task's frame position).
+    /// The tasks. Mutable because evaluating a task uses its scratch memory: to read a
+    /// reaching task's frame position, say, or to evaluate costs on another trajectory.
     pub fn tasks_mut(&mut self) -> &mut [Box<dyn Task>] {
         &mut self.tasks
     }

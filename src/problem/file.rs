@@ -1,5 +1,6 @@
-//! Problem files of `hddp solve`: a TOML description of one prioritized optimal-control problem
-//! on a generated robot, its parsing, validation, and the [`Problem`] and solver built from it.
+//! Problem files: a TOML description of one prioritized optimal-control problem on a compiled
+//! robot (what `hddp solve` reads), its parsing, its validation (once, by the library's own
+//! constructors, with errors that name the field), and the [`Problem`] and solve built from it.
 //!
 //! # Format
 //!
@@ -47,10 +48,11 @@
 //! line naming the field (`tasks[2].target`, counting tasks from 0) and saying what is accepted.
 //! TOML integers are accepted where numbers are expected.
 
-use hddp::generated::{self, GeneratedDynamics, GeneratedRobot};
-use hddp::problem::Problem;
-use hddp::solver::{DensePoc, Hddp, Ilqr, Settings, Solution};
-use hddp::tasks::{Effort, FrameReach, StatePosture, Task, Timing, WeightedSum};
+use super::Problem;
+use crate::error::check_vector;
+use crate::robots::{self, Robot, RobotDynamics};
+use crate::solver::{dense_poc_memory_gib, DensePoc, Hddp, Ilqr, Settings, Solution, DENSE_POC_MAX_MEMORY_GIB};
+use crate::tasks::{check_weight, Effort, FrameReach, StatePosture, Task, Timing, WeightedSum};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::ops::Range;
@@ -59,34 +61,37 @@ use std::ops::Range;
 pub const MAX_HORIZON: usize = 100_000;
 /// The largest iteration limit accepted (the solvers reserve their log up front).
 pub const MAX_ITERATIONS: usize = 100_000;
-/// The most memory the dense POC solver may ask for, bytes (it grows as `(nu N)^2`).
-const MAX_POC_BYTES: f64 = 8.0 * (1u64 << 30) as f64;
 
 /// What is wrong with a problem file, and where: `at` is a field path (`tasks[2].target`) or,
 /// for a TOML syntax error, a position.
 #[derive(Clone, Debug, PartialEq)]
-pub struct FileError {
+pub struct SpecError {
     /// The field path or position.
     pub at: String,
     /// What is wrong and what is accepted (one line).
     pub message: String,
 }
 
-impl FileError {
+impl SpecError {
     fn new(at: impl Into<String>, message: impl Into<String>) -> Self {
-        FileError { at: at.into(), message: one_line(&message.into()) }
+        SpecError { at: at.into(), message: one_line(&message.into()) }
     }
 
-    /// A library error about field `at`: its own message, without the library's field name.
-    fn library(at: impl Into<String>, e: hddp::Error) -> Self {
+    /// A library error about field `at`: its own message, without the library's field name;
+    /// a non-finite entry is located by its index (`x0[11]`).
+    fn library(at: impl Into<String>, e: crate::Error) -> Self {
+        let at = at.into();
         match e {
-            hddp::Error::Invalid { message, .. } => FileError::new(at, message),
-            other => FileError::new(at, other.to_string()),
+            crate::Error::Invalid { message, .. } => SpecError::new(at, message),
+            crate::Error::NonFinite { index, value, .. } => {
+                SpecError::new(format!("{at}[{index}]"), format!("{value}; every entry must be finite"))
+            }
+            other => SpecError::new(at, other.to_string()),
         }
     }
 }
 
-impl fmt::Display for FileError {
+impl fmt::Display for SpecError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}: {}", self.at, self.message)
     }
@@ -296,7 +301,7 @@ pub struct Overrides {
 /// A validated task, numbers resolved.
 #[derive(Clone, Debug, PartialEq)]
 pub enum TaskSpec {
-    /// [`FrameReach::generated`].
+    /// [`FrameReach`] of a robot frame.
     Reach {
         /// Task frame.
         frame: String,
@@ -330,11 +335,11 @@ pub enum TaskSpec {
     },
 }
 
-/// A validated problem: everything needed to build the problem and its solver.
+/// A validated problem file: everything needed to build the problem and solve it.
 #[derive(Clone, Debug)]
-pub struct Spec {
-    /// The generated robot.
-    pub robot: GeneratedRobot,
+pub struct ProblemSpec {
+    /// The compiled robot.
+    pub robot: Robot,
     /// Number of steps.
     pub horizon: usize,
     /// Initial state.
@@ -351,41 +356,24 @@ pub struct Spec {
     pub resolved: ProblemFile,
 }
 
-/// One of the three solvers.
-pub enum Solver {
-    /// HDDP.
-    Hddp(Box<Hddp<GeneratedDynamics>>),
-    /// Weighted iLQR.
-    Ilqr(Box<Ilqr<GeneratedDynamics>>),
-    /// Dense POC.
-    Poc(Box<DensePoc<GeneratedDynamics>>),
-}
-
-impl Solver {
-    /// Solves from the initial controls.
-    pub fn solve(&mut self) -> hddp::Result<Solution> {
-        match self {
-            Solver::Hddp(s) => s.solve(),
-            Solver::Ilqr(s) => s.solve(),
-            Solver::Poc(s) => s.solve(),
-        }
-    }
-}
-
 /// Parses `text` (TOML) into the file structure: syntax errors, unknown fields and values of
 /// the wrong type, each located.
-pub fn parse(text: &str) -> Result<ProblemFile, FileError> {
+pub fn parse(text: &str) -> Result<ProblemFile, SpecError> {
     let tree = toml::de::DeTable::parse(text).map_err(|e| {
         let at = e.span().map(|s| position(text, s.start)).unwrap_or_else(|| "file".to_string());
-        FileError::new(at, format!("invalid TOML: {}", e.message()))
+        SpecError::new(at, format!("invalid TOML: {}", e.message()))
     })?;
     toml::from_str::<ProblemFile>(text).map_err(|e| match e.span() {
         Some(span) => {
             let path = path_at(tree.get_ref(), &span);
-            let at = if path.is_empty() { position(text, span.start) } else { format!("{path} ({})", position(text, span.start)) };
-            FileError::new(at, e.message())
+            let at = if path.is_empty() {
+                position(text, span.start)
+            } else {
+                format!("{path} ({})", position(text, span.start))
+            };
+            SpecError::new(at, e.message())
         }
-        None => FileError::new("file", e.message()),
+        None => SpecError::new("file", e.message()),
     })
 }
 
@@ -407,7 +395,9 @@ fn path_at(root: &toml::de::DeTable<'_>, span: &Range<usize>) -> String {
     fn value(v: &toml::Spanned<toml::de::DeValue<'_>>, span: &Range<usize>, path: String) -> Option<String> {
         let inner = match v.get_ref() {
             toml::de::DeValue::Table(t) => table(t, span, &path),
-            toml::de::DeValue::Array(items) => items.iter().enumerate().find_map(|(i, item)| value(item, span, format!("{path}[{i}]"))),
+            toml::de::DeValue::Array(items) => {
+                items.iter().enumerate().find_map(|(i, item)| value(item, span, format!("{path}[{i}]")))
+            }
             _ => None,
         };
         inner.or_else(|| contains(&v.span(), span).then_some(path))
@@ -425,47 +415,47 @@ fn path_at(root: &toml::de::DeTable<'_>, span: &Range<usize>) -> String {
     table(root, span, "").unwrap_or_default()
 }
 
-/// Checks that `v` has `len` finite entries; `what` says what they are.
-fn check_list(at: &str, v: &[f64], len: usize, what: &str) -> Result<(), FileError> {
-    if v.len() != len {
-        return Err(FileError::new(at, format!("{} numbers; give {len}: {what}", v.len())));
-    }
-    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-        return Err(FileError::new(format!("{at}[{i}]"), format!("{}; every entry must be finite", v[i])));
-    }
-    Ok(())
+/// Checks that `v` has `len` finite entries (the library's [`check_vector`]); `what` says
+/// what they are.
+fn check_list(at: &str, v: &[f64], len: usize, what: &str) -> Result<(), SpecError> {
+    check_vector(at, v, len).map_err(|e| match e {
+        crate::Error::Dimension { got, .. } => SpecError::new(at, format!("{got} numbers; give {len}: {what}")),
+        other => SpecError::library(at, other),
+    })
 }
 
-fn check_weight(at: &str, w: f64) -> Result<(), FileError> {
-    if !(w > 0.0 && w.is_finite()) {
-        return Err(FileError::new(at, format!("{w}; a weight must be finite and > 0")));
-    }
-    Ok(())
-}
-
-fn missing(at: &str, what: &str) -> FileError {
-    FileError::new(at, format!("missing; {what}"))
+fn missing(at: &str, what: &str) -> SpecError {
+    SpecError::new(at, format!("missing; {what}"))
 }
 
 impl ProblemFile {
     /// Checks every field and resolves defaults, names and gravity compensation.
-    pub fn resolve(&self, overrides: Overrides) -> Result<Spec, FileError> {
-        let names: Vec<&str> = generated::robots().map(|r| r.name()).collect();
-        let robot_name = self.robot.as_deref().ok_or_else(|| missing("robot", &format!("give a generated robot ({}; `hddp robots` lists them)", names.join(", "))))?;
-        let robot = generated::robot(robot_name).map_err(|e| FileError::library("robot", e))?;
+    pub fn resolve(&self, overrides: Overrides) -> Result<ProblemSpec, SpecError> {
+        let names: Vec<&str> = robots::all().map(|r| r.name()).collect();
+        let robot_name = self.robot.as_deref().ok_or_else(|| {
+            missing("robot", &format!("give a generated robot ({}; `hddp robots` lists them)", names.join(", ")))
+        })?;
+        let robot = robots::robot(robot_name).map_err(|e| SpecError::library("robot", e))?;
         let (nv, nx) = (robot.nv(), robot.nx());
 
         let horizon = self.horizon.ok_or_else(|| missing("horizon", "give the number of steps N >= 1"))?;
         if horizon == 0 || horizon > MAX_HORIZON {
-            return Err(FileError::new("horizon", format!("{horizon}; N must be in 1..={MAX_HORIZON}")));
+            return Err(SpecError::new("horizon", format!("{horizon}; N must be in 1..={MAX_HORIZON}")));
         }
 
         if let Some(dt) = self.dt {
             if !(dt > 0.0 && dt.is_finite()) {
-                return Err(FileError::new("dt", format!("{dt}; the time step must be finite and > 0 s (robot '{}' was generated with dt = {} s)", robot.name(), robot.dt())));
+                return Err(SpecError::new(
+                    "dt",
+                    format!(
+                        "{dt}; the time step must be finite and > 0 s (robot '{}' was generated with dt = {} s)",
+                        robot.name(),
+                        robot.dt()
+                    ),
+                ));
             }
             if (dt - robot.dt()).abs() > 1e-12 * robot.dt() {
-                return Err(FileError::new(
+                return Err(SpecError::new(
                     "dt",
                     format!(
                         "{dt} s, but robot '{name}' was generated with dt = {} s; omit dt or set it to {}, or regenerate the robot with scripts/codegen generate {name} --dt {dt} and rebuild",
@@ -488,13 +478,16 @@ impl ProblemFile {
 
         let initial = self.initial_controls.clone().unwrap_or_else(|| Values::Named("gravity".into()));
         let initial_controls = match &initial {
-            Values::Named(n) if n == "gravity" => gravity().map_err(|e| FileError::library("initial_controls", e))?,
+            Values::Named(n) if n == "gravity" => gravity().map_err(|e| SpecError::library("initial_controls", e))?,
             Values::List(u) => {
                 check_list("initial_controls", u, nv, &format!("nv = {nv} torques for robot '{}'", robot.name()))?;
                 u.clone()
             }
             Values::Named(n) => {
-                return Err(FileError::new("initial_controls", format!("'{n}'; give \"gravity\" (gravity compensation at x0) or a list of nv = {nv} torques")))
+                return Err(SpecError::new(
+                    "initial_controls",
+                    format!("'{n}'; give \"gravity\" (gravity compensation at x0) or a list of nv = {nv} torques"),
+                ))
             }
         };
 
@@ -504,7 +497,7 @@ impl ProblemFile {
 
         let files = self.tasks.as_deref().unwrap_or_default();
         if files.is_empty() {
-            return Err(FileError::new("tasks", "no task; give at least one [[tasks]] table, highest priority first"));
+            return Err(SpecError::new("tasks", "no task; give at least one [[tasks]] table, highest priority first"));
         }
         let mut tasks = Vec::with_capacity(files.len());
         let mut resolved_tasks = Vec::with_capacity(files.len());
@@ -515,12 +508,11 @@ impl ProblemFile {
         }
 
         if solver == SolverKind::Poc {
-            let m = (nv * horizon) as f64;
-            let bytes = 8.0 * m * m * (12 + files.len()) as f64;
-            if bytes > MAX_POC_BYTES {
-                return Err(FileError::new(
+            let gib = dense_poc_memory_gib(nv, horizon, files.len());
+            if gib > DENSE_POC_MAX_MEMORY_GIB {
+                return Err(SpecError::new(
                     "solver",
-                    format!("\"poc\" would need about {:.0} GiB for N = {horizon} and nu = {nv} (it grows as (nu N)^2); use \"hddp\" or a shorter horizon", bytes / (1u64 << 30) as f64),
+                    format!("\"poc\" would need about {gib:.0} GiB for N = {horizon} and nu = {nv} (it grows as (nu N)^2, limit {DENSE_POC_MAX_MEMORY_GIB} GiB); use \"hddp\" or a shorter horizon"),
                 ));
             }
         }
@@ -535,26 +527,29 @@ impl ProblemFile {
             settings: Some(settings.clone()),
             tasks: Some(resolved_tasks),
         };
-        Ok(Spec { robot, horizon, x0, initial_controls, solver, settings, tasks, resolved })
+        Ok(ProblemSpec { robot, horizon, x0, initial_controls, solver, settings, tasks, resolved })
     }
 
     /// The library's defaults, the file's `[settings]`, then the command line, validated by
     /// the library.
-    fn settings(&self, overrides: Overrides) -> Result<Settings, FileError> {
+    fn settings(&self, overrides: Overrides) -> Result<Settings, SpecError> {
         let mut s = self.settings.clone().unwrap_or_default();
         s.verbose = overrides.verbose;
         if s.max_iterations > MAX_ITERATIONS {
-            return Err(FileError::new("settings.max_iterations", format!("{}; at most {MAX_ITERATIONS}", s.max_iterations)));
+            return Err(SpecError::new(
+                "settings.max_iterations",
+                format!("{}; at most {MAX_ITERATIONS}", s.max_iterations),
+            ));
         }
         if let Some(n) = overrides.max_iterations {
             if n == 0 || n > MAX_ITERATIONS {
-                return Err(FileError::new("--max-iterations", format!("{n}; give 1..={MAX_ITERATIONS}")));
+                return Err(SpecError::new("--max-iterations", format!("{n}; give 1..={MAX_ITERATIONS}")));
             }
             s.max_iterations = n;
         }
         s.validate().map_err(|e| match e {
-            hddp::Error::Invalid { what, message } => FileError::new(format!("settings.{what}"), message),
-            other => FileError::new("settings", other.to_string()),
+            crate::Error::Invalid { what, message } => SpecError::new(format!("settings.{what}"), message),
+            other => SpecError::new("settings", other.to_string()),
         })?;
         Ok(s)
     }
@@ -562,21 +557,31 @@ impl ProblemFile {
 
 /// Checks task `i` and resolves it: the spec to build, and the task as solved (defaults filled in).
 fn resolve_task(
-    robot: GeneratedRobot,
+    robot: Robot,
     x0: &[f64],
-    gravity: &dyn Fn() -> hddp::Result<Vec<f64>>,
+    gravity: &dyn Fn() -> crate::Result<Vec<f64>>,
     i: usize,
     t: &TaskFile,
-) -> Result<(TaskSpec, TaskFile), FileError> {
+) -> Result<(TaskSpec, TaskFile), SpecError> {
     let at = |field: &str| format!("tasks[{i}].{field}");
     let (nv, nx) = (robot.nv(), robot.nx());
-    let kind = t.kind.ok_or_else(|| missing(&at("kind"), "give one of \"reach\", \"effort\", \"posture\", \"final_velocity\""))?;
+    let kind = t
+        .kind
+        .ok_or_else(|| missing(&at("kind"), "give one of \"reach\", \"effort\", \"posture\", \"final_velocity\""))?;
     if let Some(extra) = t.given().into_iter().find(|f| !kind.fields().contains(f)) {
-        return Err(FileError::new(at(extra), format!("not a field of {} {} task (it takes kind, {})", if kind == TaskKind::Effort { "an" } else { "a" }, kind.name(), kind.fields().join(", "))));
+        return Err(SpecError::new(
+            at(extra),
+            format!(
+                "not a field of {} {} task (it takes kind, {})",
+                if kind == TaskKind::Effort { "an" } else { "a" },
+                kind.name(),
+                kind.fields().join(", ")
+            ),
+        ));
     }
-    let weight = || -> Result<f64, FileError> {
+    let weight = || -> Result<f64, SpecError> {
         let w = t.weight.unwrap_or(1.0);
-        check_weight(&at("weight"), w)?;
+        check_weight("weight", w).map_err(|e| SpecError::library(at("weight"), e))?;
         Ok(w)
     };
     let timing = t.timing.unwrap_or(TimingName::Final);
@@ -584,29 +589,49 @@ fn resolve_task(
     let spec = match kind {
         TaskKind::Reach => {
             let frame = t.frame.as_deref().ok_or_else(|| {
-                missing(&at("frame"), &format!("give a task frame of robot '{}' ({})", robot.name(), robot.frame_names().collect::<Vec<_>>().join(", ")))
+                missing(
+                    &at("frame"),
+                    &format!(
+                        "give a task frame of robot '{}' ({})",
+                        robot.name(),
+                        robot.frame_names().collect::<Vec<_>>().join(", ")
+                    ),
+                )
             })?;
-            robot.frame(frame).map_err(|e| FileError::library(at("frame"), e))?;
-            let target = t.target.as_deref().ok_or_else(|| missing(&at("target"), "give the target point [x, y, z] in m (world frame)"))?;
+            robot.frame(frame).map_err(|e| SpecError::library(at("frame"), e))?;
+            let target = t
+                .target
+                .as_deref()
+                .ok_or_else(|| missing(&at("target"), "give the target point [x, y, z] in m (world frame)"))?;
             check_list(&at("target"), target, 3, "the target point [x, y, z] in m (world frame)")?;
             let weight = weight()?;
             resolved.frame = Some(frame.to_string());
             resolved.target = Some(target.to_vec());
             resolved.timing = Some(timing);
             resolved.weight = Some(weight);
-            TaskSpec::Reach { frame: frame.to_string(), target: [target[0], target[1], target[2]], timing: timing.into(), weight }
+            TaskSpec::Reach {
+                frame: frame.to_string(),
+                target: [target[0], target[1], target[2]],
+                timing: timing.into(),
+                weight,
+            }
         }
         TaskKind::Effort => {
             let weight = weight()?;
             let reference = match &t.reference {
                 None => None,
-                Some(Values::Named(n)) if n == "gravity" => Some(gravity().map_err(|e| FileError::library(at("reference"), e))?),
+                Some(Values::Named(n)) if n == "gravity" => {
+                    Some(gravity().map_err(|e| SpecError::library(at("reference"), e))?)
+                }
                 Some(Values::List(u)) => {
                     check_list(&at("reference"), u, nv, &format!("nv = {nv} torques for robot '{}'", robot.name()))?;
                     Some(u.clone())
                 }
                 Some(Values::Named(n)) => {
-                    return Err(FileError::new(at("reference"), format!("'{n}'; give \"gravity\" (gravity compensation at x0) or a list of nv = {nv} torques")))
+                    return Err(SpecError::new(
+                        at("reference"),
+                        format!("'{n}'; give \"gravity\" (gravity compensation at x0) or a list of nv = {nv} torques"),
+                    ))
                 }
             };
             resolved.weight = Some(weight);
@@ -615,22 +640,38 @@ fn resolve_task(
         }
         TaskKind::Posture => {
             let reference = match &t.reference {
-                None => return Err(missing(&at("reference"), &format!("give \"x0\" or a list of 2 nv = {nx} numbers (q then v)"))),
+                None => {
+                    return Err(missing(
+                        &at("reference"),
+                        &format!("give \"x0\" or a list of 2 nv = {nx} numbers (q then v)"),
+                    ))
+                }
                 Some(Values::Named(n)) if n == "x0" => x0.to_vec(),
                 Some(Values::List(r)) => {
-                    check_list(&at("reference"), r, nx, &format!("2 nv = {nx} for robot '{}' (q then v)", robot.name()))?;
+                    check_list(
+                        &at("reference"),
+                        r,
+                        nx,
+                        &format!("2 nv = {nx} for robot '{}' (q then v)", robot.name()),
+                    )?;
                     r.clone()
                 }
-                Some(Values::Named(n)) => return Err(FileError::new(at("reference"), format!("'{n}'; give \"x0\" or a list of 2 nv = {nx} numbers (q then v)"))),
+                Some(Values::Named(n)) => {
+                    return Err(SpecError::new(
+                        at("reference"),
+                        format!("'{n}'; give \"x0\" or a list of 2 nv = {nx} numbers (q then v)"),
+                    ))
+                }
             };
-            let weights = t.weights.as_deref().ok_or_else(|| missing(&at("weights"), &format!("give 2 nv = {nx} weights >= 0 (q then v), not all zero")))?;
-            check_list(&at("weights"), weights, nx, &format!("one weight >= 0 per state coordinate, 2 nv = {nx} (q then v)"))?;
-            if let Some(j) = weights.iter().position(|w| *w < 0.0) {
-                return Err(FileError::new(format!("{}[{j}]", at("weights")), format!("{}; weights must be >= 0", weights[j])));
-            }
-            if weights.iter().all(|w| *w == 0.0) {
-                return Err(FileError::new(at("weights"), "all zero; give at least one positive weight"));
-            }
+            let weights = t.weights.as_deref().ok_or_else(|| {
+                missing(&at("weights"), &format!("give 2 nv = {nx} weights >= 0 (q then v), not all zero"))
+            })?;
+            check_list(
+                &at("weights"),
+                weights,
+                nx,
+                &format!("one weight >= 0 per state coordinate, 2 nv = {nx} (q then v)"),
+            )?;
             resolved.reference = t.reference.clone();
             resolved.weights = Some(weights.to_vec());
             resolved.timing = Some(timing);
@@ -642,30 +683,42 @@ fn resolve_task(
             TaskSpec::FinalVelocity { weight }
         }
     };
+    // The task's own constructor checks the rest (the one place each rule is written); its
+    // error names the field of this task it is about.
+    spec.build(robot).map_err(|e| match &e {
+        crate::Error::Invalid { what, .. } if what.contains("weights") => SpecError::library(at("weights"), e),
+        _ => SpecError::library(format!("tasks[{i}]"), e),
+    })?;
     Ok((spec, resolved))
 }
 
-impl Spec {
+impl TaskSpec {
+    /// The task, with its own weight, on `robot`.
+    pub fn build(&self, robot: Robot) -> crate::Result<Box<dyn Task>> {
+        let nv = robot.nv();
+        Ok(match self {
+            TaskSpec::Reach { frame, target, timing, weight } => {
+                Box::new(FrameReach::new(robot.frame(frame)?, *target, *timing, *weight)?)
+            }
+            TaskSpec::Effort { weight, reference: None } => Box::new(Effort::new(nv, *weight)?),
+            TaskSpec::Effort { weight, reference: Some(r) } => Box::new(Effort::about(r.clone(), *weight)?),
+            TaskSpec::Posture { reference, weights, timing } => {
+                Box::new(StatePosture::new("posture", *timing, reference.clone(), weights.clone())?)
+            }
+            TaskSpec::FinalVelocity { weight } => Box::new(StatePosture::final_velocity(nv, *weight)?),
+        })
+    }
+}
+
+impl ProblemSpec {
     /// The tasks, built, in priority order (each with its own weight).
-    pub fn build_tasks(&self) -> hddp::Result<Vec<Box<dyn Task>>> {
-        let nv = self.robot.nv();
-        self.tasks
-            .iter()
-            .map(|t| -> hddp::Result<Box<dyn Task>> {
-                Ok(match t {
-                    TaskSpec::Reach { frame, target, timing, weight } => Box::new(FrameReach::generated(self.robot, frame, *target, *timing, *weight)?),
-                    TaskSpec::Effort { weight, reference: None } => Box::new(Effort::new(nv, *weight)?),
-                    TaskSpec::Effort { weight, reference: Some(r) } => Box::new(Effort::about(r.clone(), *weight)?),
-                    TaskSpec::Posture { reference, weights, timing } => Box::new(StatePosture::new("posture", *timing, reference.clone(), weights.clone())?),
-                    TaskSpec::FinalVelocity { weight } => Box::new(StatePosture::final_velocity(nv, *weight)?),
-                })
-            })
-            .collect()
+    pub fn build_tasks(&self) -> crate::Result<Vec<Box<dyn Task>>> {
+        self.tasks.iter().map(|t| t.build(self.robot)).collect()
     }
 
     /// The problem as its solver takes it: the hierarchy, or for iLQR one
     /// [`WeightedSum`] of every task (each already carrying its weight, so summed with 1).
-    pub fn problem(&self) -> hddp::Result<Problem<GeneratedDynamics>> {
+    pub fn problem(&self) -> crate::Result<Problem<RobotDynamics>> {
         let mut tasks = self.build_tasks()?;
         if self.solver == SolverKind::Ilqr {
             let terms = tasks.into_iter().map(|t| (1.0, t)).collect();
@@ -674,14 +727,14 @@ impl Spec {
         Problem::new(self.robot.dynamics(), self.x0.clone(), self.horizon, tasks, self.initial_controls.clone())
     }
 
-    /// The solver, its workspaces allocated.
-    pub fn solver(&self) -> hddp::Result<Solver> {
+    /// Solves the problem with the file's solver, from its initial controls.
+    pub fn solve(&self) -> crate::Result<Solution> {
         let (problem, settings) = (self.problem()?, self.settings.clone());
-        Ok(match self.solver {
-            SolverKind::Hddp => Solver::Hddp(Box::new(Hddp::new(problem, settings)?)),
-            SolverKind::Ilqr => Solver::Ilqr(Box::new(Ilqr::new(problem, settings)?)),
-            SolverKind::Poc => Solver::Poc(Box::new(DensePoc::new(problem, settings)?)),
-        })
+        match self.solver {
+            SolverKind::Hddp => Hddp::new(problem, settings)?.solve(),
+            SolverKind::Ilqr => Ilqr::new(problem, settings)?.solve(),
+            SolverKind::Poc => DensePoc::new(problem, settings)?.solve(),
+        }
     }
 }
 
@@ -704,7 +757,7 @@ weight = 1e-3
 reference = "gravity"
 "#;
 
-    fn error(text: &str) -> FileError {
+    fn error(text: &str) -> SpecError {
         match parse(text).and_then(|f| f.resolve(Overrides::default())) {
             Ok(_) => panic!("accepted:\n{text}"),
             Err(e) => e,
@@ -730,7 +783,10 @@ reference = "gravity"
         let again = parse(&text).unwrap();
         assert_eq!(again, spec.resolved, "{text}");
         let spec2 = again.resolve(Overrides::default()).unwrap();
-        assert_eq!((spec2.tasks, spec2.x0, spec2.initial_controls, spec2.settings), (spec.tasks, spec.x0, spec.initial_controls, spec.settings));
+        assert_eq!(
+            (spec2.tasks, spec2.x0, spec2.initial_controls, spec2.settings),
+            (spec.tasks, spec.x0, spec.initial_controls, spec.settings)
+        );
     }
 
     #[test]

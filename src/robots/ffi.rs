@@ -47,10 +47,10 @@ impl std::fmt::Debug for FunctionSpec {
 pub struct FrameSpec {
     /// Frame name.
     pub name: &'static str,
-    /// `h(q)`: the frame origin in the world, `(x) -> (p[3])`.
+    /// `h(q)`: the frame origin in the world, `(q) -> (h[3])`.
     pub position: FunctionSpec,
-    /// `phi = |h(q) - target|^2` with its gradient and Gauss-Newton Hessian in `x`.
-    pub reach: FunctionSpec,
+    /// `(q) -> (h[3], J[3 x nv])`, `J = dh/dq`.
+    pub jacobian: FunctionSpec,
 }
 
 /// Everything `build.rs` knows about one generated robot.
@@ -142,7 +142,10 @@ impl FunctionSpec {
     fn mismatch(&self, what: &str) -> Error {
         Error::invalid(
             "generated code",
-            format!("function {}: {what}, unlike its manifest; regenerate the robot with scripts/codegen generate", self.symbol),
+            format!(
+                "function {}: {what}, unlike its manifest; regenerate the robot with scripts/codegen generate",
+                self.symbol
+            ),
         )
     }
 
@@ -155,7 +158,13 @@ impl FunctionSpec {
         if inputs.len() != self.inputs.len() || outputs.len() != self.outputs.len() {
             return Err(Error::invalid(
                 self.symbol,
-                format!("takes {} inputs and {} outputs, got {} and {}", self.inputs.len(), self.outputs.len(), inputs.len(), outputs.len()),
+                format!(
+                    "takes {} inputs and {} outputs, got {} and {}",
+                    self.inputs.len(),
+                    self.outputs.len(),
+                    inputs.len(),
+                    outputs.len()
+                ),
             ));
         }
         for (shape, x) in self.inputs.iter().zip(inputs) {
@@ -163,7 +172,11 @@ impl FunctionSpec {
         }
         for (shape, y) in self.outputs.iter().zip(outputs.iter()) {
             if y.len() != shape.rows * shape.cols {
-                return Err(Error::Dimension { what: shape.name.to_string(), expected: shape.rows * shape.cols, got: y.len() });
+                return Err(Error::Dimension {
+                    what: shape.name.to_string(),
+                    expected: shape.rows * shape.cols,
+                    got: y.len(),
+                });
             }
         }
         for (slot, x) in ws.arg.iter_mut().zip(inputs) {
@@ -178,7 +191,10 @@ impl FunctionSpec {
         ws.arg.fill(std::ptr::null());
         ws.res.fill(std::ptr::null_mut());
         if rc != 0 {
-            return Err(Error::Numerical { what: self.symbol.to_string(), message: format!("generated code returned {rc}") });
+            return Err(Error::Numerical {
+                what: self.symbol.to_string(),
+                message: format!("generated code returned {rc}"),
+            });
         }
         Ok(())
     }

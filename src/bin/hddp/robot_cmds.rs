@@ -3,14 +3,14 @@
 
 use hddp::dynamics::DiscreteDynamics;
 use hddp::error::check_vector;
-use hddp::generated::{self, check};
+use hddp::robots::{self, check};
 use hddp::{Error, Result};
 use nalgebra::DMatrix;
 
 /// Lists every generated robot of this build.
 pub fn robots() -> Result<()> {
     let mut any = false;
-    for r in generated::robots() {
+    for r in robots::all() {
         any = true;
         println!("{}: nv = {}, dt = {} s", r.name(), r.nv(), r.dt());
         println!("  joints: {}", r.joints().join(", "));
@@ -41,9 +41,12 @@ pub fn check_derivatives(args: &CheckArgs) -> Result<()> {
     if args.samples == 0 {
         return Err(Error::invalid("--samples", "0; check at least one state"));
     }
-    let robot = generated::robot(&args.robot)?;
+    let robot = robots::robot(&args.robot)?;
     let report = check::check_derivatives(robot, args.samples, args.seed)?;
-    println!("{}: {} random states (seed {}); error = max |generated - reference| / max(1, max |reference|)", report.robot, report.samples, args.seed);
+    println!(
+        "{}: {} random states (seed {}); error = max |generated - reference| / max(1, max |reference|)",
+        report.robot, report.samples, args.seed
+    );
     println!("{:<44} {:>10} {:>8}  {:<34} result", "output", "worst", "bound", "compared with");
     for row in &report.rows {
         let result = if row.passed() { "PASS" } else { "FAIL" };
@@ -53,7 +56,10 @@ pub fn check_derivatives(args: &CheckArgs) -> Result<()> {
     if failed > 0 {
         return Err(Error::Numerical {
             what: format!("robot '{}'", report.robot),
-            message: format!("{failed} of {} outputs exceed their bound; regenerate it with scripts/codegen generate", report.rows.len()),
+            message: format!(
+                "{failed} of {} outputs exceed their bound; regenerate it with scripts/codegen generate",
+                report.rows.len()
+            ),
         });
     }
     Ok(())
@@ -97,7 +103,7 @@ fn rows(m: &DMatrix<f64>) -> Vec<Vec<f64>> {
 /// Prints `{"f": x', "fx": df/dx, "fu": df/du}` of the generated dynamics at `x = (q, v)`, `u`
 /// as JSON, matrices as lists of rows.
 pub fn eval(args: &EvalArgs) -> Result<()> {
-    let robot = generated::robot(&args.robot)?;
+    let robot = robots::robot(&args.robot)?;
     let n = robot.nv();
     let q = parse_vector("q", &args.q, n)?;
     let v = parse_vector("v", &args.v, n)?;
@@ -109,7 +115,10 @@ pub fn eval(args: &EvalArgs) -> Result<()> {
     let (mut fx, mut fu) = (DMatrix::zeros(2 * n, 2 * n), DMatrix::zeros(2 * n, n));
     dynamics.derivatives(&mut ws, &x, &u, &mut f, &mut fx, &mut fu)?;
     if !f.iter().chain(fx.iter()).chain(fu.iter()).all(|y| y.is_finite()) {
-        return Err(Error::Numerical { what: format!("{}_step_derivatives", robot.name()), message: "a result is NaN or infinite at this state".into() });
+        return Err(Error::Numerical {
+            what: format!("{}_step_derivatives", robot.name()),
+            message: "a result is NaN or infinite at this state".into(),
+        });
     }
     println!("{}", serde_json::json!({ "f": f, "fx": rows(&fx), "fu": rows(&fu) }));
     Ok(())

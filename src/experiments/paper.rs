@@ -8,8 +8,8 @@
 //! every trial shifts each target by an offset drawn uniformly in [0, 5 cm] per axis.
 
 use crate::error::Result;
-use crate::generated::{GeneratedDynamics, GeneratedRobot};
 use crate::problem::Problem;
+use crate::robots::{Robot, RobotDynamics};
 use crate::tasks::{Effort, FrameReach, StatePosture, Task, Timing, WeightedSum};
 
 /// Horizon of every experiment.
@@ -79,19 +79,19 @@ pub enum Ending {
 }
 
 /// The reaching tasks of `test` with targets shifted by `offsets` (one per reach).
-pub fn reach_tasks(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], timing: Timing) -> Result<Vec<Box<dyn Task>>> {
+pub fn reach_tasks(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], timing: Timing) -> Result<Vec<Box<dyn Task>>> {
     test.reaches
         .iter()
         .zip(offsets.iter().chain(std::iter::repeat(&[0.0; 3])))
         .map(|((frame, target), off)| {
             let t = [target[0] + off[0], target[1] + off[1], target[2] + off[2]];
-            Ok(Box::new(FrameReach::generated(robot, frame, t, timing, 1.0)?) as Box<dyn Task>)
+            Ok(Box::new(FrameReach::new(robot.frame(frame)?, t, timing, 1.0)?) as Box<dyn Task>)
         })
         .collect()
 }
 
 /// The strict hierarchy of `test`: its reaches, optionally the rest task, then effort.
-pub fn hierarchy(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], ending: Ending) -> Result<Vec<Box<dyn Task>>> {
+pub fn hierarchy(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], ending: Ending) -> Result<Vec<Box<dyn Task>>> {
     let mut tasks = reach_tasks(robot, test, offsets, Timing::Final)?;
     if ending == Ending::AtRest {
         tasks.push(Box::new(StatePosture::final_velocity(robot.nv(), 1.0)?));
@@ -102,19 +102,19 @@ pub fn hierarchy(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], 
 
 /// The weighted single cost of Table II, `w^K g_1 + ... + w g_K + g_e`, with the reaching
 /// costs used "both as running cost and as final cost" (section V.D).
-pub fn weighted(robot: GeneratedRobot, test: &PaperTest, offsets: &[[f64; 3]], w: f64) -> Result<Vec<Box<dyn Task>>> {
+pub fn weighted(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], w: f64) -> Result<Vec<Box<dyn Task>>> {
     let reaches = reach_tasks(robot, test, offsets, Timing::Both)?;
     let effort: Box<dyn Task> = Box::new(Effort::new(robot.nv(), EFFORT_WEIGHT)?);
     Ok(vec![Box::new(WeightedSum::of_hierarchy(w, reaches, effort)?)])
 }
 
 /// The problem for a task list: x0 = 0, N = 50, gravity compensation as initial controls.
-pub fn problem(robot: GeneratedRobot, tasks: Vec<Box<dyn Task>>) -> Result<Problem<GeneratedDynamics>> {
+pub fn problem(robot: Robot, tasks: Vec<Box<dyn Task>>) -> Result<Problem<RobotDynamics>> {
     problem_with_horizon(robot, tasks, HORIZON)
 }
 
 /// As [`problem`] with another horizon (for the scaling study).
-pub fn problem_with_horizon(robot: GeneratedRobot, tasks: Vec<Box<dyn Task>>, horizon: usize) -> Result<Problem<GeneratedDynamics>> {
+pub fn problem_with_horizon(robot: Robot, tasks: Vec<Box<dyn Task>>, horizon: usize) -> Result<Problem<RobotDynamics>> {
     let x0 = vec![0.0; robot.nx()];
     let u = robot.gravity_compensation(&x0)?;
     Problem::new(robot.dynamics(), x0, horizon, tasks, u)
