@@ -156,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser(
         "reference",
         help="reference solutions of problem files: a lexicographic cascade of NLPs solved by IPOPT",
-        description="Solves hddp problem files (TOML, see src/bin/hddp/problem_file.rs) as a cascade of NLPs "
+        description="Solves hddp problem files (TOML, see src/problem/file.rs) as a cascade of NLPs "
         "(stage k: min G_k s.t. dynamics and G_j <= G_j* + tol_abs for j < k) with IPOPT, re-simulates the "
         "optimal controls with Pinocchio, and writes one JSON per problem.",
     )
@@ -164,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out-dir", help="output folder (default: tests/reference/); each output is <stem>.json")
     p.add_argument("--verbose", action="store_true", help="IPOPT's iteration log and each penalty step")
     p.add_argument("--tol-abs", type=float, help="override settings.tol_abs, the slack of every hierarchy constraint")
-    p.add_argument("--max-iter", type=int, default=1000, help="IPOPT iteration cap of each solve (default 1000)")
+    p.add_argument("--max-iter", type=int, default=3000,
+                   help="IPOPT iteration cap of a solve (default 3000; the steps of a penalty continuation get at most 1000, then 300)")
     p.add_argument("--jobs", type=int, default=1, help="problems solved in parallel (one process each)")
     p.add_argument("--starts", help="first penalties of the continuations of each constrained stage, relative to its "
                    "objective, comma-separated (default 1e1,1e4,1e6); the lowest optimum wins")

@@ -1,0 +1,179 @@
+"""The IPOPT reference solutions: the committed ones are consistent (Pinocchio re-simulates their
+controls to their states, their costs follow from their controls, they respect the hierarchy,
+their problem files still resolve to the problems they solved), a small problem solves and reproduces itself, the command
+reproduces a committed reference, and bad problem files are one-line errors."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hddp_codegen import reference as ref
+from hddp_codegen.__main__ import main
+from hddp_codegen.robots import ROOT
+
+COMMITTED = sorted((ROOT / "tests" / "reference").glob("*.json"))
+EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest"}
+
+SMALL = """
+robot = "coman"
+horizon = 10
+[[tasks]]
+kind = "reach"
+frame = "l_wrist"
+target = [0.25, 0.20, 0.10]
+[[tasks]]
+kind = "effort"
+weight = 1e-3
+reference = "gravity"
+"""
+
+
+def _load(path):
+    return json.loads(path.read_text())
+
+
+def test_every_reference_is_committed():
+    assert {p.stem for p in COMMITTED} >= EXPECTED
+
+
+@pytest.mark.parametrize("path", COMMITTED, ids=lambda p: p.stem)
+def test_committed_reference_is_consistent(path):
+    data = _load(path)
+    assert data["format"] == ref.REFERENCE_FORMAT
+    assert ref.check(data) == []  # re-simulation to 1e-10, costs from controls, hierarchy
+    assert data["resimulation_error"] <= ref.TOL_RESIMULATION * max(1.0, np.abs(data["states"]).max())
+    problem = ROOT / data["problem"]["path"]
+    assert ref.problem_record(ref.load_problem(problem)) == data["problem"], f"{problem} changed since its reference was made"
+    states, controls = np.array(data["states"]), np.array(data["controls"])
+    n, nv = data["problem"]["horizon"], len(data["problem"]["x0"]) // 2
+    assert states.shape == (n + 1, 2 * nv) and controls.shape == (n, nv)
+    assert data["max_abs_tau"] == float(np.abs(controls).max())
+    assert len(data["costs"]) == len(data["task_names"]) == len(data["problem"]["tasks"])
+
+
+@pytest.mark.parametrize("path", [p for p in COMMITTED if _load(p)["solver"] != "ilqr"], ids=lambda p: p.stem)
+def test_committed_reference_respects_the_hierarchy(path):
+    data = _load(path)
+    assert [s["objective"] for s in data["stages"]] == data["task_names"]
+    for j, stage in enumerate(data["stages"][:-1]):
+        bound = stage["optimum"] + data["tol_abs"]
+        margin = ref.TOL_HIERARCHY * max(1.0, bound)
+        assert data["costs"][j] <= bound + margin, f"{data['task_names'][j]} above its stage's optimum + tol_abs"
+        for later in data["stages"][j + 1:]:  # at every later stage's solution too
+            assert later["costs"][j] <= bound + margin
+    assert data["costs"][-1] == pytest.approx(data["stages"][-1]["optimum"], rel=1e-9, abs=1e-15)
+
+
+def test_check_catches_a_tampered_reference():
+    data = _load(ROOT / "tests" / "reference" / "test3.json")
+    data["controls"][10][3] += 1e-6
+    faults = ref.check(data)
+    assert any("re-simulation" in f for f in faults) and any("recorded cost" in f for f in faults)
+    data = _load(ROOT / "tests" / "reference" / "test3.json")
+    data["stages"][0]["optimum"] -= 2 * data["tol_abs"]
+    data["hierarchy"][0]["bound"] -= 2 * data["tol_abs"]
+    assert any("exceeds its stage's optimum" in f for f in ref.check(data))
+
+
+def test_render_round_trips_exactly():
+    data = _load(ROOT / "tests" / "reference" / "test3.json")
+    assert json.loads(ref.render(data)) == data
+    assert ref.render(data) == (ROOT / "tests" / "reference" / "test3.json").read_text()
+
+
+def test_small_problem_solves_and_reproduces_itself(tmp_path):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    problem = ref.load_problem(path)
+    first = ref.solve(problem, log=lambda m: None, rho_starts=(1e4,))
+    assert ref.check(first) == []
+    assert first["resimulation_error"] <= 1e-12
+    reach, effort = first["costs"]
+    assert first["stages"][0]["optimum"] < 1e-16  # reachable alone
+    assert reach <= first["stages"][0]["optimum"] + 1e-8 + ref.TOL_HIERARCHY
+    assert reach > 0.5e-8  # the effort uses the slack
+    assert effort > 0 and np.all(np.isfinite(first["controls"]))
+    assert math.dist(first["final_frame_positions"]["l_wrist"], problem.tasks[0].target) <= 1.0001e-4
+    second = ref.solve(ref.load_problem(path), log=lambda m: None, rho_starts=(1e4,))
+    assert second["costs"] == first["costs"] and second["controls"] == first["controls"]
+
+
+def test_ipopt_failure_is_a_clear_error(tmp_path):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    with pytest.raises(ref.SolveError, match=r"small.toml: stage 'reach l_wrist': IPOPT returned Maximum_Iterations_Exceeded"):
+        ref.solve(ref.load_problem(path), max_iter=2, log=lambda m: None)
+
+
+def test_command_reproduces_the_committed_test3(tmp_path, capsys):
+    # One start of the three (every start finds the same optimum on this compatible test, to
+    # ~1e-12), to keep the run near 20 s.
+    committed = _load(ROOT / "tests" / "reference" / "test3.json")
+    for stage in committed["stages"][1:]:
+        found = [c["optimum"] for c in stage["candidates"] if "optimum" in c]
+        assert max(found) - min(found) <= 1e-9 * max(1.0, abs(stage["optimum"])) + 1e-16
+    assert main(["reference", str(ROOT / "examples" / "test3.toml"), "--out-dir", str(tmp_path), "--starts", "1e1"]) == 0
+    fresh = _load(tmp_path / "test3.json")
+    for name, a, b in zip(committed["task_names"], fresh["costs"], committed["costs"]):
+        assert a == pytest.approx(b, rel=1e-6, abs=1e-13), name
+    out = capsys.readouterr().out
+    assert "[1/1] test3.toml" in out and "wrote" in out
+    assert fresh["made_by"] == committed["made_by"] + " --starts 10"
+
+
+BAD = [
+    ("horizon = 10\n[[tasks]]\nkind = 'effort'\n", "robot: missing"),
+    ("robot = 'atlas'\nhorizon = 10\n", "robot: 'atlas' is not a generated robot; give one of coman, panda"),
+    ("robot = 'coman'\n[[tasks]]\nkind = 'effort'\n", "horizon: missing"),
+    ("robot = 'coman'\nhorizon = 0\n", "horizon: 0; N must be an integer in 1..=100000"),
+    ("robot = 'coman'\nhorizon = 10\ndt = 0.01\n", "dt: 0.01 s, but robot 'coman' was generated with dt = 0.005 s"),
+    ("robot = 'coman'\nhorizon = 10\nx0 = [0.0]\n", "x0: 1 numbers; give 22"),
+    ("robot = 'coman'\nhorizon = 10\nsolver = 'ddp'\n", "solver: 'ddp'; give one of hddp, ilqr, poc"),
+    ("robot = 'coman'\nhorizon = 10\nspeed = 1\n", "speed: unknown field"),
+    ("robot = 'coman'\nhorizon = 10\n[settings]\ntol_abs = -1.0\n", "settings.tol_abs: -1.0; must be finite and >= 0"),
+    ("robot = 'coman'\nhorizon = 10\n[settings]\ntolerance = 1.0\n", "settings.tolerance: unknown field"),
+    ("robot = 'coman'\nhorizon = 10\n", "tasks: no task"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'jump'\n", "tasks[0].kind: 'jump'; give one of reach, effort, posture, final_velocity"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'reach'\nframe = 'l_wrist'\ntarget = [0.1, 0.2]\n",
+     "tasks[0].target: 2 numbers; give 3"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'reach'\nframe = 'l_wrist'\ntarget = [0.1, nan, 0.0]\n",
+     "tasks[0].target[1]: nan; every entry must be finite"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'reach'\nframe = 'hand'\ntarget = [0.1, 0.2, 0.3]\n",
+     "tasks[0].frame: 'hand' is not a task frame of robot 'coman'; give one of l_wrist, r_wrist, torso"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'reach'\nframe = 'torso'\ntarget = [0, 0, 0]\ntiming = 'always'\n",
+     "tasks[0].timing: 'always'; give one of final, running, both"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'effort'\nweight = 0.0\n", "tasks[0].weight: 0.0; a weight must be finite and > 0"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'effort'\nframe = 'torso'\n", "tasks[0].frame: not a field of a effort task"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'posture'\nreference = 'x0'\nweights = " + str([0.0] * 22) + "\n",
+     "tasks[0].weights: all zero"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'final_velocity'\ntiming = 'running'\n", "tasks[0].timing: not a field of a final_velocity task"),
+    ("robot = 'coman'\nhorizon = = 10\n", "file: invalid TOML"),
+]
+
+
+@pytest.mark.parametrize("text, message", BAD, ids=[m.split(":")[0] for _, m in BAD])
+def test_bad_problem_files_are_one_line_errors(tmp_path, capsys, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(ref.ProblemError) as e:
+        ref.load_problem(path)
+    assert str(e.value).startswith(message)
+    assert "\n" not in str(e.value)
+    assert main(["reference", str(path), "--out-dir", str(tmp_path)]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: {path}: {message}" + err[0].split(message, 1)[1], "error: 1 of the problems failed (see above)"]
+    assert not (tmp_path / "bad.json").exists()
+
+
+def test_missing_file_and_colliding_outputs_are_errors(tmp_path, capsys):
+    assert main(["reference", str(tmp_path / "none.toml"), "--out-dir", str(tmp_path)]) == 1
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    (tmp_path / "a" / "p.toml").write_text(SMALL)
+    (tmp_path / "b" / "p.toml").write_text(SMALL)
+    assert main(["reference", str(tmp_path / "a"), str(tmp_path / "b"), "--out-dir", str(tmp_path)]) == 2
+    assert "writes the same output" in capsys.readouterr().err
