@@ -297,3 +297,36 @@ fn bad_problem_files_fail_with_one_line_naming_the_field_and_write_nothing() {
     assert!(err.contains(s(&missing)), "{err}");
     assert!(!out.exists());
 }
+
+#[test]
+fn warm_start_reads_the_controls_of_a_solution_and_refuses_bad_files() {
+    let dir = scratch("warm_start");
+    let (_, first) = solve(&dir, &example(3), &["--max-iterations", "5"]);
+    let saved = dir.join("first.json");
+    std::fs::write(&saved, first.to_string()).unwrap();
+    // A solution's own controls: the warm start begins where the first solve ended, so one
+    // iteration from there keeps task 1 within its bound of that end, far below where one
+    // iteration from the cold start leaves it.
+    let (_, warm) = solve(&dir, &example(3), &["--max-iterations", "1", "--warm-start", s(&saved)]);
+    let (_, cold) = solve(&dir, &example(3), &["--max-iterations", "1"]);
+    let end = numbers(&first["costs"], "costs")[0];
+    let (warm, cold) = (numbers(&warm["costs"], "costs")[0], numbers(&cold["costs"], "costs")[0]);
+    assert!(
+        warm <= end.max(1e-8) + 1e-8 && warm < cold,
+        "task 1: first solve ended at {end:e}; warm {warm:e}, cold {cold:e}"
+    );
+
+    let file = dir.join("problem.toml");
+    let cases = [
+        ("not json", "not JSON"),
+        ("{\"costs\": []}", "no \"controls\" list"),
+        ("{\"controls\": [[1.0, \"x\"]]}", "controls[0] is not a list of numbers"),
+        ("{\"controls\": [[1.0]]}", "initial controls"),
+    ];
+    for (content, message) in cases {
+        let bad = dir.join("bad.json");
+        std::fs::write(&bad, content).unwrap();
+        let err = error_line(&hddp(&["solve", s(&file), "--warm-start", s(&bad)]));
+        assert!(err.contains(message), "{content}: {err}");
+    }
+}

@@ -23,7 +23,7 @@ use proptest::test_runner::{Config, FileFailurePersistence};
 
 /// A solve that ended: finite everything, a consistent log, and strict priorities in every
 /// accepted iteration (`after_task[k][j] <= higher_bound(after_task[k-1][j], costs_before[j],
-/// tol_abs)` for `j < k`).
+/// best[j], tol_abs)` for `j < k`, `best[j]` the lowest cost of task `j` so far).
 fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
     let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
     assert!(finite(&s.costs) && s.costs.iter().all(|&c| c >= 0.0), "{what}: costs {:?}", s.costs);
@@ -38,6 +38,8 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
     assert_eq!(s.iterations, s.log.len(), "{what}");
     assert!(s.iterations <= settings.max_iterations, "{what}");
     assert!(!s.log.is_empty(), "{what}: no iteration logged");
+    // The lowest cost of every task so far: a higher task may rise to it plus tol_abs.
+    let mut best = s.log[0].costs_before.clone();
     for e in &s.log {
         let it = e.iteration;
         assert!(finite(&e.costs_before) && finite(&e.costs), "{what}: iteration {it} costs");
@@ -53,7 +55,7 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
         }
         for k in 1..e.steps.len() {
             for j in 0..k {
-                let bound = higher_bound(e.after_task[k - 1][j], e.costs_before[j], settings.tol_abs);
+                let bound = higher_bound(e.after_task[k - 1][j], e.costs_before[j], best[j], settings.tol_abs);
                 assert!(
                     e.after_task[k][j] <= bound,
                     "{what}: iteration {it}: task {} raised task {} to {:e} (bound {bound:e})",
@@ -64,6 +66,9 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
             }
         }
         assert_eq!(e.costs.as_slice(), e.after_task.last().unwrap().as_slice(), "{what}: iteration {it}");
+        for (b, c) in best.iter_mut().zip(&e.costs) {
+            *b = b.min(*c);
+        }
     }
     let last = s.log.last().unwrap();
     assert_eq!(s.costs, last.costs, "{what}: the solution's costs are the last log entry's");
@@ -647,9 +652,10 @@ fn a_blow_up_in_the_forward_pass_is_detected_and_the_step_rejected() {
 #[test]
 fn the_regularization_schedule_recovers_from_divergent_rollouts() {
     for blow_up in [1e300, f64::NAN] {
-        let st = short_line_search(60);
-        // The Gauss-Newton full step (and the half step) overshoots 8 times and needs torques
-        // that explode the plant; the optimum needs about a tenth of the limit.
+        // From no regularization (not the default lambda_init), so that the schedule must find
+        // it: the Gauss-Newton full step (and the half step) overshoots 8 times and needs
+        // torques that explode the plant; the optimum needs about a tenth of the limit.
+        let st = Settings::builder().max_iterations(60).step_min(0.5).lambda_init(0.0).build().unwrap();
         let s = Hddp::new(fragile_problem(30.0, blow_up), st.clone()).unwrap().solve().unwrap();
         let what = format!("blow-up {blow_up}");
         assert_sane(&what, &s, &st);

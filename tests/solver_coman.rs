@@ -80,13 +80,15 @@ fn test2_reaches_task_one_and_never_trades_a_higher_task_for_a_lower_one() {
     assert!(solution.costs[2] > 1e-3, "task 3 conflicts with tasks 1-2: {:e}", solution.costs[2]);
     let initial = &solution.log[0].costs_before;
     assert!(solution.costs[3] > initial[3], "effort must pay for the reaching tasks above it");
+    // The lowest cost of every task so far: a higher task may rise to it plus its tolerance.
+    let mut best = initial.clone();
     for e in solution.log.iter().filter(|e| e.accepted) {
         // after_task[k][j]: task j once tasks 1..=k chose their steps. A lower task k never
-        // leaves a higher task j worse than before its step, than at the iteration start,
-        // or than its tolerance.
+        // leaves a higher task j worse than before its step or at the iteration start (up to
+        // round-off), or than its best cost so far plus its tolerance.
         for k in 1..e.steps.len() {
             for j in 0..k {
-                let bound = higher_bound(e.after_task[k - 1][j], e.costs_before[j], tol);
+                let bound = higher_bound(e.after_task[k - 1][j], e.costs_before[j], best[j], tol);
                 assert!(
                     e.after_task[k][j] <= bound,
                     "iteration {}: task {} raised task {} to {:e} (bound {bound:e})",
@@ -97,9 +99,13 @@ fn test2_reaches_task_one_and_never_trades_a_higher_task_for_a_lower_one() {
                 );
             }
         }
-        // Task 1 is only moved by its own step, which must not make it worse (each of the K - 1
-        // lower steps may add round-off of COST_ROUNDOFF).
+        // Task 1 is only made worse within its bound: its best cost so far plus its tolerance
+        // (each of the K - 1 lower steps may add round-off of COST_ROUNDOFF).
         let slack = (1.0 + hddp::solver::COST_ROUNDOFF).powi(e.steps.len() as i32 - 1);
-        assert!(e.costs[0] <= e.costs_before[0].max(tol) * slack, "iteration {}", e.iteration);
+        let bound = higher_bound(e.costs_before[0], e.costs_before[0], best[0], tol) * slack;
+        assert!(e.costs[0] <= bound, "iteration {}: task 1 {:e} > {bound:e}", e.iteration, e.costs[0]);
+        for (b, c) in best.iter_mut().zip(&e.costs) {
+            *b = b.min(*c);
+        }
     }
 }

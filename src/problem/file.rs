@@ -18,7 +18,9 @@
 //! [settings]                     # optional, any subset; defaults are the library's
 //! max_iterations = 500           # 1..=100000
 //! # tol_abs, tol_rel, rank_tol, lambda_init, mu_init, reg_min, reg_max, reg_factor,
-//! # step_beta, step_min, armijo, state_bound: see hddp::solver::Settings
+//! # step_beta, step_min, armijo, state_bound, corrections, hold_satisfied: see
+//! # hddp::solver::Settings
+//! line_search = "auto"           # "auto" (default), "joint" or "sequential"
 //!
 //! [[tasks]]                      # one table per task, highest priority first; at least one
 //! kind = "reach"                 # squared distance of a frame origin to a target point
@@ -729,7 +731,17 @@ impl ProblemSpec {
 
     /// Solves the problem with the file's solver, from its initial controls.
     pub fn solve(&self) -> crate::Result<Solution> {
-        let (problem, settings) = (self.problem()?, self.settings.clone());
+        self.solve_from(None)
+    }
+
+    /// Solves the problem with the file's solver, from `controls` (a whole trajectory, `N`
+    /// lists of `nu` torques) or, when `None`, from the file's initial controls.
+    pub fn solve_from(&self, controls: Option<Vec<Vec<f64>>>) -> crate::Result<Solution> {
+        let mut problem = self.problem()?;
+        if let Some(controls) = controls {
+            problem = problem.with_initial_controls(controls)?;
+        }
+        let settings = self.settings.clone();
         match self.solver {
             SolverKind::Hddp => Hddp::new(problem, settings)?.solve(),
             SolverKind::Ilqr => Ilqr::new(problem, settings)?.solve(),

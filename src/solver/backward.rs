@@ -49,7 +49,7 @@ pub(crate) mod sealed {
         fn run(
             &mut self,
             lin: &Linearization,
-            reg: &[TaskRegularization],
+            reg: &[TaskPass],
             settings: &Settings,
             policy: &mut Policy,
         ) -> Result<BackwardOutcome>;
@@ -59,15 +59,43 @@ pub(crate) mod sealed {
     }
 }
 
-/// Regularisation of one task for one pass: Levenberg `lambda` and damping `mu`.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub(crate) struct TaskRegularization {
+/// What one pass does for one task: its Levenberg `lambda` and damping `mu` (section IV.A),
+/// and the `pull` of its own gradient, in `[0, 1]`: 1 for a task still to be solved; less for
+/// a task already within its absolute tolerance, which is a constraint to keep rather than an
+/// objective to chase. With pull `s` the task's step is `-H^-1 P^T (s Q_u + Q_uu a)`: it still
+/// keeps its model where the tasks above it leave it (the `Q_uu a` part), but moves its own
+/// cost only part of the way (0: not at all). Its feedback and null space are unchanged.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct TaskPass {
     pub lambda: f64,
     pub mu: f64,
+    pub pull: f64,
+}
+
+impl Default for TaskPass {
+    fn default() -> Self {
+        TaskPass { lambda: 0.0, mu: 0.0, pull: 1.0 }
+    }
+}
+
+/// Level, as a fraction of the absolute tolerance, that a task within its tolerance is
+/// brought back to: below it the task holds (pull 0); above it, its pull takes its
+/// Gauss-Newton model there, `(1 - s)^2 c = HOLD_LEVEL tol`.
+pub(crate) const HOLD_LEVEL: f64 = 0.25;
+
+/// The pull of a task of cost `cost` with absolute tolerance `tol` (see [`TaskPass`]).
+pub(crate) fn pull(cost: f64, tol: f64) -> f64 {
+    if !(cost < tol) {
+        1.0
+    } else if cost <= HOLD_LEVEL * tol {
+        0.0
+    } else {
+        1.0 - (HOLD_LEVEL * tol / cost).sqrt()
+    }
 }
 
 /// Per-task outcome of one backward pass.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub(crate) struct TaskStats {
     /// Predicted change of the task's cost along its own full step: linear part.
     pub dv_linear: f64,

@@ -12,7 +12,7 @@
 //! uses, and the others stay free for the tasks below. The step uses the Levenberg-regularised
 //! curvature (lambda, section IV.A) and the damped pseudoinverse (mu).
 
-use super::backward::{sealed, BackwardOutcome, TaskRegularization, TaskStats};
+use super::backward::{sealed, BackwardOutcome, TaskPass, TaskStats};
 use super::linalg::{cholesky_in_place, cholesky_solve, matmul, range_basis, RangeWorkspace};
 use super::linearize::Linearization;
 use super::qfunction::{levenberg_scale, q_terms, value_update, Scratch};
@@ -86,7 +86,7 @@ impl sealed::Pass for Hierarchical {
     fn run(
         &mut self,
         lin: &Linearization,
-        reg: &[TaskRegularization],
+        reg: &[TaskPass],
         settings: &Settings,
         policy: &mut Policy,
     ) -> Result<BackwardOutcome> {
@@ -144,7 +144,7 @@ impl Hierarchical {
     fn run(
         &mut self,
         lin: &Linearization,
-        reg: &[TaskRegularization],
+        reg: &[TaskPass],
         rank_tol: f64,
         policy: &mut Policy,
     ) -> Result<BackwardOutcome> {
@@ -182,7 +182,7 @@ impl Hierarchical {
         &mut self,
         lin: &Linearization,
         i: usize,
-        reg: &[TaskRegularization],
+        reg: &[TaskPass],
         rank_tol: f64,
         policy: &mut Policy,
     ) -> Option<usize> {
@@ -221,7 +221,7 @@ impl Hierarchical {
         for k in 0..tasks {
             policy.feedforward[k][i].fill(0.0);
             if free > 0 {
-                let Some(rank) = self.task_step(k, free, self.lambda_eff[k], reg[k].mu, rank_tol) else {
+                let Some(rank) = self.task_step(k, free, self.lambda_eff[k], reg[k], rank_tol) else {
                     return Some(k);
                 };
                 self.stats[k].max_rank = self.stats[k].max_rank.max(rank);
@@ -294,7 +294,9 @@ impl Hierarchical {
     /// Task `k`'s step within the `free` directions left by the tasks above; updates `a`, `B`,
     /// `Z`, writes the task's feed-forward term into `d` and returns the rank it used, or
     /// `None` if the task's curvature is not positive on its range (a non-convex model).
-    fn task_step(&mut self, k: usize, free: usize, lambda: f64, mu: f64, rank_tol: f64) -> Option<usize> {
+    /// `lambda` is the task's effective Levenberg parameter; `pass` its damping and pull.
+    fn task_step(&mut self, k: usize, free: usize, lambda: f64, pass: TaskPass, rank_tol: f64) -> Option<usize> {
+        let mu = pass.mu;
         let (nx, nu) = (self.nx, self.nu);
         let q = &self.q[k];
         self.d.fill(0.0);
@@ -346,8 +348,10 @@ impl Hierarchical {
                 hr[(j, j)] += mu * scale;
             }
         }
-        // Gradient at the higher tasks' step, and the feedback coupling, in P coordinates.
+        // Gradient at the higher tasks' step (the task's own part with its pull), and the
+        // feedback coupling, in P coordinates.
         self.grad.copy_from(&q.u);
+        self.grad *= pass.pull;
         self.grad.gemv(1.0, &self.quu_reg, &self.a, 1.0);
         self.gx.copy_from(&self.qux_reg);
         matmul(1.0, &self.quu_reg, &self.b, 1.0, &mut self.gx);

@@ -1,16 +1,41 @@
-//! The lexicographic line search (section IV.B): one step size per task, chosen from the
-//! highest priority down. Task `k` tries `nu = 1, beta, beta^2, ...` and keeps the first step
-//! that decreases its own cost by an Armijo fraction of the predicted decrease while leaving
-//! every higher task `j` no worse than `max(its cost before this step, its cost at the start of
-//! the iteration, tol_abs)` ([`higher_bound`], up to [`COST_ROUNDOFF`]). So a lower task never
-//! leaves a higher one worse than it was when the iteration began (it may give back part of the
-//! gain the higher task made within the iteration: without that margin, the second-order error
-//! a lower step causes would block every lower step), never adds to a loss that steps of tasks
-//! above it caused, and only uses the margin of a higher task already below its tolerance.
+//! The lexicographic line search (section IV.B), with restorations.
+//!
+//! Two ways to choose step sizes ([`LineSearchKind`]):
+//!
+//! - **Sequential** (the paper's): one step size per task, from the highest priority down;
+//!   each task's step is applied around the last accepted trajectory with the pass's gains,
+//!   which is the paper's policy with the steps summed (see [`Law`]). Task `k` tries
+//!   `nu = 1, beta, beta^2, ...` and keeps the first trial that decreases its own cost by an
+//!   Armijo fraction of the predicted decrease while every higher task `j` stays within
+//!   [`higher_bound`].
+//! - **Joint**: every task at one step size `alpha`, the whole hierarchy's step, whose parts
+//!   were computed to be taken together; the trial is judged lexicographically against the
+//!   nominal (the first task that changed beyond round-off decides, [`Verdict`]), each task's
+//!   prediction being its model's change along the whole step ([`ModelChange`]).
+//!
+//! The default (`Auto`) is sequential while a task above the lowest still moves, joint once
+//! they have all settled (within tolerance, or changing less than `tol_rel`): sequential steps
+//! let the top tasks converge fast from far away; near the optimum, the lowest task's step is
+//! only consistent with the higher tasks' steps taken with it.
+//!
+//! **Restoration.** A lower task's step lies in the null space of the higher tasks' models, so
+//! it changes them only at second order (the curvature of kinematics and dynamics), but with
+//! the large steps of a lower task far from its optimum, that is enough to break a bound of
+//! `1e-8 m^2`. Backtracking alone would then shrink the step until the error fits: first-order
+//! progress (the Maratos effect of SQP methods). Instead, a trial that breaks a higher task's
+//! bound is restored before it is judged, up to `settings.corrections` times: a linearization
+//! at the trial and a backward pass in which the higher tasks pull back towards their optimum
+//! while the lower ones hold, applied in full around the trial (one more rollout and one more
+//! pass: the second-order correction of SQP, by the same machinery as a step).
+//!
+//! The bound a higher task must keep ([`higher_bound`]) is its cost before the step, or
+//! within `tol_abs` of the lowest cost it has had in this solve: a task is a constraint to keep
+//! within its tolerance of its optimum, as in the cascade (3) with the paper's tolerance.
 
-use super::backward::TaskStats;
-use super::settings::Settings;
-use super::trajectory::{rollout, task_costs, Policy, Rollout, Trajectory};
+use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
+use super::linearize::Linearization;
+use super::settings::{LineSearchKind, Settings};
+use super::trajectory::{rollout, task_costs, Law, Policy, Rollout, Trajectory};
 use crate::dynamics::DiscreteDynamics;
 use crate::error::Result;
 use crate::problem::Problem;
@@ -18,15 +43,29 @@ use nalgebra::DVector;
 
 /// Buffers and outcome of one line search.
 pub(crate) struct LineSearch {
+    /// Step size chosen for each task (0: no step).
     pub steps: Vec<f64>,
+    /// Task costs of `best`.
     pub costs: Vec<f64>,
+    /// `after_task[k]`: every task's cost once tasks `0..=k` chose their steps.
     pub after_task: Vec<Vec<f64>>,
+    /// Forward simulations run (trials and corrections).
     pub rollouts: usize,
     /// How many of them diverged.
     pub diverged: usize,
+    /// Second-order corrections run, and how many ended in an accepted trial.
+    pub corrections: usize,
+    pub corrections_accepted: usize,
+    /// A trial (also the buffer of [`super::Solver::forward_pass`]).
     pub trial: Trajectory,
+    /// The accepted trajectory.
     pub best: Trajectory,
+    corrected: Trajectory,
     trial_costs: Vec<f64>,
+    corrected_costs: Vec<f64>,
+    trial_steps: Vec<f64>,
+    restore_steps: Vec<f64>,
+    restoration: Restoration,
     dx: DVector<f64>,
 }
 
@@ -35,87 +74,370 @@ pub(crate) fn predicted_decrease(stats: &TaskStats, nu: f64) -> f64 {
     -(nu * stats.dv_linear + 0.5 * nu * nu * stats.dv_quadratic)
 }
 
+/// The borrowed state one line search works on.
+pub(crate) struct Around<'a, B> {
+    pub backward: &'a mut B,
+    pub nominal: &'a Trajectory,
+    pub nominal_costs: &'a [f64],
+    /// The lowest cost each task has had in this solve: its optimum so far.
+    pub best: &'a [f64],
+    pub policy: &'a Policy,
+    pub reg: &'a [TaskPass],
+    pub model: &'a ModelChange,
+    /// Whether every task above the lowest is within its tolerance or has stopped improving
+    /// (the joint search's phase under [`LineSearchKind::Auto`]).
+    pub settled: bool,
+}
+
+/// A linearization and a policy at a trial trajectory, for its restoration.
+struct Restoration {
+    lin: Linearization,
+    policy: Policy,
+    reg: Vec<TaskPass>,
+}
+
 impl LineSearch {
-    pub(crate) fn new(tasks: usize, nx: usize, nu: usize, horizon: usize) -> Self {
+    pub(crate) fn new<D: DiscreteDynamics>(problem: &Problem<D>) -> Self {
+        let (tasks, nx, nu, horizon) =
+            (problem.tasks.len(), problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon);
         LineSearch {
             steps: vec![0.0; tasks],
             costs: vec![0.0; tasks],
             after_task: vec![vec![0.0; tasks]; tasks],
             rollouts: 0,
             diverged: 0,
+            corrections: 0,
+            corrections_accepted: 0,
             trial: Trajectory::zeros(nx, nu, horizon),
             best: Trajectory::zeros(nx, nu, horizon),
+            corrected: Trajectory::zeros(nx, nu, horizon),
             trial_costs: vec![0.0; tasks],
+            corrected_costs: vec![0.0; tasks],
+            trial_steps: vec![0.0; tasks],
+            restore_steps: vec![1.0; tasks],
+            restoration: Restoration {
+                lin: Linearization::new(problem),
+                policy: Policy::zeros(tasks, nx, nu, horizon),
+                reg: vec![TaskPass::default(); tasks],
+            },
             dx: DVector::zeros(nx),
         }
     }
 
-    /// Chooses the step sizes around `nominal` (costs `nominal_costs`). On return `best` holds
-    /// the accepted trajectory and `costs` its task costs (the nominal ones if no step was taken).
-    #[allow(clippy::too_many_arguments)]
-    pub(crate) fn run<D: DiscreteDynamics>(
+    /// Chooses the step sizes. On return `best` holds the accepted trajectory and `costs` its
+    /// task costs (the nominal ones if no step was taken).
+    pub(crate) fn run<D: DiscreteDynamics, B: BackwardPass>(
         &mut self,
         problem: &mut Problem<D>,
         ws: &mut D::Workspace,
-        nominal: &Trajectory,
-        nominal_costs: &[f64],
-        policy: &Policy,
+        at: Around<'_, B>,
         stats: &[TaskStats],
         settings: &Settings,
     ) -> Result<()> {
-        let tasks = nominal_costs.len();
         self.steps.fill(0.0);
-        self.costs.copy_from_slice(nominal_costs);
-        self.rollouts = 0;
-        self.diverged = 0;
-        let mut have_best = false;
+        self.costs.copy_from_slice(at.nominal_costs);
+        self.best.copy_from(at.nominal);
+        (self.rollouts, self.diverged, self.corrections, self.corrections_accepted) = (0, 0, 0, 0);
+        let joint = match settings.line_search {
+            LineSearchKind::Joint => true,
+            LineSearchKind::Sequential => false,
+            LineSearchKind::Auto => at.settled,
+        };
+        if joint {
+            self.joint(problem, ws, at, stats, settings)?;
+        } else {
+            self.sequential(problem, ws, at, stats, settings)?;
+        }
+        Ok(())
+    }
+
+    /// The joint search: every task at one step size `alpha`, the trial judged
+    /// lexicographically against the nominal ([`verdict`]); a trial on which a task got worse
+    /// is restored first ([`Self::restore`]).
+    fn joint<D: DiscreteDynamics, B: BackwardPass>(
+        &mut self,
+        problem: &mut Problem<D>,
+        ws: &mut D::Workspace,
+        mut at: Around<'_, B>,
+        stats: &[TaskStats],
+        settings: &Settings,
+    ) -> Result<()> {
+        let tasks = at.nominal_costs.len();
+        let mut alpha = 1.0;
+        while alpha >= settings.step_min {
+            self.trial_steps.fill(alpha);
+            let law = Law::policy(at.policy, &self.trial_steps);
+            self.rollouts += 1;
+            if rollout(problem, ws, at.nominal, Some(law), settings.state_bound, &mut self.dx, &mut self.trial)?
+                != Rollout::Finite
+            {
+                self.diverged += 1;
+                alpha *= settings.step_beta;
+                continue;
+            }
+            task_costs(&mut problem.tasks, &self.trial, &mut self.trial_costs)?;
+            let mut judged = verdict(&self.trial_costs, at.nominal_costs, at.best, at.model, alpha, settings);
+            let mut corrected = false;
+            let mut n = 0;
+            while let Verdict::Worse(_) = judged {
+                if n == settings.corrections {
+                    break;
+                }
+                n += 1;
+                // Every task above the lowest is restored (the lowest holds).
+                let j = tasks.saturating_sub(2);
+                if !self.restore(problem, ws, &mut at, j, settings)? {
+                    break;
+                }
+                corrected = true;
+                judged = verdict(&self.trial_costs, at.nominal_costs, at.best, at.model, alpha, settings);
+            }
+            if judged == Verdict::Better {
+                self.corrections_accepted += usize::from(corrected);
+                std::mem::swap(&mut self.trial, &mut self.best);
+                self.costs.copy_from_slice(&self.trial_costs);
+                // A task with nothing to do (as in the sequential search) took no step.
+                for k in 0..tasks {
+                    let active = predicted_decrease(&stats[k], 1.0) > negligible(at.nominal_costs[k]);
+                    self.steps[k] = if active { alpha } else { 0.0 };
+                }
+                self.after_task.iter_mut().for_each(|row| row.copy_from_slice(&self.costs));
+                return Ok(());
+            }
+            alpha *= settings.step_beta;
+        }
+        self.after_task.iter_mut().for_each(|row| row.copy_from_slice(at.nominal_costs));
+        Ok(())
+    }
+
+    /// Restores tasks `0..=j` on the trial: a new linearization there and a backward pass in
+    /// which those tasks pull towards their optimum (with the pull of [`pull`] if within
+    /// their tolerance) and the tasks below hold (pull 0: they keep their model where the
+    /// restoration leaves it), applied in full around the trial. `false` if it failed.
+    fn restore<D: DiscreteDynamics, B: BackwardPass>(
+        &mut self,
+        problem: &mut Problem<D>,
+        ws: &mut D::Workspace,
+        at: &mut Around<'_, B>,
+        j: usize,
+        settings: &Settings,
+    ) -> Result<bool> {
+        let tasks = at.nominal_costs.len();
+        if self.restoration.lin.compute(problem, ws, &self.trial).is_err() {
+            return Ok(false);
+        }
+        for k in 0..tasks {
+            let p = if settings.hold_satisfied { pull(self.trial_costs[k], settings.tol_abs) } else { 1.0 };
+            self.restoration.reg[k] = TaskPass { pull: if k <= j { p } else { 0.0 }, ..at.reg[k] };
+        }
+        let outcome =
+            at.backward.run(&self.restoration.lin, &self.restoration.reg, settings, &mut self.restoration.policy)?;
+        if outcome != BackwardOutcome::Solved {
+            return Ok(false);
+        }
+        self.corrections += 1;
+        self.restore_steps.fill(1.0);
+        let law = Law::policy(&self.restoration.policy, &self.restore_steps);
+        self.rollouts += 1;
+        if rollout(problem, ws, &self.trial, Some(law), settings.state_bound, &mut self.dx, &mut self.corrected)?
+            != Rollout::Finite
+        {
+            self.diverged += 1;
+            return Ok(false);
+        }
+        task_costs(&mut problem.tasks, &self.corrected, &mut self.corrected_costs)?;
+        std::mem::swap(&mut self.trial, &mut self.corrected);
+        std::mem::swap(&mut self.trial_costs, &mut self.corrected_costs);
+        Ok(true)
+    }
+
+    /// The paper's sequential search: one task after the other, each around the last
+    /// accepted trajectory, with second-order corrections of the tasks above it.
+    fn sequential<D: DiscreteDynamics, B: BackwardPass>(
+        &mut self,
+        problem: &mut Problem<D>,
+        ws: &mut D::Workspace,
+        mut at: Around<'_, B>,
+        stats: &[TaskStats],
+        settings: &Settings,
+    ) -> Result<()> {
+        let tasks = at.nominal_costs.len();
         for k in 0..tasks {
             let full = predicted_decrease(&stats[k], 1.0);
             if full > negligible(self.costs[k]) {
                 let mut nu = 1.0;
                 while nu >= settings.step_min {
-                    self.steps[k] = nu;
-                    self.rollouts += 1;
-                    let outcome = rollout(
-                        problem,
-                        ws,
-                        nominal,
-                        Some((policy, &self.steps)),
-                        settings.state_bound,
-                        &mut self.dx,
-                        &mut self.trial,
-                    )?;
-                    if let Rollout::Diverged(_) = outcome {
-                        self.diverged += 1;
-                    }
-                    if outcome == Rollout::Finite {
-                        task_costs(&mut problem.tasks, &self.trial, &mut self.trial_costs)?;
-                        let own = self.trial_costs[k]
-                            <= self.costs[k] - settings.armijo * predicted_decrease(&stats[k], nu)
-                            && self.trial_costs[k] < self.costs[k];
-                        let higher = (0..k).all(|j| {
-                            self.trial_costs[j] <= higher_bound(self.costs[j], nominal_costs[j], settings.tol_abs)
-                        });
-                        if own && higher {
-                            self.costs.copy_from_slice(&self.trial_costs);
-                            std::mem::swap(&mut self.trial, &mut self.best);
-                            have_best = true;
-                            break;
-                        }
+                    if self.trial_step(problem, ws, &mut at, k, nu, &stats[k], settings)? {
+                        self.steps[k] = nu;
+                        break;
                     }
                     nu *= settings.step_beta;
-                }
-                if nu < settings.step_min {
-                    self.steps[k] = 0.0;
                 }
             }
             self.after_task[k].copy_from_slice(&self.costs);
         }
-        // `best` is the rollout of the last accepted step, which includes every step size chosen.
-        if !have_best {
-            self.best.copy_from(nominal);
-        }
         Ok(())
+    }
+}
+
+/// How a joint trial compares with the nominal, in priority order.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Verdict {
+    /// The first task that changed beyond round-off decreased by an Armijo fraction of its
+    /// prediction, and every task above it that is within its tolerance stayed there.
+    Better,
+    /// Task `j` (0-based) is the first that got worse: beyond round-off, or, within its
+    /// tolerance, out of it.
+    Worse(usize),
+    /// No task changed beyond round-off.
+    Unchanged,
+}
+
+/// The lexicographic verdict on a joint trial at step size `alpha` with costs `trial`.
+fn verdict(
+    trial: &[f64],
+    nominal: &[f64],
+    best: &[f64],
+    model: &ModelChange,
+    alpha: f64,
+    settings: &Settings,
+) -> Verdict {
+    for k in 0..trial.len() {
+        let (c, t) = (nominal[k], trial[k]);
+        if t > higher_bound(c, c, best[k], settings.tol_abs) {
+            return Verdict::Worse(k);
+        }
+        let predicted = model.decrease(k, alpha);
+        if predicted > negligible(c) && t <= c - settings.armijo * predicted && significant(c, t, settings.tol_abs) {
+            return Verdict::Better;
+        }
+    }
+    Verdict::Unchanged
+}
+
+/// The change of every task's model along the whole policy's step in the linear model: for
+/// step size `alpha`, `alpha linear[k] + alpha^2 quadratic[k] / 2` (the deviations of a linear
+/// rollout from `dx_0 = 0` scale with `alpha`).
+pub(crate) struct ModelChange {
+    pub linear: Vec<f64>,
+    pub quadratic: Vec<f64>,
+    dz: Trajectory,
+    dx: DVector<f64>,
+    next: DVector<f64>,
+    tmp_x: DVector<f64>,
+    tmp_u: DVector<f64>,
+}
+
+impl ModelChange {
+    pub(crate) fn new(tasks: usize, nx: usize, nu: usize, horizon: usize) -> Self {
+        ModelChange {
+            linear: vec![0.0; tasks],
+            quadratic: vec![0.0; tasks],
+            dz: Trajectory::zeros(nx, nu, horizon),
+            dx: DVector::zeros(nx),
+            next: DVector::zeros(nx),
+            tmp_x: DVector::zeros(nx),
+            tmp_u: DVector::zeros(nu),
+        }
+    }
+
+    /// Predicted decrease of task `k` at step size `alpha` (positive when the model improves).
+    pub(crate) fn decrease(&self, k: usize, alpha: f64) -> f64 {
+        -(alpha * self.linear[k] + 0.5 * alpha * alpha * self.quadratic[k])
+    }
+
+    /// The linear rollout of the whole policy (every step size 1) and each task's model along it.
+    pub(crate) fn compute(&mut self, lin: &Linearization, policy: &Policy) {
+        let dz = &mut self.dz;
+        self.dx.fill(0.0);
+        dz.states[0].fill(0.0);
+        for i in 0..dz.controls.len() {
+            let u = &mut dz.controls[i];
+            u.fill(0.0);
+            for ff in &policy.feedforward {
+                *u += &ff[i];
+            }
+            u.gemv(-1.0, &policy.gains[i], &self.dx, 1.0);
+            self.next.gemv(1.0, &lin.fx[i], &self.dx, 0.0);
+            self.next.gemv(1.0, &lin.fu[i], u, 1.0);
+            std::mem::swap(&mut self.dx, &mut self.next);
+            dz.states[i + 1].copy_from(&self.dx);
+        }
+        let n = dz.controls.len();
+        for k in 0..self.linear.len() {
+            let (mut l, mut q) = (0.0, 0.0);
+            if let Some(running) = &lin.running[k] {
+                for (i, m) in running.iter().enumerate() {
+                    let (x, u) = (&dz.states[i], &dz.controls[i]);
+                    l += m.x.dot(x) + m.u.dot(u);
+                    self.tmp_x.gemv(1.0, &m.xx, x, 0.0);
+                    self.tmp_u.gemv(1.0, &m.uu, u, 0.0);
+                    self.tmp_u.gemv(2.0, &m.ux, x, 1.0);
+                    q += x.dot(&self.tmp_x) + u.dot(&self.tmp_u);
+                }
+            }
+            let m = &lin.final_[k];
+            l += m.x.dot(&dz.states[n]);
+            self.tmp_x.gemv(1.0, &m.xx, &dz.states[n], 0.0);
+            q += dz.states[n].dot(&self.tmp_x);
+            self.linear[k] = l;
+            self.quadratic[k] = q;
+        }
+    }
+}
+
+impl LineSearch {
+    /// One trial of task `k` at step size `nu` around `best`, corrected if it needs to be;
+    /// `true` (and `best`, `costs` updated) if accepted.
+    #[allow(clippy::too_many_arguments)]
+    fn trial_step<D: DiscreteDynamics, B: BackwardPass>(
+        &mut self,
+        problem: &mut Problem<D>,
+        ws: &mut D::Workspace,
+        at: &mut Around<'_, B>,
+        k: usize,
+        nu: f64,
+        stats: &TaskStats,
+        settings: &Settings,
+    ) -> Result<bool> {
+        let law = Law { feedforward: &at.policy.feedforward[k..=k], steps: &[nu], gains: &at.policy.gains };
+        self.rollouts += 1;
+        if rollout(problem, ws, &self.best, Some(law), settings.state_bound, &mut self.dx, &mut self.trial)?
+            != Rollout::Finite
+        {
+            self.diverged += 1;
+            return Ok(false);
+        }
+        task_costs(&mut problem.tasks, &self.trial, &mut self.trial_costs)?;
+        let own = |costs: &[f64], before: &[f64]| {
+            costs[k] <= before[k] - settings.armijo * predicted_decrease(stats, nu) && costs[k] < before[k]
+        };
+        let higher = |costs: &[f64], before: &[f64]| {
+            (0..k).all(|j| costs[j] <= higher_bound(before[j], at.nominal_costs[j], at.best[j], settings.tol_abs))
+        };
+        if !own(&self.trial_costs, &self.costs) {
+            return Ok(false);
+        }
+        let mut corrected = false;
+        for _ in 0..settings.corrections {
+            if higher(&self.trial_costs, &self.costs) {
+                break;
+            }
+            if !self.restore(problem, ws, at, k - 1, settings)? {
+                return Ok(false);
+            }
+            corrected = true;
+            if !own(&self.trial_costs, &self.costs) {
+                return Ok(false);
+            }
+        }
+        if !higher(&self.trial_costs, &self.costs) {
+            return Ok(false);
+        }
+        self.corrections_accepted += usize::from(corrected);
+        std::mem::swap(&mut self.trial, &mut self.best);
+        self.costs.copy_from_slice(&self.trial_costs);
+        Ok(true)
     }
 }
 
@@ -124,10 +446,22 @@ impl LineSearch {
 /// cancellation; 1e-9 covers that with room, and is far below any change the tolerances see.
 pub const COST_ROUNDOFF: f64 = 1e-9;
 
-/// The most a higher task may cost after a lower task's step: no more than before that step,
-/// than at the start of the iteration, or than its absolute tolerance (up to round-off).
-pub fn higher_bound(before: f64, nominal: f64, tol_abs: f64) -> f64 {
-    before.max(nominal).max(tol_abs) * (1.0 + COST_ROUNDOFF)
+/// The most a higher task may cost after a lower task's step: no more than before that step
+/// or at the start of the iteration (up to round-off), or than the lowest cost it has had in
+/// this solve plus its absolute tolerance: a task is a constraint to keep within `tol_abs` of
+/// its optimum, as in the cascade (3) with the paper's tolerance (for a task that reaches
+/// zero, `tol_abs` itself).
+pub fn higher_bound(before: f64, nominal: f64, best: f64, tol_abs: f64) -> f64 {
+    let slack = if best < tol_abs { tol_abs } else { best + tol_abs };
+    (before.max(nominal) * (1.0 + COST_ROUNDOFF)).max(slack)
+}
+
+/// Whether a task's decrease from `before` to `after` is progress the tasks below may pay for:
+/// more than `tol_abs`, the resolution at which the hierarchy compares a task's costs (a task
+/// may rise by as much, [`higher_bound`]). A task within its tolerance therefore never makes
+/// progress: it is a constraint to keep, and its changes within the tolerance are free.
+fn significant(before: f64, after: f64, tol_abs: f64) -> bool {
+    after < before && before - after > tol_abs
 }
 
 /// A predicted decrease below this is round-off, not progress.

@@ -35,7 +35,7 @@ pub use line_search::{higher_bound, COST_ROUNDOFF};
 pub use outer_loop::Solver;
 pub use poc::{memory_gib as dense_poc_memory_gib, DenseCascade, MAX_MEMORY_GIB as DENSE_POC_MAX_MEMORY_GIB};
 pub use riccati::Riccati;
-pub use settings::{Settings, SettingsBuilder};
+pub use settings::{LineSearchKind, Settings, SettingsBuilder};
 pub use solution::{IterationLog, PhaseTimes, Solution, Status};
 pub use trajectory::Trajectory;
 

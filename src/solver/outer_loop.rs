@@ -1,12 +1,12 @@
 //! The outer loop of Algorithm 2, shared by HDDP, weighted iLQR and dense POC: approximate,
 //! run a backward pass, line search, update the per-task regularization, test convergence.
 
-use super::backward::{BackwardOutcome, BackwardPass, TaskRegularization};
-use super::line_search::{negligible, predicted_decrease, LineSearch};
+use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
+use super::line_search::{negligible, predicted_decrease, Around, LineSearch, ModelChange};
 use super::linearize::Linearization;
 use super::settings::Settings;
 use super::solution::{IterationLog, PhaseTimes, Solution, Status};
-use super::trajectory::{rollout, task_costs, Policy, Rollout, Trajectory};
+use super::trajectory::{rollout, task_costs, Law, Policy, Rollout, Trajectory};
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
 use crate::problem::Problem;
@@ -62,9 +62,16 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     policy: Policy,
     gains: Vec<nalgebra::DMatrix<f64>>,
     search: LineSearch,
+    model: ModelChange,
+    /// Whether the tasks above the lowest have settled (see `Around::settled`).
+    settled: bool,
+    /// The lowest cost of every task in this solve.
+    best: Vec<f64>,
+    /// The predictions of the last solved backward pass.
+    stats: Vec<TaskStats>,
     lambda: Vec<Schedule>,
     mu: Vec<Schedule>,
-    reg: Vec<TaskRegularization>,
+    reg: Vec<TaskPass>,
     dx: DVector<f64>,
     linearized: bool,
     log: Vec<IterationLog>,
@@ -91,10 +98,14 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             lin: Linearization::new(&problem),
             gains: policy.gains.clone(),
             policy,
-            search: LineSearch::new(tasks, nx, nu, horizon),
+            search: LineSearch::new(&problem),
+            model: ModelChange::new(tasks, nx, nu, horizon),
+            settled: false,
+            best: vec![f64::INFINITY; tasks],
+            stats: vec![TaskStats::default(); tasks],
             lambda: vec![Schedule::new(settings.lambda_init); tasks],
             mu: vec![Schedule::new(settings.mu_init); tasks],
-            reg: vec![TaskRegularization::default(); tasks],
+            reg: vec![TaskPass::default(); tasks],
             dx: DVector::zeros(nx),
             linearized: false,
             log: Vec::with_capacity(settings.max_iterations.min(LOG_PREALLOCATED)),
@@ -131,6 +142,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let (problem, settings) = (&mut self.problem, &self.settings);
         self.start = Instant::now();
         self.spare.append(&mut self.log);
+        self.settled = false;
+        self.best.fill(f64::INFINITY);
         self.linearized = false;
         self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init));
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init));
@@ -151,6 +164,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             });
         }
         task_costs(&mut problem.tasks, &self.nominal, &mut self.costs)?;
+        self.best.copy_from_slice(&self.costs);
         if let Some(k) = self.costs.iter().position(|c| !c.is_finite()) {
             return Err(Error::Numerical {
                 what: "initial costs".into(),
@@ -178,8 +192,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
 
     /// Phase 2 alone, on the last linearization, with the current regularization.
     pub fn backward_pass(&mut self) -> Result<BackwardOutcome> {
+        let tol = self.settings.tol_abs;
         for k in 0..self.reg.len() {
-            self.reg[k] = TaskRegularization { lambda: self.lambda[k].value, mu: self.mu[k].value };
+            let pull = if self.settings.hold_satisfied { pull(self.costs[k], tol) } else { 1.0 };
+            self.reg[k] = TaskPass { lambda: self.lambda[k].value, mu: self.mu[k].value, pull };
         }
         self.backward.run(&self.lin, &self.reg, &self.settings, &mut self.policy)
     }
@@ -199,7 +215,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             &self.problem,
             &mut self.ws,
             &self.nominal,
-            Some((&self.policy, steps)),
+            Some(Law::policy(&self.policy, steps)),
             self.settings.state_bound,
             &mut self.dx,
             out,
@@ -279,9 +295,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     fn after_backward(&mut self, entry: &mut IterationLog) -> Result<Option<Status>> {
         let settings = &self.settings;
         let tasks = self.costs.len();
-        let stats = self.backward.stats();
+        self.stats.copy_from_slice(self.backward.stats());
         for k in 0..tasks {
-            entry.predicted[k] = predicted_decrease(&stats[k], 1.0);
+            entry.predicted[k] = predicted_decrease(&self.stats[k], 1.0);
         }
         // A task is done when below its absolute tolerance, or when neither the last change nor
         // the model's prediction (trusted only with negligible regularization, which would
@@ -296,7 +312,19 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             return Ok(Some(Status::Converged));
         }
         let t = Instant::now();
-        self.search.run(&mut self.problem, &mut self.ws, &self.nominal, &self.costs, &self.policy, stats, settings)?;
+        self.model.compute(&self.lin, &self.policy);
+        let settled = self.settled;
+        let around = Around {
+            settled,
+            best: &self.best,
+            reg: &self.reg,
+            model: &self.model,
+            backward: &mut self.backward,
+            nominal: &self.nominal,
+            nominal_costs: &self.costs,
+            policy: &self.policy,
+        };
+        self.search.run(&mut self.problem, &mut self.ws, around, &self.stats, settings)?;
         entry.phases.line_search = t.elapsed();
         entry.rollouts = self.search.rollouts;
         entry.steps.copy_from_slice(&self.search.steps);
@@ -327,8 +355,16 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 self.mu[k].increase(settings);
             }
         }
+        let tol = (settings.tol_abs, settings.tol_rel);
+        self.settled |= (0..tasks.saturating_sub(1)).all(|k| {
+            let (before, after) = (self.costs[k], self.search.costs[k]);
+            after < tol.0 || (before - after).abs() <= tol.1 * before
+        });
         std::mem::swap(&mut self.nominal, &mut self.search.best);
         self.costs.copy_from_slice(&self.search.costs);
+        for (b, c) in self.best.iter_mut().zip(&self.costs) {
+            *b = b.min(*c);
+        }
         for (g, p) in self.gains.iter_mut().zip(&self.policy.gains) {
             g.copy_from(p);
         }

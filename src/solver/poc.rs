@@ -8,7 +8,7 @@
 //! (matrixmultiply, which allocates packing buffers per call but is cache-blocked), which is
 //! what matrices of `(mN)^2` entries need, and costs nothing next to their `O((mN)^3)` work.
 
-use super::backward::{sealed, BackwardOutcome, TaskRegularization, TaskStats};
+use super::backward::{sealed, BackwardOutcome, TaskPass, TaskStats};
 use super::linalg::{cholesky_in_place, cholesky_solve, range_basis, RangeWorkspace};
 use super::linearize::Linearization;
 use super::settings::Settings;
@@ -141,7 +141,7 @@ impl sealed::Pass for DenseCascade {
     fn run(
         &mut self,
         lin: &Linearization,
-        reg: &[TaskRegularization],
+        reg: &[TaskPass],
         settings: &Settings,
         policy: &mut Policy,
     ) -> Result<BackwardOutcome> {
@@ -186,6 +186,7 @@ impl sealed::Pass for DenseCascade {
                     hr[(j, j)] += shift;
                 }
                 self.grad.copy_from(&self.gradients[k]);
+                self.grad *= reg[k].pull;
                 self.grad.gemv(1.0, h, &self.a, 1.0);
                 self.rhs.view_mut((0, 0), (rank, 1)).column_mut(0).gemv_tr(1.0, &p, &self.grad, 0.0);
                 if !cholesky_in_place(&mut self.hr, rank) {

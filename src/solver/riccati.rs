@@ -3,7 +3,7 @@
 //! line search of Tassa et al. (2012). It shares the outer loop with HDDP, so that with one task
 //! the two differ only in the backward pass: Cholesky here, the hierarchical pseudoinverse there.
 
-use super::backward::{sealed, BackwardOutcome, TaskRegularization, TaskStats};
+use super::backward::{sealed, BackwardOutcome, TaskPass, TaskStats};
 use super::linalg::{cholesky_in_place, cholesky_solve, matmul};
 use super::linearize::Linearization;
 use super::qfunction::{levenberg_scale, q_terms, value_update, Scratch};
@@ -72,7 +72,7 @@ impl sealed::Pass for Riccati {
     fn run(
         &mut self,
         lin: &Linearization,
-        reg: &[TaskRegularization],
+        reg: &[TaskPass],
         _settings: &Settings,
         policy: &mut Policy,
     ) -> Result<BackwardOutcome> {
@@ -102,6 +102,7 @@ impl sealed::Pass for Riccati {
                 }
             }
             self.rhs.column_mut(0).copy_from(&self.q.u);
+            self.rhs.column_mut(0).scale_mut(reg[0].pull);
             self.rhs.columns_mut(1, nx).copy_from(&self.qux_reg);
             if !cholesky_in_place(&mut self.quu_reg, nu) {
                 return Ok(BackwardOutcome::NotPositive { task: 0, step: i });

@@ -23,7 +23,10 @@ pub struct Settings {
     /// largest `tr(Q_uu)` at this or later steps (relative, so tiny `dt^2`-scaled curvatures
     /// survive while round-off does not).
     pub rank_tol: f64,
-    /// Initial Levenberg parameter lambda (state regularization).
+    /// Initial Levenberg parameter lambda (state regularization). 1 by default: the first
+    /// Gauss-Newton steps from a far-away start are large, and their regularization is then
+    /// earned down by successful iterations (with 0, the first steps of the paper's tests
+    /// drive the arm into a stretched posture the lower tasks never leave).
     pub lambda_init: f64,
     /// Initial pseudoinverse damping mu.
     pub mu_init: f64,
@@ -42,6 +45,19 @@ pub struct Settings {
     pub armijo: f64,
     /// A rollout whose state exceeds this magnitude counts as divergent and is rejected.
     pub state_bound: f64,
+    /// How step sizes are chosen (see [`LineSearchKind`]; default `auto`).
+    pub line_search: LineSearchKind,
+    /// Restorations per line-search trial (0: none): a trial that breaks a higher task's
+    /// bound is restored (a backward pass at the trial that pulls the higher tasks back, the
+    /// lower ones holding) before it is judged (see `docs/hddp-derivation.md`). Each costs one
+    /// linearization, one backward pass and one rollout.
+    pub corrections: usize,
+    /// Whether a task within `tol_abs` is a constraint to keep rather than an objective to
+    /// chase: its own gradient is scaled so that its Gauss-Newton model aims at a quarter of
+    /// the tolerance (below that, it takes no step of its own), while its null space and
+    /// feedback stay for the tasks below. Without it, a satisfied task keeps driving its cost
+    /// towards zero with the full gradient, which the lower tasks pay for.
+    pub hold_satisfied: bool,
     /// Print one line per iteration to standard error (a run-time choice, not serialised).
     #[serde(skip)]
     pub verbose: bool,
@@ -54,7 +70,7 @@ impl Default for Settings {
             tol_abs: 1e-8,
             tol_rel: 1e-4,
             rank_tol: 1e-9,
-            lambda_init: 0.0,
+            lambda_init: 1.0,
             mu_init: 0.0,
             reg_min: 1e-8,
             reg_max: 1e10,
@@ -63,6 +79,9 @@ impl Default for Settings {
             step_min: 1.0 / 1024.0,
             armijo: 1e-4,
             state_bound: 1e8,
+            line_search: LineSearchKind::Auto,
+            corrections: 1,
+            hold_satisfied: true,
             verbose: false,
         }
     }
@@ -119,6 +138,20 @@ impl Settings {
     }
 }
 
+/// How the line search chooses the step sizes (see [`Settings::line_search`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LineSearchKind {
+    /// Sequential while a task above the lowest is still moving, joint once they have settled.
+    #[default]
+    Auto,
+    /// Every task at one step size, judged lexicographically: the trial is the whole
+    /// hierarchy's step, whose parts were computed to be taken together.
+    Joint,
+    /// Section IV.B of the paper: task 1's step size first, then task 2's, and so on.
+    Sequential,
+}
+
 /// Builder of [`Settings`]: `Settings::builder().max_iterations(100).build()?`.
 #[derive(Clone, Debug)]
 pub struct SettingsBuilder {
@@ -163,6 +196,12 @@ setters! {
     armijo: f64,
     /// See [`Settings::state_bound`].
     state_bound: f64,
+    /// See [`Settings::line_search`].
+    line_search: LineSearchKind,
+    /// See [`Settings::corrections`].
+    corrections: usize,
+    /// See [`Settings::hold_satisfied`].
+    hold_satisfied: bool,
     /// See [`Settings::verbose`].
     verbose: bool,
 }

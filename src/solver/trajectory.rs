@@ -59,30 +59,52 @@ pub(crate) enum Rollout {
     Diverged(usize),
 }
 
-/// Integrates `policy` with step sizes `steps` around `nominal` into `out` (feedback on the
-/// deviation from the nominal states). Without a policy, applies `out.controls` open loop.
+/// A closed-loop control law around a reference trajectory `(x_ref, u_ref)`:
+/// `u_i = u_ref_i + sum_k steps[k] feedforward[k][i] - gains[i] (x_i - x_ref_i)`.
+///
+/// With the reference at the nominal trajectory, this is the policy of a backward pass with
+/// the line search's step sizes (section IV.B). Applied around a trajectory the law itself
+/// produced, it adds further feed-forward terms with the same gains: the control is then the
+/// same function of the state as one law with the steps summed, so a line search may choose
+/// its steps one task at a time, each around the last accepted trajectory.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Law<'a> {
+    pub feedforward: &'a [Vec<DVector<f64>>],
+    pub steps: &'a [f64],
+    pub gains: &'a [DMatrix<f64>],
+}
+
+impl<'a> Law<'a> {
+    /// The whole policy with one step size per task.
+    pub(crate) fn policy(policy: &'a Policy, steps: &'a [f64]) -> Self {
+        Law { feedforward: &policy.feedforward, steps, gains: &policy.gains }
+    }
+}
+
+/// Integrates `law` around `reference` into `out` (feedback on the deviation from the
+/// reference states). Without a law, applies `out.controls` open loop.
 pub(crate) fn rollout<D: DiscreteDynamics>(
     problem: &Problem<D>,
     ws: &mut D::Workspace,
-    nominal: &Trajectory,
-    policy: Option<(&Policy, &[f64])>,
+    reference: &Trajectory,
+    law: Option<Law<'_>>,
     state_bound: f64,
     dx: &mut DVector<f64>,
     out: &mut Trajectory,
 ) -> Result<Rollout> {
     out.states[0].copy_from(&problem.x0);
     for i in 0..problem.horizon {
-        if let Some((policy, steps)) = policy {
+        if let Some(law) = law {
             dx.copy_from(&out.states[i]);
-            *dx -= &nominal.states[i];
+            *dx -= &reference.states[i];
             let u = &mut out.controls[i];
-            u.copy_from(&nominal.controls[i]);
-            for (k, &nu) in steps.iter().enumerate() {
+            u.copy_from(&reference.controls[i]);
+            for (ff, &nu) in law.feedforward.iter().zip(law.steps) {
                 if nu != 0.0 {
-                    u.axpy(nu, &policy.feedforward[k][i], 1.0);
+                    u.axpy(nu, &ff[i], 1.0);
                 }
             }
-            u.gemv(-1.0, &policy.gains[i], dx, 1.0);
+            u.gemv(-1.0, &law.gains[i], dx, 1.0);
         }
         let (head, tail) = out.states.split_at_mut(i + 1);
         match problem.dynamics.step(ws, head[i].as_slice(), out.controls[i].as_slice(), tail[0].as_mut_slice()) {

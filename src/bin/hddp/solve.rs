@@ -35,6 +35,10 @@ pub struct Args {
     /// Print one line per iteration to standard error.
     #[arg(long)]
     verbose: bool,
+    /// Start from the controls of a JSON file (a solution written by --out, or a reference
+    /// of `scripts/codegen reference`): its "controls", N lists of nu torques.
+    #[arg(long, value_name = "FILE.json")]
+    warm_start: Option<PathBuf>,
 }
 
 /// Reads, checks and solves the problem; prints a summary; writes the JSON.
@@ -52,7 +56,8 @@ pub fn run(args: &Args) -> Result<()> {
             ));
         }
     }
-    let solution = spec.solve()?;
+    let warm = args.warm_start.as_deref().map(read_controls).transpose()?;
+    let solution = spec.solve_from(warm)?;
     let terms = match spec.solver {
         SolverKind::Ilqr => Some(term_costs(&spec, &solution)?),
         _ => None,
@@ -72,6 +77,23 @@ pub fn run(args: &Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The "controls" of a solution or reference JSON file.
+fn read_controls(path: &Path) -> Result<Vec<Vec<f64>>> {
+    let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+    let what = format!("--warm-start {}", path.display());
+    let json: Value = serde_json::from_str(&text).map_err(|e| Error::invalid(&what, format!("not JSON: {e}")))?;
+    let controls = json["controls"].as_array().ok_or_else(|| Error::invalid(&what, "no \"controls\" list"))?;
+    controls
+        .iter()
+        .enumerate()
+        .map(|(i, u)| {
+            u.as_array()
+                .and_then(|u| u.iter().map(Value::as_f64).collect::<Option<Vec<f64>>>())
+                .ok_or_else(|| Error::invalid(&what, format!("controls[{i}] is not a list of numbers")))
+        })
+        .collect()
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
