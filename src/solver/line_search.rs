@@ -252,7 +252,7 @@ impl LineSearch {
     }
 
     /// The paper's sequential search: one task after the other, each around the last
-    /// accepted trajectory, with second-order corrections of the tasks above it.
+    /// accepted trajectory, a trial that breaks a higher bound restored first.
     fn sequential<D: DiscreteDynamics, B: BackwardPass>(
         &mut self,
         problem: &mut Problem<D>,
@@ -387,7 +387,7 @@ impl ModelChange {
 }
 
 impl LineSearch {
-    /// One trial of task `k` at step size `nu` around `best`, corrected if it needs to be;
+    /// One trial of task `k` at step size `nu` around `best`, restored if it needs to be;
     /// `true` (and `best`, `costs` updated) if accepted.
     #[allow(clippy::too_many_arguments)]
     fn trial_step<D: DiscreteDynamics, B: BackwardPass>(
