@@ -44,6 +44,7 @@ import numpy as np  # noqa: E402
 import pinocchio as pin  # noqa: E402
 
 from . import CODEGEN_VERSION  # noqa: E402
+from .fixtures import pinocchio_q  # noqa: E402
 from .robots import ROOT  # noqa: E402
 from .symbolic import SymbolicModel  # noqa: E402
 
@@ -389,15 +390,7 @@ class PinocchioRobot:
         self._frame_ids: dict[str, int] = {}
 
     def configuration(self, q: np.ndarray) -> np.ndarray:
-        out = np.zeros(self.model.nq)
-        for j in range(1, self.model.njoints):
-            jm = self.model.joints[j]
-            a = q[jm.idx_v]
-            if jm.nq == 2:
-                out[jm.idx_q:jm.idx_q + 2] = (math.cos(a), math.sin(a))
-            else:
-                out[jm.idx_q] = a
-        return out
+        return pinocchio_q(self.model, q)
 
     def step(self, x: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """Semi-implicit Euler with ``pin.aba``."""

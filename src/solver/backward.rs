@@ -83,9 +83,11 @@ impl Default for TaskPass {
 /// Gauss-Newton model there, `(1 - s)^2 c = HOLD_LEVEL tol`.
 pub(crate) const HOLD_LEVEL: f64 = 0.25;
 
-/// The pull of a task of cost `cost` with absolute tolerance `tol` (see [`TaskPass`]).
-pub(crate) fn pull(cost: f64, tol: f64) -> f64 {
-    if !(cost < tol) {
+/// The pull of a task of cost `cost` (see [`TaskPass`]): 1 unless `settings.hold_satisfied`
+/// and the task is within `settings.tol_abs`.
+pub(crate) fn pull(cost: f64, settings: &Settings) -> f64 {
+    let tol = settings.tol_abs;
+    if !settings.hold_satisfied || !(cost < tol) {
         1.0
     } else if cost <= HOLD_LEVEL * tol {
         0.0

@@ -49,13 +49,8 @@ pub(crate) struct LineSearch {
     pub costs: Vec<f64>,
     /// `after_task[k]`: every task's cost once tasks `0..=k` chose their steps.
     pub after_task: Vec<Vec<f64>>,
-    /// Forward simulations run (trials and corrections).
-    pub rollouts: usize,
-    /// How many of them diverged.
-    pub diverged: usize,
-    /// Second-order corrections run, and how many ended in an accepted trial.
-    pub corrections: usize,
-    pub corrections_accepted: usize,
+    /// Forward simulations run (trials and restorations), and how many of them diverged.
+    pub count: Rollouts,
     /// A trial (also the buffer of [`super::Solver::forward_pass`]).
     pub trial: Trajectory,
     /// The accepted trajectory.
@@ -64,9 +59,18 @@ pub(crate) struct LineSearch {
     trial_costs: Vec<f64>,
     corrected_costs: Vec<f64>,
     trial_steps: Vec<f64>,
-    restore_steps: Vec<f64>,
+    /// Step size 1 for every task: a restoration is applied in full.
+    full_steps: Vec<f64>,
     restoration: Restoration,
+    model: ModelChange,
     dx: DVector<f64>,
+}
+
+/// Forward simulations of one line search.
+#[derive(Clone, Copy, Debug, Default)]
+pub(crate) struct Rollouts {
+    pub run: usize,
+    pub diverged: usize,
 }
 
 /// Predicted decrease of a task for step size `nu` (positive when the model improves).
@@ -77,13 +81,13 @@ pub(crate) fn predicted_decrease(stats: &TaskStats, nu: f64) -> f64 {
 /// The borrowed state one line search works on.
 pub(crate) struct Around<'a, B> {
     pub backward: &'a mut B,
+    pub lin: &'a Linearization,
     pub nominal: &'a Trajectory,
     pub nominal_costs: &'a [f64],
     /// The lowest cost each task has had in this solve: its optimum so far.
-    pub best: &'a [f64],
+    pub lowest: &'a [f64],
     pub policy: &'a Policy,
     pub reg: &'a [TaskPass],
-    pub model: &'a ModelChange,
     /// Whether every task above the lowest is within its tolerance or has stopped improving
     /// (the joint search's phase under [`LineSearchKind::Auto`]).
     pub settled: bool,
@@ -96,6 +100,29 @@ struct Restoration {
     reg: Vec<TaskPass>,
 }
 
+/// Rolls `law` out around `reference` into `out`, and its task costs into `costs`; `false`
+/// (counted as diverged) if the rollout diverged.
+#[allow(clippy::too_many_arguments)]
+fn simulate<D: DiscreteDynamics>(
+    problem: &mut Problem<D>,
+    ws: &mut D::Workspace,
+    reference: &Trajectory,
+    law: Law<'_>,
+    settings: &Settings,
+    dx: &mut DVector<f64>,
+    out: &mut Trajectory,
+    costs: &mut [f64],
+    count: &mut Rollouts,
+) -> Result<bool> {
+    count.run += 1;
+    if rollout(problem, ws, reference, Some(law), settings.state_bound, dx, out)? != Rollout::Finite {
+        count.diverged += 1;
+        return Ok(false);
+    }
+    task_costs(&mut problem.tasks, out, costs)?;
+    Ok(true)
+}
+
 impl LineSearch {
     pub(crate) fn new<D: DiscreteDynamics>(problem: &Problem<D>) -> Self {
         let (tasks, nx, nu, horizon) =
@@ -104,22 +131,20 @@ impl LineSearch {
             steps: vec![0.0; tasks],
             costs: vec![0.0; tasks],
             after_task: vec![vec![0.0; tasks]; tasks],
-            rollouts: 0,
-            diverged: 0,
-            corrections: 0,
-            corrections_accepted: 0,
+            count: Rollouts::default(),
             trial: Trajectory::zeros(nx, nu, horizon),
             best: Trajectory::zeros(nx, nu, horizon),
             corrected: Trajectory::zeros(nx, nu, horizon),
             trial_costs: vec![0.0; tasks],
             corrected_costs: vec![0.0; tasks],
             trial_steps: vec![0.0; tasks],
-            restore_steps: vec![1.0; tasks],
+            full_steps: vec![1.0; tasks],
             restoration: Restoration {
                 lin: Linearization::new(problem),
                 policy: Policy::zeros(tasks, nx, nu, horizon),
                 reg: vec![TaskPass::default(); tasks],
             },
+            model: ModelChange::new(tasks, nx, nu, horizon),
             dx: DVector::zeros(nx),
         }
     }
@@ -137,18 +162,17 @@ impl LineSearch {
         self.steps.fill(0.0);
         self.costs.copy_from_slice(at.nominal_costs);
         self.best.copy_from(at.nominal);
-        (self.rollouts, self.diverged, self.corrections, self.corrections_accepted) = (0, 0, 0, 0);
+        self.count = Rollouts::default();
         let joint = match settings.line_search {
             LineSearchKind::Joint => true,
             LineSearchKind::Sequential => false,
             LineSearchKind::Auto => at.settled,
         };
         if joint {
-            self.joint(problem, ws, at, stats, settings)?;
+            self.joint(problem, ws, at, stats, settings)
         } else {
-            self.sequential(problem, ws, at, stats, settings)?;
+            self.sequential(problem, ws, at, stats, settings)
         }
-        Ok(())
     }
 
     /// The joint search: every task at one step size `alpha`, the trial judged
@@ -163,37 +187,28 @@ impl LineSearch {
         settings: &Settings,
     ) -> Result<()> {
         let tasks = at.nominal_costs.len();
+        self.model.compute(at.lin, at.policy);
         let mut alpha = 1.0;
         while alpha >= settings.step_min {
             self.trial_steps.fill(alpha);
             let law = Law::policy(at.policy, &self.trial_steps);
-            self.rollouts += 1;
-            if rollout(problem, ws, at.nominal, Some(law), settings.state_bound, &mut self.dx, &mut self.trial)?
-                != Rollout::Finite
-            {
-                self.diverged += 1;
+            let (dx, trial, costs, count) = (&mut self.dx, &mut self.trial, &mut self.trial_costs, &mut self.count);
+            if !simulate(problem, ws, at.nominal, law, settings, dx, trial, costs, count)? {
                 alpha *= settings.step_beta;
                 continue;
             }
-            task_costs(&mut problem.tasks, &self.trial, &mut self.trial_costs)?;
-            let mut judged = verdict(&self.trial_costs, at.nominal_costs, at.best, at.model, alpha, settings);
-            let mut corrected = false;
-            let mut n = 0;
-            while let Verdict::Worse(_) = judged {
-                if n == settings.corrections {
+            let judge = |costs: &[f64], model: &ModelChange| {
+                verdict(costs, at.nominal_costs, at.lowest, model, alpha, settings)
+            };
+            let mut judged = judge(&self.trial_costs, &self.model);
+            // Every task above the lowest is restored (the lowest holds).
+            for _ in 0..settings.corrections {
+                if judged != Verdict::Worse || !self.restore(problem, ws, &mut at, tasks.saturating_sub(2), settings)? {
                     break;
                 }
-                n += 1;
-                // Every task above the lowest is restored (the lowest holds).
-                let j = tasks.saturating_sub(2);
-                if !self.restore(problem, ws, &mut at, j, settings)? {
-                    break;
-                }
-                corrected = true;
-                judged = verdict(&self.trial_costs, at.nominal_costs, at.best, at.model, alpha, settings);
+                judged = judge(&self.trial_costs, &self.model);
             }
             if judged == Verdict::Better {
-                self.corrections_accepted += usize::from(corrected);
                 std::mem::swap(&mut self.trial, &mut self.best);
                 self.costs.copy_from_slice(&self.trial_costs);
                 // A task with nothing to do (as in the sequential search) took no step.
@@ -222,30 +237,22 @@ impl LineSearch {
         j: usize,
         settings: &Settings,
     ) -> Result<bool> {
-        let tasks = at.nominal_costs.len();
-        if self.restoration.lin.compute(problem, ws, &self.trial).is_err() {
+        let r = &mut self.restoration;
+        if r.lin.compute(problem, ws, &self.trial).is_err() {
             return Ok(false);
         }
-        for k in 0..tasks {
-            let p = if settings.hold_satisfied { pull(self.trial_costs[k], settings.tol_abs) } else { 1.0 };
-            self.restoration.reg[k] = TaskPass { pull: if k <= j { p } else { 0.0 }, ..at.reg[k] };
+        for (k, pass) in r.reg.iter_mut().enumerate() {
+            let own = if k <= j { pull(self.trial_costs[k], settings) } else { 0.0 };
+            *pass = TaskPass { pull: own, ..at.reg[k] };
         }
-        let outcome =
-            at.backward.run(&self.restoration.lin, &self.restoration.reg, settings, &mut self.restoration.policy)?;
-        if outcome != BackwardOutcome::Solved {
+        if at.backward.run(&r.lin, &r.reg, settings, &mut r.policy)? != BackwardOutcome::Solved {
             return Ok(false);
         }
-        self.corrections += 1;
-        self.restore_steps.fill(1.0);
-        let law = Law::policy(&self.restoration.policy, &self.restore_steps);
-        self.rollouts += 1;
-        if rollout(problem, ws, &self.trial, Some(law), settings.state_bound, &mut self.dx, &mut self.corrected)?
-            != Rollout::Finite
-        {
-            self.diverged += 1;
+        let law = Law::policy(&r.policy, &self.full_steps);
+        let (dx, out, costs, count) = (&mut self.dx, &mut self.corrected, &mut self.corrected_costs, &mut self.count);
+        if !simulate(problem, ws, &self.trial, law, settings, dx, out, costs, count)? {
             return Ok(false);
         }
-        task_costs(&mut problem.tasks, &self.corrected, &mut self.corrected_costs)?;
         std::mem::swap(&mut self.trial, &mut self.corrected);
         std::mem::swap(&mut self.trial_costs, &mut self.corrected_costs);
         Ok(true)
@@ -278,18 +285,60 @@ impl LineSearch {
         }
         Ok(())
     }
+
+    /// One trial of task `k` at step size `nu` around `best`, restored if it needs to be;
+    /// `true` (and `best`, `costs` updated) if accepted.
+    #[allow(clippy::too_many_arguments)]
+    fn trial_step<D: DiscreteDynamics, B: BackwardPass>(
+        &mut self,
+        problem: &mut Problem<D>,
+        ws: &mut D::Workspace,
+        at: &mut Around<'_, B>,
+        k: usize,
+        nu: f64,
+        stats: &TaskStats,
+        settings: &Settings,
+    ) -> Result<bool> {
+        let law = Law { feedforward: &at.policy.feedforward[k..=k], steps: &[nu], gains: &at.policy.gains };
+        let (dx, trial, costs, count) = (&mut self.dx, &mut self.trial, &mut self.trial_costs, &mut self.count);
+        if !simulate(problem, ws, &self.best, law, settings, dx, trial, costs, count)? {
+            return Ok(false);
+        }
+        let own = |costs: &[f64], before: &[f64]| {
+            costs[k] <= before[k] - settings.armijo * predicted_decrease(stats, nu) && costs[k] < before[k]
+        };
+        let higher = |costs: &[f64], before: &[f64]| {
+            (0..k).all(|j| costs[j] <= higher_bound(before[j], at.nominal_costs[j], at.lowest[j], settings.tol_abs))
+        };
+        if !own(&self.trial_costs, &self.costs) {
+            return Ok(false);
+        }
+        for _ in 0..settings.corrections {
+            if higher(&self.trial_costs, &self.costs) {
+                break;
+            }
+            if !self.restore(problem, ws, at, k - 1, settings)? || !own(&self.trial_costs, &self.costs) {
+                return Ok(false);
+            }
+        }
+        if !higher(&self.trial_costs, &self.costs) {
+            return Ok(false);
+        }
+        std::mem::swap(&mut self.trial, &mut self.best);
+        self.costs.copy_from_slice(&self.trial_costs);
+        Ok(true)
+    }
 }
 
 /// How a joint trial compares with the nominal, in priority order.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Verdict {
-    /// The first task that changed beyond round-off decreased by an Armijo fraction of its
-    /// prediction, and every task above it that is within its tolerance stayed there.
+    /// The first task that decided (in priority order, the first to rise beyond its bound or
+    /// to decrease significantly) decreased, by an Armijo fraction of its prediction.
     Better,
-    /// Task `j` (0-based) is the first that got worse: beyond round-off, or, within its
-    /// tolerance, out of it.
-    Worse(usize),
-    /// No task changed beyond round-off.
+    /// The first task that decided rose beyond its bound ([`higher_bound`]).
+    Worse,
+    /// No task decided.
     Unchanged,
 }
 
@@ -297,15 +346,15 @@ enum Verdict {
 fn verdict(
     trial: &[f64],
     nominal: &[f64],
-    best: &[f64],
+    lowest: &[f64],
     model: &ModelChange,
     alpha: f64,
     settings: &Settings,
 ) -> Verdict {
     for k in 0..trial.len() {
         let (c, t) = (nominal[k], trial[k]);
-        if t > higher_bound(c, c, best[k], settings.tol_abs) {
-            return Verdict::Worse(k);
+        if t > higher_bound(c, c, lowest[k], settings.tol_abs) {
+            return Verdict::Worse;
         }
         let predicted = model.decrease(k, alpha);
         if predicted > negligible(c) && t <= c - settings.armijo * predicted && significant(c, t, settings.tol_abs) {
@@ -318,9 +367,9 @@ fn verdict(
 /// The change of every task's model along the whole policy's step in the linear model: for
 /// step size `alpha`, `alpha linear[k] + alpha^2 quadratic[k] / 2` (the deviations of a linear
 /// rollout from `dx_0 = 0` scale with `alpha`).
-pub(crate) struct ModelChange {
-    pub linear: Vec<f64>,
-    pub quadratic: Vec<f64>,
+struct ModelChange {
+    linear: Vec<f64>,
+    quadratic: Vec<f64>,
     dz: Trajectory,
     dx: DVector<f64>,
     next: DVector<f64>,
@@ -329,7 +378,7 @@ pub(crate) struct ModelChange {
 }
 
 impl ModelChange {
-    pub(crate) fn new(tasks: usize, nx: usize, nu: usize, horizon: usize) -> Self {
+    fn new(tasks: usize, nx: usize, nu: usize, horizon: usize) -> Self {
         ModelChange {
             linear: vec![0.0; tasks],
             quadratic: vec![0.0; tasks],
@@ -342,12 +391,12 @@ impl ModelChange {
     }
 
     /// Predicted decrease of task `k` at step size `alpha` (positive when the model improves).
-    pub(crate) fn decrease(&self, k: usize, alpha: f64) -> f64 {
+    fn decrease(&self, k: usize, alpha: f64) -> f64 {
         -(alpha * self.linear[k] + 0.5 * alpha * alpha * self.quadratic[k])
     }
 
     /// The linear rollout of the whole policy (every step size 1) and each task's model along it.
-    pub(crate) fn compute(&mut self, lin: &Linearization, policy: &Policy) {
+    fn compute(&mut self, lin: &Linearization, policy: &Policy) {
         let dz = &mut self.dz;
         self.dx.fill(0.0);
         dz.states[0].fill(0.0);
@@ -386,61 +435,6 @@ impl ModelChange {
     }
 }
 
-impl LineSearch {
-    /// One trial of task `k` at step size `nu` around `best`, restored if it needs to be;
-    /// `true` (and `best`, `costs` updated) if accepted.
-    #[allow(clippy::too_many_arguments)]
-    fn trial_step<D: DiscreteDynamics, B: BackwardPass>(
-        &mut self,
-        problem: &mut Problem<D>,
-        ws: &mut D::Workspace,
-        at: &mut Around<'_, B>,
-        k: usize,
-        nu: f64,
-        stats: &TaskStats,
-        settings: &Settings,
-    ) -> Result<bool> {
-        let law = Law { feedforward: &at.policy.feedforward[k..=k], steps: &[nu], gains: &at.policy.gains };
-        self.rollouts += 1;
-        if rollout(problem, ws, &self.best, Some(law), settings.state_bound, &mut self.dx, &mut self.trial)?
-            != Rollout::Finite
-        {
-            self.diverged += 1;
-            return Ok(false);
-        }
-        task_costs(&mut problem.tasks, &self.trial, &mut self.trial_costs)?;
-        let own = |costs: &[f64], before: &[f64]| {
-            costs[k] <= before[k] - settings.armijo * predicted_decrease(stats, nu) && costs[k] < before[k]
-        };
-        let higher = |costs: &[f64], before: &[f64]| {
-            (0..k).all(|j| costs[j] <= higher_bound(before[j], at.nominal_costs[j], at.best[j], settings.tol_abs))
-        };
-        if !own(&self.trial_costs, &self.costs) {
-            return Ok(false);
-        }
-        let mut corrected = false;
-        for _ in 0..settings.corrections {
-            if higher(&self.trial_costs, &self.costs) {
-                break;
-            }
-            if !self.restore(problem, ws, at, k - 1, settings)? {
-                return Ok(false);
-            }
-            corrected = true;
-            if !own(&self.trial_costs, &self.costs) {
-                return Ok(false);
-            }
-        }
-        if !higher(&self.trial_costs, &self.costs) {
-            return Ok(false);
-        }
-        self.corrections_accepted += usize::from(corrected);
-        std::mem::swap(&mut self.trial, &mut self.best);
-        self.costs.copy_from_slice(&self.trial_costs);
-        Ok(true)
-    }
-}
-
 /// Relative change of a cost that round-off in its evaluation can explain. A rollout's states
 /// can be orders of magnitude larger than a task's residual, which then loses digits to
 /// cancellation; 1e-9 covers that with room, and is far below any change the tolerances see.
@@ -451,8 +445,8 @@ pub const COST_ROUNDOFF: f64 = 1e-9;
 /// this solve plus its absolute tolerance: a task is a constraint to keep within `tol_abs` of
 /// its optimum, as in the cascade (3) with the paper's tolerance (for a task that reaches
 /// zero, `tol_abs` itself).
-pub fn higher_bound(before: f64, nominal: f64, best: f64, tol_abs: f64) -> f64 {
-    let slack = if best < tol_abs { tol_abs } else { best + tol_abs };
+pub fn higher_bound(before: f64, nominal: f64, lowest: f64, tol_abs: f64) -> f64 {
+    let slack = if lowest < tol_abs { tol_abs } else { lowest + tol_abs };
     (before.max(nominal) * (1.0 + COST_ROUNDOFF)).max(slack)
 }
 

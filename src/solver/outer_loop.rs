@@ -2,7 +2,7 @@
 //! run a backward pass, line search, update the per-task regularization, test convergence.
 
 use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
-use super::line_search::{negligible, predicted_decrease, Around, LineSearch, ModelChange};
+use super::line_search::{negligible, predicted_decrease, Around, LineSearch};
 use super::linearize::Linearization;
 use super::settings::Settings;
 use super::solution::{IterationLog, PhaseTimes, Solution, Status};
@@ -62,11 +62,10 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     policy: Policy,
     gains: Vec<nalgebra::DMatrix<f64>>,
     search: LineSearch,
-    model: ModelChange,
     /// Whether the tasks above the lowest have settled (see `Around::settled`).
     settled: bool,
     /// The lowest cost of every task in this solve.
-    best: Vec<f64>,
+    lowest: Vec<f64>,
     /// The predictions of the last solved backward pass.
     stats: Vec<TaskStats>,
     lambda: Vec<Schedule>,
@@ -99,9 +98,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             gains: policy.gains.clone(),
             policy,
             search: LineSearch::new(&problem),
-            model: ModelChange::new(tasks, nx, nu, horizon),
             settled: false,
-            best: vec![f64::INFINITY; tasks],
+            lowest: vec![f64::INFINITY; tasks],
             stats: vec![TaskStats::default(); tasks],
             lambda: vec![Schedule::new(settings.lambda_init); tasks],
             mu: vec![Schedule::new(settings.mu_init); tasks],
@@ -143,7 +141,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.start = Instant::now();
         self.spare.append(&mut self.log);
         self.settled = false;
-        self.best.fill(f64::INFINITY);
         self.linearized = false;
         self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init));
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init));
@@ -164,7 +161,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             });
         }
         task_costs(&mut problem.tasks, &self.nominal, &mut self.costs)?;
-        self.best.copy_from_slice(&self.costs);
+        self.lowest.copy_from_slice(&self.costs);
         if let Some(k) = self.costs.iter().position(|c| !c.is_finite()) {
             return Err(Error::Numerical {
                 what: "initial costs".into(),
@@ -192,9 +189,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
 
     /// Phase 2 alone, on the last linearization, with the current regularization.
     pub fn backward_pass(&mut self) -> Result<BackwardOutcome> {
-        let tol = self.settings.tol_abs;
         for k in 0..self.reg.len() {
-            let pull = if self.settings.hold_satisfied { pull(self.costs[k], tol) } else { 1.0 };
+            let pull = pull(self.costs[k], &self.settings);
             self.reg[k] = TaskPass { lambda: self.lambda[k].value, mu: self.mu[k].value, pull };
         }
         self.backward.run(&self.lin, &self.reg, &self.settings, &mut self.policy)
@@ -312,32 +308,27 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             return Ok(Some(Status::Converged));
         }
         let t = Instant::now();
-        self.model.compute(&self.lin, &self.policy);
-        let settled = self.settled;
         let around = Around {
-            settled,
-            best: &self.best,
+            settled: self.settled,
+            lowest: &self.lowest,
             reg: &self.reg,
-            model: &self.model,
             backward: &mut self.backward,
+            lin: &self.lin,
             nominal: &self.nominal,
             nominal_costs: &self.costs,
             policy: &self.policy,
         };
         self.search.run(&mut self.problem, &mut self.ws, around, &self.stats, settings)?;
         entry.phases.line_search = t.elapsed();
-        entry.rollouts = self.search.rollouts;
+        entry.rollouts = self.search.count.run;
         entry.steps.copy_from_slice(&self.search.steps);
         for (row, src) in entry.after_task.iter_mut().zip(&self.search.after_task) {
             row.copy_from_slice(src);
         }
         if self.search.steps.iter().all(|&s| s == 0.0) {
             // Every trial diverged: the regularization could not tame the rollouts.
-            let why = if self.search.rollouts > 0 && self.search.diverged == self.search.rollouts {
-                Status::Diverged
-            } else {
-                Status::NoProgress
-            };
+            let count = self.search.count;
+            let why = if count.run > 0 && count.diverged == count.run { Status::Diverged } else { Status::NoProgress };
             return Ok(self.raise_all().then_some(why));
         }
         let converged = (0..tasks).all(|k| {
@@ -362,8 +353,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         });
         std::mem::swap(&mut self.nominal, &mut self.search.best);
         self.costs.copy_from_slice(&self.search.costs);
-        for (b, c) in self.best.iter_mut().zip(&self.costs) {
-            *b = b.min(*c);
+        for (low, c) in self.lowest.iter_mut().zip(&self.costs) {
+            *low = low.min(*c);
         }
         for (g, p) in self.gains.iter_mut().zip(&self.policy.gains) {
             g.copy_from(p);
