@@ -1,5 +1,6 @@
 //! The solvers on the paper's Test 2 (CoMan, N = 50, K = 4: three reaches and effort):
-//! one linearization, one backward pass, one forward pass, and whole solves.
+//! one linearization (on one and two threads), one backward pass, one forward pass, and whole
+//! solves.
 //! `cargo bench --bench solver`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -35,6 +36,18 @@ fn bench(c: &mut Criterion) {
     g.bench_function("linearize", |b| b.iter(|| ilqr.linearize().unwrap()));
     g.bench_function("backward_pass", |b| b.iter(|| ilqr.backward_pass().unwrap()));
     g.bench_function("forward_pass", |b| b.iter(|| ilqr.forward_pass(&[0.0]).unwrap()[0]));
+    g.finish();
+
+    // The same linearization on 1 and 2 threads (Settings::threads), in the same run.
+    let mut g = c.benchmark_group("test2_linearize_threads");
+    for threads in [1, 2] {
+        let st = Settings::builder().threads(threads).build().unwrap();
+        let mut solver =
+            Hddp::new(paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap(), st)
+                .unwrap();
+        solver.reset().unwrap();
+        g.bench_function(format!("{threads}_threads"), |b| b.iter(|| solver.linearize().unwrap()));
+    }
     g.finish();
 
     let mut g = c.benchmark_group("test2_solve");

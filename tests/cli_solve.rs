@@ -151,6 +151,18 @@ fn test3_reaches_its_compatible_targets_and_the_flag_overrides_the_limit() {
     let costs = numbers(&json["costs"], "costs");
     assert!(costs[0] < 1e-8, "task 1 of test 3 cost {:e}", costs[0]);
     assert!(costs[1] < 1e-6, "task 2 of test 3 (compatible with task 1) cost {:e}", costs[1]);
+
+    // Two linearization threads: the same solve, to the last bit, and recorded as asked.
+    let (_, threaded) = solve(&dir, &example(3), &["--max-iterations", "80", "--threads", "2"]);
+    assert_eq!(threaded["problem"]["settings"]["threads"], 2);
+    assert_eq!(threaded["costs"], json["costs"]);
+    assert_eq!(threaded["controls"], json["controls"]);
+    let refused = hddp(&["solve", &example_path(3), "--threads", "0"]);
+    assert!(!refused.status.success() && error_line(&refused).contains("--threads"), "{}", error_line(&refused));
+}
+
+fn example_path(n: u8) -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("examples/test{n}.toml")).to_str().unwrap().to_owned()
 }
 
 #[test]

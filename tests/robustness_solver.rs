@@ -727,22 +727,26 @@ impl Task for BrokenDerivatives {
     }
 }
 
-/// A linear plant whose Jacobian `fx` has a NaN entry (its step is fine).
-struct BrokenJacobian(LinearSystem);
+/// A linear plant whose Jacobian `fx` has a NaN entry at the states where `broken` says so
+/// (its step is fine).
+struct BrokenJacobian {
+    system: LinearSystem,
+    broken: fn(&[f64]) -> bool,
+}
 
 impl DiscreteDynamics for BrokenJacobian {
     type Workspace = ();
     fn nx(&self) -> usize {
-        self.0.nx()
+        self.system.nx()
     }
     fn nu(&self) -> usize {
-        self.0.nu()
+        self.system.nu()
     }
     fn workspace(&self) -> hddp::Result<()> {
         Ok(())
     }
     fn step(&self, ws: &mut (), x: &[f64], u: &[f64], x_next: &mut [f64]) -> hddp::Result<()> {
-        self.0.step(ws, x, u, x_next)
+        self.system.step(ws, x, u, x_next)
     }
     fn derivatives(
         &self,
@@ -753,8 +757,10 @@ impl DiscreteDynamics for BrokenJacobian {
         fx: &mut DMatrix<f64>,
         fu: &mut DMatrix<f64>,
     ) -> hddp::Result<()> {
-        self.0.derivatives(ws, x, u, x_next, fx, fu)?;
-        fx[(0, 0)] = f64::NAN;
+        self.system.derivatives(ws, x, u, x_next, fx, fu)?;
+        if (self.broken)(x) {
+            fx[(0, 0)] = f64::NAN;
+        }
         Ok(())
     }
 }
@@ -786,6 +792,44 @@ fn non_finite_derivatives_are_reported_not_taken_for_convergence() {
         assert_broken_derivatives_reported(&format!("task derivatives (NaN Hessian: {nan_hessian})"), r, &st);
     }
     let tasks = vec![boxed(final_reach("reach", 2, 1, 0, 0.5, 1.0)), boxed(Effort::new(2, 1e-3).unwrap())];
-    let p = Problem::new(BrokenJacobian(double_integrator(2, 0.05)), vec![0.1; 4], 10, tasks, vec![0.0; 2]).unwrap();
+    let p = Problem::new(
+        BrokenJacobian { system: double_integrator(2, 0.05), broken: |_| true },
+        vec![0.1; 4],
+        10,
+        tasks,
+        vec![0.0; 2],
+    )
+    .unwrap();
     assert_broken_derivatives_reported("dynamics Jacobian", Hddp::new(p, st.clone()).unwrap().solve(), &st);
+}
+
+#[test]
+fn a_broken_jacobian_is_reported_at_its_first_step_for_any_thread_count() {
+    // x = (position, clock): the clock counts the steps, so step i has x[1] = i; the Jacobians
+    // are NaN from step 13 on, and the error must name step 13 whichever thread met it first.
+    let a = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 1.0]);
+    let b = DMatrix::from_row_slice(2, 1, &[0.1, 0.0]);
+    let c = DVector::from_vec(vec![0.0, 1.0]);
+    let system = LinearSystem::new(a, b, c).unwrap();
+    for threads in [1, 2, 4] {
+        let reach = LinearResidual::new(
+            "reach",
+            Timing::Final,
+            DMatrix::from_row_slice(1, 2, &[1.0, 0.0]),
+            DMatrix::zeros(1, 1),
+            DVector::from_vec(vec![1.0]),
+            1.0,
+        )
+        .unwrap();
+        let tasks = vec![boxed(reach), boxed(Effort::new(1, 1e-3).unwrap())];
+        let dynamics = BrokenJacobian { system: system.clone(), broken: |x| x[1] >= 13.0 };
+        let problem = Problem::new(dynamics, vec![0.0, 0.0], 40, tasks, vec![0.0]).unwrap();
+        let settings = Settings::builder().threads(threads).build().unwrap();
+        match Hddp::new(problem, settings).unwrap().solve() {
+            Err(Error::Numerical { message, .. }) => {
+                assert!(message.contains("step 13 "), "{threads} threads: {message}")
+            }
+            other => panic!("{threads} threads: expected a numerical error, got {other:?}"),
+        }
+    }
 }

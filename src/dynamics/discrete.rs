@@ -12,10 +12,11 @@ use nalgebra::DMatrix;
 /// A discrete-time system `x' = f(x, u)` with first derivatives.
 ///
 /// Implementations keep their scratch memory in a [`DiscreteDynamics::Workspace`], so that
-/// one immutable system can serve several threads, each with its own workspace.
-pub trait DiscreteDynamics {
+/// one immutable system can serve several threads, each with its own workspace (hence `Sync`
+/// and a `Send` workspace: the multi-threaded linearization, [`crate::solver::Settings::threads`]).
+pub trait DiscreteDynamics: Sync {
     /// Scratch memory for one caller.
-    type Workspace;
+    type Workspace: Send;
 
     /// State dimension.
     fn nx(&self) -> usize;

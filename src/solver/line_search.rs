@@ -34,6 +34,7 @@
 
 use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
 use super::linearize::Linearization;
+use super::parallel::Workers;
 use super::settings::{LineSearchKind, Settings};
 use super::trajectory::{rollout, task_costs, Law, Policy, Rollout, Trajectory};
 use crate::dynamics::DiscreteDynamics;
@@ -154,7 +155,7 @@ impl LineSearch {
     pub(crate) fn run<D: DiscreteDynamics, B: BackwardPass>(
         &mut self,
         problem: &mut Problem<D>,
-        ws: &mut D::Workspace,
+        workers: &mut Workers<D>,
         at: Around<'_, B>,
         stats: &[TaskStats],
         settings: &Settings,
@@ -169,9 +170,9 @@ impl LineSearch {
             LineSearchKind::Auto => at.settled,
         };
         if joint {
-            self.joint(problem, ws, at, stats, settings)
+            self.joint(problem, workers, at, stats, settings)
         } else {
-            self.sequential(problem, ws, at, stats, settings)
+            self.sequential(problem, workers, at, stats, settings)
         }
     }
 
@@ -181,7 +182,7 @@ impl LineSearch {
     fn joint<D: DiscreteDynamics, B: BackwardPass>(
         &mut self,
         problem: &mut Problem<D>,
-        ws: &mut D::Workspace,
+        workers: &mut Workers<D>,
         mut at: Around<'_, B>,
         stats: &[TaskStats],
         settings: &Settings,
@@ -193,7 +194,7 @@ impl LineSearch {
             self.trial_steps.fill(alpha);
             let law = Law::policy(at.policy, &self.trial_steps);
             let (dx, trial, costs, count) = (&mut self.dx, &mut self.trial, &mut self.trial_costs, &mut self.count);
-            if !simulate(problem, ws, at.nominal, law, settings, dx, trial, costs, count)? {
+            if !simulate(problem, workers.caller_ws(), at.nominal, law, settings, dx, trial, costs, count)? {
                 alpha *= settings.step_beta;
                 continue;
             }
@@ -203,7 +204,9 @@ impl LineSearch {
             let mut judged = judge(&self.trial_costs, &self.model);
             // Every task above the lowest is restored (the lowest holds).
             for _ in 0..settings.corrections {
-                if judged != Verdict::Worse || !self.restore(problem, ws, &mut at, tasks.saturating_sub(2), settings)? {
+                if judged != Verdict::Worse
+                    || !self.restore(problem, workers, &mut at, tasks.saturating_sub(2), settings)?
+                {
                     break;
                 }
                 judged = judge(&self.trial_costs, &self.model);
@@ -232,13 +235,13 @@ impl LineSearch {
     fn restore<D: DiscreteDynamics, B: BackwardPass>(
         &mut self,
         problem: &mut Problem<D>,
-        ws: &mut D::Workspace,
+        workers: &mut Workers<D>,
         at: &mut Around<'_, B>,
         j: usize,
         settings: &Settings,
     ) -> Result<bool> {
         let r = &mut self.restoration;
-        if r.lin.compute(problem, ws, &self.trial).is_err() {
+        if r.lin.compute(problem, workers, &self.trial).is_err() {
             return Ok(false);
         }
         for (k, pass) in r.reg.iter_mut().enumerate() {
@@ -250,7 +253,7 @@ impl LineSearch {
         }
         let law = Law::policy(&r.policy, &self.full_steps);
         let (dx, out, costs, count) = (&mut self.dx, &mut self.corrected, &mut self.corrected_costs, &mut self.count);
-        if !simulate(problem, ws, &self.trial, law, settings, dx, out, costs, count)? {
+        if !simulate(problem, workers.caller_ws(), &self.trial, law, settings, dx, out, costs, count)? {
             return Ok(false);
         }
         std::mem::swap(&mut self.trial, &mut self.corrected);
@@ -263,7 +266,7 @@ impl LineSearch {
     fn sequential<D: DiscreteDynamics, B: BackwardPass>(
         &mut self,
         problem: &mut Problem<D>,
-        ws: &mut D::Workspace,
+        workers: &mut Workers<D>,
         mut at: Around<'_, B>,
         stats: &[TaskStats],
         settings: &Settings,
@@ -274,7 +277,7 @@ impl LineSearch {
             if full > negligible(self.costs[k]) {
                 let mut nu = 1.0;
                 while nu >= settings.step_min {
-                    if self.trial_step(problem, ws, &mut at, k, nu, &stats[k], settings)? {
+                    if self.trial_step(problem, workers, &mut at, k, nu, &stats[k], settings)? {
                         self.steps[k] = nu;
                         break;
                     }
@@ -292,7 +295,7 @@ impl LineSearch {
     fn trial_step<D: DiscreteDynamics, B: BackwardPass>(
         &mut self,
         problem: &mut Problem<D>,
-        ws: &mut D::Workspace,
+        workers: &mut Workers<D>,
         at: &mut Around<'_, B>,
         k: usize,
         nu: f64,
@@ -301,7 +304,7 @@ impl LineSearch {
     ) -> Result<bool> {
         let law = Law { feedforward: &at.policy.feedforward[k..=k], steps: &[nu], gains: &at.policy.gains };
         let (dx, trial, costs, count) = (&mut self.dx, &mut self.trial, &mut self.trial_costs, &mut self.count);
-        if !simulate(problem, ws, &self.best, law, settings, dx, trial, costs, count)? {
+        if !simulate(problem, workers.caller_ws(), &self.best, law, settings, dx, trial, costs, count)? {
             return Ok(false);
         }
         let own = |costs: &[f64], before: &[f64]| {
@@ -317,7 +320,7 @@ impl LineSearch {
             if higher(&self.trial_costs, &self.costs) {
                 break;
             }
-            if !self.restore(problem, ws, at, k - 1, settings)? || !own(&self.trial_costs, &self.costs) {
+            if !self.restore(problem, workers, at, k - 1, settings)? || !own(&self.trial_costs, &self.costs) {
                 return Ok(false);
             }
         }

@@ -1,12 +1,24 @@
 //! Problem approximation (phase 1 of an iteration): dynamics Jacobians and the quadratic
 //! model of every task along the nominal trajectory.
 
+use super::parallel::{lock, Slot, Workers};
 use super::trajectory::Trajectory;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
 use crate::problem::Problem;
 use crate::tasks::Quadratic;
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+/// The Jacobian buffers, shared by the threads of a linearization, each step written by the
+/// one thread that claimed it.
+struct Jacobians {
+    fx: *mut DMatrix<f64>,
+    fu: *mut DMatrix<f64>,
+}
+
+// SAFETY: the threads write disjoint elements (one claim per step, see `compute`).
+unsafe impl Sync for Jacobians {}
 
 /// `fx_i`, `fu_i` and the task models `[k][i]` (running, `None` when a task has no running
 /// cost) and `[k]` (final).
@@ -15,7 +27,6 @@ pub(crate) struct Linearization {
     pub fu: Vec<DMatrix<f64>>,
     pub running: Vec<Option<Vec<Quadratic>>>,
     pub final_: Vec<Quadratic>,
-    x_next: DVector<f64>,
 }
 
 impl Linearization {
@@ -30,24 +41,63 @@ impl Linearization {
                 .map(|t| t.timing().running().then(|| vec![Quadratic::zeros(nx, nu); n]))
                 .collect(),
             final_: vec![Quadratic::zeros(nx, nu); problem.tasks.len()],
-            x_next: DVector::zeros(nx),
         }
     }
 
-    /// Evaluates every derivative at `traj`; a non-finite derivative is an error naming its
-    /// source and step (it would otherwise pass for a missing curvature).
+    /// Evaluates every derivative at `traj`, the dynamics' on `workers`' threads; a
+    /// non-finite derivative is an error naming its source and step (it would otherwise pass
+    /// for a missing curvature). The first error by step is returned, whatever the threads.
     pub(crate) fn compute<D: DiscreteDynamics>(
         &mut self,
         problem: &mut Problem<D>,
-        ws: &mut D::Workspace,
+        workers: &Workers<D>,
         traj: &Trajectory,
     ) -> Result<()> {
-        for i in 0..problem.horizon {
-            let (x, u) = (traj.states[i].as_slice(), traj.controls[i].as_slice());
-            problem.dynamics.derivatives(ws, x, u, self.x_next.as_mut_slice(), &mut self.fx[i], &mut self.fu[i])?;
-            if !finite(&self.fx[i]) || !finite(&self.fu[i]) {
-                return Err(not_finite("the dynamics Jacobians", i));
+        let n = problem.horizon;
+        for slot in &workers.slots {
+            lock(slot).error = None;
+        }
+        // Steps are claimed one at a time from `next`, each exactly once.
+        let next = AtomicUsize::new(0);
+        let jacobians = &Jacobians { fx: self.fx.as_mut_ptr(), fu: self.fu.as_mut_ptr() };
+        let dynamics = &problem.dynamics;
+        workers.run(&|t| {
+            let mut slot = lock(&workers.slots[t]);
+            let Slot { ws, x_next, error } = &mut *slot;
+            loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= n {
+                    return;
+                }
+                // SAFETY: `i < n` indexes `fx` and `fu` (both of length n, borrowed mutably by
+                // `compute` for the whole fork-join), and the counter hands out each `i` once.
+                let (fx, fu) = unsafe { (&mut *jacobians.fx.add(i), &mut *jacobians.fu.add(i)) };
+                let (x, u) = (traj.states[i].as_slice(), traj.controls[i].as_slice());
+                let outcome = dynamics.derivatives(ws, x, u, x_next, fx, fu).and_then(|()| {
+                    if finite(fx) && finite(fu) {
+                        Ok(())
+                    } else {
+                        Err(not_finite("the dynamics Jacobians", i))
+                    }
+                });
+                // A thread's steps increase, so its first error is its earliest; the others
+                // go on, so every earlier step is linearized by someone.
+                if let Err(e) = outcome {
+                    *error = Some((i, e));
+                    return;
+                }
             }
+        });
+        let mut first: Option<(usize, Error)> = None;
+        for slot in &workers.slots {
+            if let Some((i, e)) = lock(slot).error.take() {
+                if first.as_ref().is_none_or(|(j, _)| i < *j) {
+                    first = Some((i, e));
+                }
+            }
+        }
+        if let Some((_, e)) = first {
+            return Err(e);
         }
         for (k, task) in problem.tasks.iter_mut().enumerate() {
             if let Some(models) = &mut self.running[k] {

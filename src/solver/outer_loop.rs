@@ -4,6 +4,7 @@
 use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
 use super::line_search::{negligible, predicted_decrease, Around, LineSearch};
 use super::linearize::Linearization;
+use super::parallel::Workers;
 use super::settings::Settings;
 use super::solution::{IterationLog, PhaseTimes, Solution, Status};
 use super::trajectory::{rollout, task_costs, Law, Policy, Rollout, Trajectory};
@@ -24,11 +25,13 @@ const TRUSTED_REGULARIZATION: f64 = 1e-6;
 struct Schedule {
     value: f64,
     factor: f64,
+    /// The smallest value the schedule may reach.
+    floor: f64,
 }
 
 impl Schedule {
-    fn new(value: f64) -> Self {
-        Schedule { value, factor: 1.0 }
+    fn new(value: f64, floor: f64) -> Self {
+        Schedule { value: value.max(floor), factor: 1.0, floor }
     }
 
     fn increase(&mut self, s: &Settings) {
@@ -42,6 +45,7 @@ impl Schedule {
         if self.value < s.reg_min {
             self.value = 0.0;
         }
+        self.value = self.value.max(self.floor);
     }
 }
 
@@ -55,7 +59,8 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     problem: Problem<D>,
     settings: Settings,
     pub(crate) backward: B,
-    ws: D::Workspace,
+    /// The threads of the linearization; its caller's workspace serves the rollouts too.
+    workers: Workers<D>,
     nominal: Trajectory,
     costs: Vec<f64>,
     lin: Linearization,
@@ -91,7 +96,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let policy = Policy::zeros(tasks, nx, nu, horizon);
         Ok(Solver {
             backward,
-            ws: problem.dynamics.workspace()?,
+            workers: Workers::new(&problem.dynamics, settings.threads)?,
             nominal: Trajectory::zeros(nx, nu, horizon),
             costs: vec![0.0; tasks],
             lin: Linearization::new(&problem),
@@ -101,8 +106,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             settled: false,
             lowest: vec![f64::INFINITY; tasks],
             stats: vec![TaskStats::default(); tasks],
-            lambda: vec![Schedule::new(settings.lambda_init); tasks],
-            mu: vec![Schedule::new(settings.mu_init); tasks],
+            lambda: vec![Schedule::new(settings.lambda_init, settings.lambda_min); tasks],
+            mu: vec![Schedule::new(settings.mu_init, 0.0); tasks],
             reg: vec![TaskPass::default(); tasks],
             dx: DVector::zeros(nx),
             linearized: false,
@@ -116,8 +121,18 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
 
     /// Solves from the problem's initial controls.
     pub fn solve(&mut self) -> Result<Solution> {
+        self.solve_interruptible(&mut || true)
+    }
+
+    /// As [`Self::solve`], asking `proceed` before every iteration whether to go on: a
+    /// `false` ends the solve with [`Error::Interrupted`] (how a Python session's Ctrl-C
+    /// reaches a long solve).
+    pub fn solve_interruptible(&mut self, proceed: &mut dyn FnMut() -> bool) -> Result<Solution> {
         self.reset()?;
         let status = loop {
+            if !proceed() {
+                return Err(Error::Interrupted { iterations: self.log.len() });
+            }
             if let Some(status) = self.iterate()? {
                 break status;
             }
@@ -142,16 +157,22 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.spare.append(&mut self.log);
         self.settled = false;
         self.linearized = false;
-        self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init));
-        self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init));
+        self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init, settings.lambda_min));
+        self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
         let initial = &mut self.search.best;
         for (u, u0) in initial.controls.iter_mut().zip(&problem.initial_controls) {
             u.copy_from(u0);
         }
         self.nominal.copy_from(initial);
-        if let Rollout::Diverged(step) =
-            rollout(problem, &mut self.ws, initial, None, settings.state_bound, &mut self.dx, &mut self.nominal)?
-        {
+        if let Rollout::Diverged(step) = rollout(
+            problem,
+            self.workers.caller_ws(),
+            initial,
+            None,
+            settings.state_bound,
+            &mut self.dx,
+            &mut self.nominal,
+        )? {
             return Err(Error::Numerical {
                 what: "initial rollout".into(),
                 message: format!(
@@ -182,7 +203,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
 
     /// Phase 1 alone: dynamics Jacobians and task models along the nominal trajectory.
     pub fn linearize(&mut self) -> Result<()> {
-        self.lin.compute(&mut self.problem, &mut self.ws, &self.nominal)?;
+        self.lin.compute(&mut self.problem, &self.workers, &self.nominal)?;
         self.linearized = true;
         Ok(())
     }
@@ -209,7 +230,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let out = &mut self.search.trial;
         match rollout(
             &self.problem,
-            &mut self.ws,
+            self.workers.caller_ws(),
             &self.nominal,
             Some(Law::policy(&self.policy, steps)),
             self.settings.state_bound,
@@ -318,7 +339,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             nominal_costs: &self.costs,
             policy: &self.policy,
         };
-        self.search.run(&mut self.problem, &mut self.ws, around, &self.stats, settings)?;
+        self.search.run(&mut self.problem, &mut self.workers, around, &self.stats, settings)?;
         entry.phases.line_search = t.elapsed();
         entry.rollouts = self.search.count.run;
         entry.steps.copy_from_slice(&self.search.steps);

@@ -28,6 +28,12 @@ pub struct Settings {
     /// earned down by successful iterations (with 0, the first steps of the paper's tests
     /// drive the arm into a stretched posture the lower tasks never leave).
     pub lambda_init: f64,
+    /// Smallest Levenberg parameter lambda the schedule may reach (0 by default: the
+    /// regularization switches off below `reg_min`). A floor keeps every step a trust-region
+    /// step: with lambda = 0 a final-time reach is corrected mostly by the last controls of
+    /// the horizon (gains ~ 1/dt^2), which the conflicting tests pay with a large effort; a
+    /// floor trades that for slower convergence (measured in `docs/results.md`).
+    pub lambda_min: f64,
     /// Initial pseudoinverse damping mu.
     pub mu_init: f64,
     /// Smallest non-zero regularization; below it, it is switched off.
@@ -58,6 +64,11 @@ pub struct Settings {
     /// feedback stay for the tasks below. Without it, a satisfied task keeps driving its cost
     /// towards zero with the full gradient, which the lower tasks pay for.
     pub hold_satisfied: bool,
+    /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
+    /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
+    /// about a millisecond, and on a machine shared with other work extra threads compete for
+    /// its cores; the results are bitwise identical for any count, so asking for more is safe.
+    pub threads: usize,
     /// Print one line per iteration to standard error (a run-time choice, not serialised).
     #[serde(skip)]
     pub verbose: bool,
@@ -71,6 +82,7 @@ impl Default for Settings {
             tol_rel: 1e-4,
             rank_tol: 1e-9,
             lambda_init: 1.0,
+            lambda_min: 0.0,
             mu_init: 0.0,
             reg_min: 1e-8,
             reg_max: 1e10,
@@ -82,6 +94,7 @@ impl Default for Settings {
             line_search: LineSearchKind::Auto,
             corrections: 1,
             hold_satisfied: true,
+            threads: 1,
             verbose: false,
         }
     }
@@ -119,6 +132,13 @@ impl Settings {
             return Err(Error::invalid("rank_tol", format!("{}; must be < 1", self.rank_tol)));
         }
         nonneg("lambda_init", self.lambda_init)?;
+        nonneg("lambda_min", self.lambda_min)?;
+        if self.lambda_min > self.reg_max {
+            return Err(Error::invalid(
+                "lambda_min",
+                format!("{}; must not exceed reg_max ({})", self.lambda_min, self.reg_max),
+            ));
+        }
         nonneg("mu_init", self.mu_init)?;
         positive("reg_min", self.reg_min)?;
         positive("reg_max", self.reg_max)?;
@@ -133,6 +153,12 @@ impl Settings {
         }
         if !(self.armijo >= 0.0 && self.armijo < 1.0) {
             return Err(Error::invalid("armijo", format!("{}; must be in [0, 1)", self.armijo)));
+        }
+        if !(1..=super::parallel::MAX_THREADS).contains(&self.threads) {
+            return Err(Error::invalid(
+                "threads",
+                format!("{}; must be in 1..={}", self.threads, super::parallel::MAX_THREADS),
+            ));
         }
         positive("state_bound", self.state_bound)
     }
@@ -180,6 +206,8 @@ setters! {
     rank_tol: f64,
     /// See [`Settings::lambda_init`].
     lambda_init: f64,
+    /// See [`Settings::lambda_min`].
+    lambda_min: f64,
     /// See [`Settings::mu_init`].
     mu_init: f64,
     /// See [`Settings::reg_min`].
@@ -202,6 +230,8 @@ setters! {
     corrections: usize,
     /// See [`Settings::hold_satisfied`].
     hold_satisfied: bool,
+    /// See [`Settings::threads`].
+    threads: usize,
     /// See [`Settings::verbose`].
     verbose: bool,
 }

@@ -317,3 +317,37 @@ fn the_test_problems_are_discriminating() {
     let first = Hddp::new(lq.problem(), one_step_settings()).unwrap().solve().unwrap();
     assert!(first.costs[0] < 1e-20 && first.costs[1] > 1e-3, "costs {:?}", first.costs);
 }
+
+#[test]
+fn lambda_min_is_a_floor_of_the_schedule_and_off_by_default() {
+    let lq = robot_like(3, 12, 0.01, true, 7);
+    let run = |floor: f64| {
+        let settings = Settings::builder().max_iterations(20).lambda_init(1.0).lambda_min(floor).build().unwrap();
+        Hddp::new(lq.problem(), settings).unwrap().solve().unwrap()
+    };
+    let free = run(0.0);
+    let lowest = |s: &Solution| s.log.iter().flat_map(|e| e.lambda.iter().copied()).fold(f64::INFINITY, f64::min);
+    assert_eq!(lowest(&free), 0.0, "without a floor the schedule switches lambda off");
+    let floored = run(1e-3);
+    assert!(lowest(&floored) >= 1e-3, "lambda fell to {:e} below the floor 1e-3", lowest(&floored));
+    for bad in [-1.0, f64::NAN, 1e11] {
+        let err = Settings::builder().lambda_min(bad).build().unwrap_err().to_string();
+        assert!(err.contains("lambda_min"), "{err}");
+    }
+}
+
+#[test]
+fn an_interrupted_solve_says_after_how_many_iterations() {
+    let lq = robot_like(3, 12, 0.01, true, 8);
+    let settings = Settings::builder().max_iterations(50).tol_abs(0.0).tol_rel(0.0).build().unwrap();
+    let mut solver = Hddp::new(lq.problem(), settings).unwrap();
+    let mut asked = 0;
+    let err = solver
+        .solve_interruptible(&mut || {
+            asked += 1;
+            asked <= 3
+        })
+        .unwrap_err();
+    assert!(matches!(err, crate::Error::Interrupted { iterations: 3 }), "{err}");
+    assert!(solver.solve_interruptible(&mut || true).is_ok(), "a solver interrupted once solves again");
+}

@@ -35,6 +35,10 @@ pub struct Args {
     /// Print one line per iteration to standard error.
     #[arg(long)]
     verbose: bool,
+    /// Threads of the linearization, overriding the file's settings.threads (same results for
+    /// any count).
+    #[arg(long, value_name = "N", allow_negative_numbers = true)]
+    threads: Option<usize>,
     /// Start from the controls of a JSON file (a solution written by --out, or a reference
     /// of `scripts/codegen reference`): its "controls", N lists of nu torques.
     #[arg(long, value_name = "FILE.json")]
@@ -46,7 +50,7 @@ pub fn run(args: &Args) -> Result<()> {
     let text =
         std::fs::read_to_string(&args.problem).map_err(|source| Error::Io { path: args.problem.clone(), source })?;
     let invalid = |e: SpecError| Error::invalid(format!("problem file {}", args.problem.display()), e.to_string());
-    let overrides = Overrides { max_iterations: args.max_iterations, verbose: args.verbose };
+    let overrides = Overrides { max_iterations: args.max_iterations, verbose: args.verbose, threads: args.threads };
     let spec = file::parse(&text).and_then(|f| f.resolve(overrides)).map_err(invalid)?;
     if let Some(out) = &args.out {
         if same_file(out, &args.problem) {

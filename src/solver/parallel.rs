@@ -1,0 +1,261 @@
+//! The multi-threaded linearization: the steps of the horizon shared out, one at a time from
+//! a counter, between the caller and threads started once per solver, each thread with its
+//! own dynamics workspace (the generated functions' work arrays belong to their caller).
+//!
+//! Why not a thread-pool crate: a fork-join from a thread outside rayon's pool pushes its job
+//! through a segmented injector queue that allocates a block every 63 jobs (measured: 159
+//! allocations in 10,000 fork-joins), and an iteration must allocate nothing. Here a fork-join
+//! is a mutex, two condition variables and an atomic counter: no allocation.
+//!
+//! Why a counter rather than fixed chunks: a parked thread takes long to wake on a virtual
+//! machine (measured: 2 ms on the reference machine, longer than a whole linearization of the
+//! paper's tests), so the caller starts at once and a thread joins when it wakes; the caller
+//! never waits for a thread that has not started, so a fork-join is never much slower than the
+//! work done alone.
+//!
+//! Determinism: every step's derivatives are computed by the same code on the same inputs
+//! whichever thread runs them, so the linearization is bitwise identical for any thread count.
+
+use crate::dynamics::DiscreteDynamics;
+use crate::error::{Error, Result};
+use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
+use std::thread::JoinHandle;
+
+/// The most threads a solver may use.
+pub const MAX_THREADS: usize = 64;
+
+/// Locks `m`; a lock poisoned by a panic is still usable (the panic is re-raised by the fork-join).
+pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// A job: a lifetime-erased pointer to the caller's closure, valid while [`ForkJoin::run`] runs.
+#[derive(Clone, Copy)]
+struct Job(*const (dyn Fn(usize) + Sync));
+
+// SAFETY: the pointee is `Sync`, and `run` keeps it alive until no thread runs it any more.
+unsafe impl Send for Job {}
+
+struct State {
+    /// The current job; `None` once the caller is done (a thread that wakes later skips it).
+    job: Option<Job>,
+    /// Jobs posted so far: a thread runs each at most once.
+    epoch: u64,
+    /// Threads running the current job.
+    running: usize,
+    /// Threads that have started their loop.
+    started: usize,
+    stop: bool,
+}
+
+struct Shared {
+    state: Mutex<State>,
+    work: Condvar,
+    done: Condvar,
+    panicked: AtomicBool,
+}
+
+/// `threads - 1` parked threads that help the caller with a closure.
+pub(crate) struct ForkJoin {
+    shared: Arc<Shared>,
+    handles: Vec<JoinHandle<()>>,
+}
+
+impl ForkJoin {
+    /// Starts `threads - 1` threads (the caller is thread 0) and returns once each has entered
+    /// its loop: whatever a thread's start costs (an allocation by the system, say) is spent
+    /// here, not in a fork-join.
+    pub(crate) fn new(threads: usize) -> Result<Self> {
+        let shared = Arc::new(Shared {
+            state: Mutex::new(State { job: None, epoch: 0, running: 0, started: 0, stop: false }),
+            work: Condvar::new(),
+            done: Condvar::new(),
+            panicked: AtomicBool::new(false),
+        });
+        let mut pool = ForkJoin { shared, handles: Vec::with_capacity(threads - 1) };
+        for id in 1..threads {
+            let shared = Arc::clone(&pool.shared);
+            let spawned =
+                std::thread::Builder::new().name(format!("hddp-linearize-{id}")).spawn(move || work(&shared, id));
+            match spawned {
+                Ok(handle) => pool.handles.push(handle),
+                // Dropping `pool` stops the threads already started.
+                Err(e) => {
+                    return Err(Error::invalid(
+                        "threads",
+                        format!("{threads}; could not start thread {id} ({e}); ask for fewer threads"),
+                    ))
+                }
+            }
+        }
+        let mut state = lock(&pool.shared.state);
+        while state.started < threads - 1 {
+            state = pool.shared.done.wait(state).unwrap_or_else(PoisonError::into_inner);
+        }
+        drop(state);
+        Ok(pool)
+    }
+
+    /// Runs `f(0)` here while the other threads run `f(1) .. f(threads - 1)` as they wake (a
+    /// thread that wakes after `f(0)` returned skips the job, so `f` must share its work out
+    /// dynamically); returns when no thread runs `f` any more. A panic in any of them is
+    /// re-raised here.
+    pub(crate) fn run(&self, f: &(dyn Fn(usize) + Sync)) {
+        // SAFETY: only the lifetime is erased; a thread uses the pointer only while it counts
+        // itself in `running`, and this function does not return before `running` is 0 with
+        // the job withdrawn.
+        let erased: *const (dyn Fn(usize) + Sync + 'static) = unsafe { std::mem::transmute(f) };
+        {
+            let mut state = lock(&self.shared.state);
+            state.job = Some(Job(erased));
+            state.epoch += 1;
+        }
+        self.shared.work.notify_all();
+        let here = catch_unwind(AssertUnwindSafe(|| f(0)));
+        let mut state = lock(&self.shared.state);
+        state.job = None;
+        while state.running > 0 {
+            state = self.shared.done.wait(state).unwrap_or_else(PoisonError::into_inner);
+        }
+        drop(state);
+        if let Err(payload) = here {
+            resume_unwind(payload);
+        }
+        if self.shared.panicked.swap(false, Ordering::AcqRel) {
+            panic!("a linearization thread panicked");
+        }
+    }
+}
+
+/// A helper thread's loop: wait for a job it has not run, run it, report.
+fn work(shared: &Shared, id: usize) {
+    let mut seen = 0;
+    let mut state = lock(&shared.state);
+    state.started += 1;
+    shared.done.notify_all();
+    loop {
+        while !state.stop && (state.job.is_none() || state.epoch == seen) {
+            state = shared.work.wait(state).unwrap_or_else(PoisonError::into_inner);
+        }
+        if state.stop {
+            return;
+        }
+        seen = state.epoch;
+        let job = state.job.expect("checked above");
+        state.running += 1;
+        drop(state);
+        // SAFETY: counted in `running`, so `run` has not returned and the closure is alive.
+        let f = unsafe { &*job.0 };
+        if catch_unwind(AssertUnwindSafe(|| f(id))).is_err() {
+            shared.panicked.store(true, Ordering::Release);
+        }
+        state = lock(&shared.state);
+        state.running -= 1;
+        if state.running == 0 {
+            shared.done.notify_all();
+        }
+    }
+}
+
+impl Drop for ForkJoin {
+    fn drop(&mut self) {
+        lock(&self.shared.state).stop = true;
+        self.shared.work.notify_all();
+        for handle in self.handles.drain(..) {
+            let _ = handle.join();
+        }
+    }
+}
+
+/// What one thread of the linearization owns: its dynamics workspace, its next-state scratch
+/// and the first error it met.
+pub(crate) struct Slot<W> {
+    pub ws: W,
+    pub x_next: Vec<f64>,
+    pub error: Option<(usize, Error)>,
+}
+
+/// The threads of a linearization and their slots, built once per solver.
+pub(crate) struct Workers<D: DiscreteDynamics> {
+    pool: Option<ForkJoin>,
+    pub slots: Vec<Mutex<Slot<D::Workspace>>>,
+}
+
+impl<D: DiscreteDynamics> Workers<D> {
+    /// `threads` workers for `dynamics` (1: no extra thread).
+    pub(crate) fn new(dynamics: &D, threads: usize) -> Result<Self> {
+        let slots = (0..threads)
+            .map(|_| Ok(Mutex::new(Slot { ws: dynamics.workspace()?, x_next: vec![0.0; dynamics.nx()], error: None })))
+            .collect::<Result<Vec<_>>>()?;
+        let pool = if threads > 1 { Some(ForkJoin::new(threads)?) } else { None };
+        Ok(Workers { pool, slots })
+    }
+
+    /// The caller's workspace (slot 0), for what runs on the caller's thread alone: rollouts.
+    pub(crate) fn caller_ws(&mut self) -> &mut D::Workspace {
+        &mut self.slots[0].get_mut().unwrap_or_else(PoisonError::into_inner).ws
+    }
+
+    /// Runs `f(0)` here and `f(t)` on the threads that wake in time ([`ForkJoin::run`]).
+    pub(crate) fn run(&self, f: &(dyn Fn(usize) + Sync)) {
+        match &self.pool {
+            Some(pool) => pool.run(f),
+            None => f(0),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::atomic::AtomicUsize;
+
+    #[test]
+    fn a_fork_join_shares_out_every_item_once_and_runs_each_thread_at_most_once() {
+        let pool = ForkJoin::new(3).unwrap();
+        for _ in 0..50 {
+            let next = AtomicUsize::new(0);
+            let done: Vec<AtomicUsize> = (0..100).map(|_| AtomicUsize::new(0)).collect();
+            let runs: Vec<AtomicUsize> = (0..3).map(|_| AtomicUsize::new(0)).collect();
+            pool.run(&|t| {
+                runs[t].fetch_add(1, Ordering::Relaxed);
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= done.len() {
+                        break;
+                    }
+                    done[i].fetch_add(1, Ordering::Relaxed);
+                }
+            });
+            assert!(done.iter().all(|d| d.load(Ordering::Relaxed) == 1));
+            assert_eq!(runs[0].load(Ordering::Relaxed), 1, "the caller runs its part");
+            assert!(runs.iter().all(|r| r.load(Ordering::Relaxed) <= 1));
+        }
+    }
+
+    #[test]
+    fn a_panic_on_a_thread_reaches_the_caller_and_the_pool_still_works() {
+        let pool = ForkJoin::new(2).unwrap();
+        // The caller waits for thread 1 to start, so that it surely runs (and fails).
+        let started = AtomicBool::new(false);
+        let caught = catch_unwind(AssertUnwindSafe(|| {
+            pool.run(&|t| {
+                if t == 1 {
+                    started.store(true, Ordering::Release);
+                    panic!("thread 1 fails");
+                }
+                while !started.load(Ordering::Acquire) {
+                    std::thread::yield_now();
+                }
+            })
+        }));
+        assert!(caught.is_err(), "the panic of thread 1 was lost");
+        let count = AtomicUsize::new(0);
+        pool.run(&|_| {
+            count.fetch_add(1, Ordering::Relaxed);
+        });
+        assert!((1..=2).contains(&count.load(Ordering::Relaxed)), "the pool runs again");
+    }
+}
