@@ -88,6 +88,13 @@ pub enum Error {
         /// What happened and the likely cause.
         message: String,
     },
+
+    /// The caller stopped a solve (for example Ctrl-C in a Python session).
+    #[error("the solve was interrupted after {iterations} iterations")]
+    Interrupted {
+        /// Iterations done when it stopped.
+        iterations: usize,
+    },
 }
 
 impl Error {

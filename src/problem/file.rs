@@ -17,7 +17,7 @@
 //!
 //! [settings]                     # optional, any subset; defaults are the library's
 //! max_iterations = 500           # 1..=100000
-//! # tol_abs, tol_rel, rank_tol, lambda_init, mu_init, reg_min, reg_max, reg_factor,
+//! # tol_abs, tol_rel, rank_tol, lambda_init, lambda_min, mu_init, reg_min, reg_max, reg_factor,
 //! # step_beta, step_min, armijo, state_bound, corrections, hold_satisfied: see
 //! # hddp::solver::Settings
 //! line_search = "auto"           # "auto" (default), "joint" or "sequential"
@@ -43,6 +43,14 @@
 //! [[tasks]]
 //! kind = "final_velocity"        # w |v_N|^2: end the motion at rest
 //! weight = 1.0
+//!
+//! [[tasks]]
+//! kind = "weighted"              # one priority level: the sum of its terms, each with its weight
+//! name = "posture and effort"    # optional; default "weighted sum"
+//! terms = [                      # tasks as above (not weighted sums themselves)
+//!   { kind = "final_velocity", weight = 1.0 },
+//!   { kind = "effort", weight = 1e-3 },
+//! ]
 //! ```
 //!
 //! Every field is checked before anything is solved: unknown fields, unknown names, missing
@@ -139,6 +147,8 @@ pub enum TaskKind {
     Posture,
     /// [`StatePosture::final_velocity`].
     FinalVelocity,
+    /// [`WeightedSum`] of other tasks (each with its own weight): one priority level.
+    Weighted,
 }
 
 impl TaskKind {
@@ -148,6 +158,7 @@ impl TaskKind {
             TaskKind::Effort => "effort",
             TaskKind::Posture => "posture",
             TaskKind::FinalVelocity => "final_velocity",
+            TaskKind::Weighted => "weighted",
         }
     }
 
@@ -158,6 +169,7 @@ impl TaskKind {
             TaskKind::Effort => &["weight", "reference"],
             TaskKind::Posture => &["reference", "weights", "timing"],
             TaskKind::FinalVelocity => &["weight"],
+            TaskKind::Weighted => &["name", "terms"],
         }
     }
 }
@@ -244,6 +256,10 @@ pub struct TaskFile {
     pub reference: Option<Values>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub weights: Option<Vec<f64>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub name: Option<String>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub terms: Option<Vec<TaskFile>>,
 }
 
 impl TaskFile {
@@ -257,6 +273,8 @@ impl TaskFile {
             ("weight", self.weight.is_some()),
             ("reference", self.reference.is_some()),
             ("weights", self.weights.is_some()),
+            ("name", self.name.is_some()),
+            ("terms", self.terms.is_some()),
         ] {
             if present {
                 g.push(name);
@@ -298,6 +316,8 @@ pub struct Overrides {
     pub max_iterations: Option<usize>,
     /// Sets [`Settings::verbose`].
     pub verbose: bool,
+    /// Replaces `settings.threads`.
+    pub threads: Option<usize>,
 }
 
 /// A validated task, numbers resolved.
@@ -334,6 +354,13 @@ pub enum TaskSpec {
     FinalVelocity {
         /// Weight.
         weight: f64,
+    },
+    /// [`WeightedSum`] of its terms, each with its own weight.
+    Weighted {
+        /// The name the solution reports.
+        name: String,
+        /// The terms (none of them a weighted sum itself).
+        terms: Vec<TaskSpec>,
     },
 }
 
@@ -504,7 +531,7 @@ impl ProblemFile {
         let mut tasks = Vec::with_capacity(files.len());
         let mut resolved_tasks = Vec::with_capacity(files.len());
         for (i, t) in files.iter().enumerate() {
-            let (spec, resolved) = resolve_task(robot, &x0, &gravity, i, t)?;
+            let (spec, resolved) = resolve_task(robot, &x0, &gravity, &format!("tasks[{i}]"), t, true)?;
             tasks.push(spec);
             resolved_tasks.push(resolved);
         }
@@ -549,7 +576,14 @@ impl ProblemFile {
             }
             s.max_iterations = n;
         }
+        if let Some(t) = overrides.threads {
+            s.threads = t;
+        }
         s.validate().map_err(|e| match e {
+            // A value from the command line is named as the flag that gave it.
+            crate::Error::Invalid { what, message } if what == "threads" && overrides.threads.is_some() => {
+                SpecError::new("--threads", message)
+            }
             crate::Error::Invalid { what, message } => SpecError::new(format!("settings.{what}"), message),
             other => SpecError::new("settings", other.to_string()),
         })?;
@@ -562,14 +596,15 @@ fn resolve_task(
     robot: Robot,
     x0: &[f64],
     gravity: &dyn Fn() -> crate::Result<Vec<f64>>,
-    i: usize,
+    path: &str,
     t: &TaskFile,
+    top: bool,
 ) -> Result<(TaskSpec, TaskFile), SpecError> {
-    let at = |field: &str| format!("tasks[{i}].{field}");
+    let at = |field: &str| format!("{path}.{field}");
     let (nv, nx) = (robot.nv(), robot.nx());
-    let kind = t
-        .kind
-        .ok_or_else(|| missing(&at("kind"), "give one of \"reach\", \"effort\", \"posture\", \"final_velocity\""))?;
+    let kind = t.kind.ok_or_else(|| {
+        missing(&at("kind"), "give one of \"reach\", \"effort\", \"posture\", \"final_velocity\", \"weighted\"")
+    })?;
     if let Some(extra) = t.given().into_iter().find(|f| !kind.fields().contains(f)) {
         return Err(SpecError::new(
             at(extra),
@@ -684,12 +719,39 @@ fn resolve_task(
             resolved.weight = Some(weight);
             TaskSpec::FinalVelocity { weight }
         }
+        TaskKind::Weighted => {
+            if !top {
+                return Err(SpecError::new(
+                    at("kind"),
+                    "a term of a weighted sum cannot be a weighted sum; list its terms here instead",
+                ));
+            }
+            let terms = match t.terms.as_deref() {
+                Some(terms) if !terms.is_empty() => terms,
+                _ => {
+                    return Err(missing(
+                        &at("terms"),
+                        "give a list of tasks, e.g. terms = [{ kind = \"effort\", weight = 1e-3 }]",
+                    ))
+                }
+            };
+            let name = t.name.clone().unwrap_or_else(|| "weighted sum".to_string());
+            let (mut specs, mut files) = (Vec::with_capacity(terms.len()), Vec::with_capacity(terms.len()));
+            for (j, term) in terms.iter().enumerate() {
+                let (spec, file) = resolve_task(robot, x0, gravity, &at(&format!("terms[{j}]")), term, false)?;
+                specs.push(spec);
+                files.push(file);
+            }
+            resolved.name = Some(name.clone());
+            resolved.terms = Some(files);
+            TaskSpec::Weighted { name, terms: specs }
+        }
     };
     // The task's own constructor checks the rest (the one place each rule is written); its
     // error names the field of this task it is about.
     spec.build(robot).map_err(|e| match &e {
         crate::Error::Invalid { what, .. } if what.contains("weights") => SpecError::library(at("weights"), e),
-        _ => SpecError::library(format!("tasks[{i}]"), e),
+        _ => SpecError::library(path.to_string(), e),
     })?;
     Ok((spec, resolved))
 }
@@ -708,6 +770,10 @@ impl TaskSpec {
                 Box::new(StatePosture::new("posture", *timing, reference.clone(), weights.clone())?)
             }
             TaskSpec::FinalVelocity { weight } => Box::new(StatePosture::final_velocity(nv, *weight)?),
+            TaskSpec::Weighted { name, terms } => {
+                let terms = terms.iter().map(|t| Ok((1.0, t.build(robot)?))).collect::<crate::Result<Vec<_>>>()?;
+                Box::new(WeightedSum::new(name.clone(), terms)?)
+            }
         })
     }
 }
@@ -721,7 +787,12 @@ impl ProblemSpec {
     /// The problem as its solver takes it: the hierarchy, or for iLQR one
     /// [`WeightedSum`] of every task (each already carrying its weight, so summed with 1).
     pub fn problem(&self) -> crate::Result<Problem<RobotDynamics>> {
-        let mut tasks = self.build_tasks()?;
+        self.problem_with(self.build_tasks()?)
+    }
+
+    /// As [`Self::problem`] with `tasks` (in priority order) in place of the file's: how a
+    /// caller brings tasks a file cannot describe (the Python bindings' Python-defined tasks).
+    pub fn problem_with(&self, mut tasks: Vec<Box<dyn Task>>) -> crate::Result<Problem<RobotDynamics>> {
         if self.solver == SolverKind::Ilqr {
             let terms = tasks.into_iter().map(|t| (1.0, t)).collect();
             tasks = vec![Box::new(WeightedSum::new("weighted sum", terms)?)];
@@ -737,15 +808,27 @@ impl ProblemSpec {
     /// Solves the problem with the file's solver, from `controls` (a whole trajectory, `N`
     /// lists of `nu` torques) or, when `None`, from the file's initial controls.
     pub fn solve_from(&self, controls: Option<Vec<Vec<f64>>>) -> crate::Result<Solution> {
-        let mut problem = self.problem()?;
+        self.solve_tasks(self.build_tasks()?, controls, &mut || true)
+    }
+
+    /// As [`Self::solve_from`] with `tasks` in place of the file's ([`Self::problem_with`]),
+    /// asking `proceed` before every iteration whether to go on (see
+    /// [`crate::solver::Solver::solve_interruptible`]).
+    pub fn solve_tasks(
+        &self,
+        tasks: Vec<Box<dyn Task>>,
+        controls: Option<Vec<Vec<f64>>>,
+        proceed: &mut dyn FnMut() -> bool,
+    ) -> crate::Result<Solution> {
+        let mut problem = self.problem_with(tasks)?;
         if let Some(controls) = controls {
             problem = problem.with_initial_controls(controls)?;
         }
         let settings = self.settings.clone();
         match self.solver {
-            SolverKind::Hddp => Hddp::new(problem, settings)?.solve(),
-            SolverKind::Ilqr => Ilqr::new(problem, settings)?.solve(),
-            SolverKind::Poc => DensePoc::new(problem, settings)?.solve(),
+            SolverKind::Hddp => Hddp::new(problem, settings)?.solve_interruptible(proceed),
+            SolverKind::Ilqr => Ilqr::new(problem, settings)?.solve_interruptible(proceed),
+            SolverKind::Poc => DensePoc::new(problem, settings)?.solve_interruptible(proceed),
         }
     }
 }
@@ -778,10 +861,14 @@ reference = "gravity"
 
     #[test]
     fn good_file_resolves_with_defaults() {
-        let spec = parse(GOOD).unwrap().resolve(Overrides { max_iterations: Some(7), verbose: true }).unwrap();
+        let spec = parse(GOOD)
+            .unwrap()
+            .resolve(Overrides { max_iterations: Some(7), verbose: true, threads: Some(2) })
+            .unwrap();
         assert_eq!(spec.horizon, 10);
         assert_eq!(spec.settings.max_iterations, 7);
         assert!(spec.settings.verbose);
+        assert_eq!(spec.settings.threads, 2);
         assert_eq!(spec.x0, vec![0.0; 22]);
         assert_eq!(spec.tasks.len(), 2);
         assert!(matches!(&spec.tasks[0], TaskSpec::Reach { timing: Timing::Final, weight, .. } if *weight == 1.0));
@@ -799,6 +886,75 @@ reference = "gravity"
             (spec2.tasks, spec2.x0, spec2.initial_controls, spec2.settings),
             (spec.tasks, spec.x0, spec.initial_controls, spec.settings)
         );
+    }
+
+    const WEIGHTED: &str = r#"
+robot = "coman"
+horizon = 6
+[settings]
+max_iterations = 2
+[[tasks]]
+kind = "reach"
+frame = "l_wrist"
+target = [0.3, 0.1, 0.35]
+[[tasks]]
+kind = "weighted"
+name = "rest and effort"
+terms = [{ kind = "final_velocity", weight = 2.0 }, { kind = "effort", weight = 1e-3 }]
+"#;
+
+    #[test]
+    fn a_weighted_task_is_one_level_summing_its_terms_and_resolves_to_itself() {
+        let spec = parse(WEIGHTED).unwrap().resolve(Overrides::default()).unwrap();
+        assert!(
+            matches!(&spec.tasks[1], TaskSpec::Weighted { name, terms } if name == "rest and effort" && terms.len() == 2)
+        );
+        let text = toml::to_string(&spec.resolved).unwrap();
+        let again = parse(&text).unwrap().resolve(Overrides::default()).unwrap();
+        assert_eq!(again.tasks, spec.tasks, "{text}");
+        // Its cost is the sum of its terms' costs (each where its timing applies).
+        let cost = |t: &mut Box<dyn Task>, x: &[f64], u: &[f64]| {
+            let running = if t.timing().running() { t.running_cost(0, x, u).unwrap() } else { 0.0 };
+            running + if t.timing().final_() { t.final_cost(x).unwrap() } else { 0.0 }
+        };
+        let mut level = spec.tasks[1].build(spec.robot).unwrap();
+        let terms = match &spec.tasks[1] {
+            TaskSpec::Weighted { terms, .. } => terms,
+            _ => unreachable!(),
+        };
+        let (x, u) = (vec![0.3; 22], vec![0.7; 11]);
+        let sum: f64 = terms.iter().map(|t| cost(&mut t.build(spec.robot).unwrap(), &x, &u)).sum();
+        let total = cost(&mut level, &x, &u);
+        assert!(terms.len() == 2 && sum > 1.0, "both terms count");
+        assert!((total - sum).abs() <= 1e-12 * sum.abs(), "{total} vs {sum}");
+        assert_eq!(spec.problem().unwrap().task_names()[1], "rest and effort");
+    }
+
+    #[test]
+    fn a_bad_weighted_task_names_the_term_and_field() {
+        for (from, to, at) in [
+            ("weight = 2.0", "weight = -2.0", "tasks[1].terms[0].weight"),
+            (
+                "{ kind = \"final_velocity\", weight = 2.0 }",
+                "{ kind = \"weighted\", terms = [] }",
+                "tasks[1].terms[0].kind",
+            ),
+            (
+                "{ kind = \"effort\", weight = 1e-3 }",
+                "{ kind = \"effort\", frame = \"l_wrist\" }",
+                "tasks[1].terms[1].frame",
+            ),
+            (
+                "terms = [{ kind = \"final_velocity\", weight = 2.0 }, { kind = \"effort\", weight = 1e-3 }]",
+                "terms = []",
+                "tasks[1].terms",
+            ),
+            ("name = \"rest and effort\"", "weight = 1.0", "tasks[1].weight"),
+        ] {
+            assert!(WEIGHTED.contains(from), "{from}");
+            let e = error(&WEIGHTED.replace(from, to));
+            assert!(e.at.starts_with(at), "{to}: at {} ({e})", e.at);
+        }
     }
 
     #[test]

@@ -127,6 +127,19 @@ impl Quadratic {
         }
     }
 
+    /// Adds the Gauss-Newton model of `(c / 2) |r|^2` for a residual `r` with Jacobians
+    /// `jx = dr/dx` and `ju = dr/du` (`None`: no control dependence): gradient `c J^T r`,
+    /// curvature `c J^T J`. A cost `w |r|^2` scaled by `s` takes `c = 2 s w`.
+    pub fn add_gauss_newton(&mut self, c: f64, r: &DVector<f64>, jx: &DMatrix<f64>, ju: Option<&DMatrix<f64>>) {
+        self.x.gemv_tr(c, jx, r, 1.0);
+        self.xx.gemm_tr(c, jx, jx, 1.0);
+        if let Some(ju) = ju {
+            self.u.gemv_tr(c, ju, r, 1.0);
+            self.uu.gemm_tr(c, ju, ju, 1.0);
+            self.ux.gemm_tr(c, ju, jx, 1.0);
+        }
+    }
+
     /// Sets every entry to zero.
     pub fn clear(&mut self) {
         self.x.fill(0.0);

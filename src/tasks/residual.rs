@@ -52,14 +52,7 @@ impl LinearResidual {
 
     fn add(&mut self, x: &[f64], u: Option<&[f64]>, scale: f64, out: &mut Quadratic) -> Result<()> {
         self.residual(x, u)?;
-        let s = 2.0 * scale * self.weight;
-        out.x.gemv_tr(s, &self.c, &self.res, 1.0);
-        out.xx.gemm_tr(s, &self.c, &self.c, 1.0);
-        if u.is_some() {
-            out.u.gemv_tr(s, &self.d, &self.res, 1.0);
-            out.uu.gemm_tr(s, &self.d, &self.d, 1.0);
-            out.ux.gemm_tr(s, &self.d, &self.c, 1.0);
-        }
+        out.add_gauss_newton(2.0 * scale * self.weight, &self.res, &self.c, u.is_some().then_some(&self.d));
         Ok(())
     }
 }
