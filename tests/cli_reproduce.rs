@@ -150,6 +150,9 @@ fn same_seed_same_numbers_and_every_output_is_written() {
         let svg = std::fs::read_to_string(dir.join("plots").join(f)).unwrap();
         assert!(svg.starts_with("<svg") && svg.contains("polyline"), "{f} is not a drawn SVG");
     }
+    // The motion page of the test's first trial (its content: tests/cli_view.rs).
+    let page = std::fs::read_to_string(dir.join("plots/test2_motion.html")).unwrap();
+    assert!(page.contains(r#"<script id="hddp-data""#) && page.contains("Test 2, trial 1"), "not a motion page");
 }
 
 #[test]

@@ -5,6 +5,7 @@ mod output;
 mod reproduce;
 mod robot_cmds;
 mod solve;
+mod view;
 
 use clap::{Parser, Subcommand};
 use std::ffi::OsString;
@@ -31,6 +32,8 @@ enum Command {
     Eval(robot_cmds::EvalArgs),
     /// Solve a problem described in a TOML file (robot, horizon, tasks, settings); --out writes the trajectory, gains and log as JSON.
     Solve(solve::Args),
+    /// Write a self-contained HTML page that animates a solution (written by solve --out) in 3D, beside its costs, torques and velocities.
+    View(view::Args),
 }
 
 /// Splits every argument that is a comma-separated list of numbers starting with a minus sign
@@ -61,6 +64,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => robot_cmds::eval(&args),
         Command::Reproduce(args) => reproduce::run(&args),
         Command::Solve(args) => solve::run(&args),
+        Command::View(args) => view::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

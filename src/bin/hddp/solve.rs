@@ -12,6 +12,7 @@
 //! `u = u_bar - K (x - x_bar)`.
 
 use crate::output::write_atomic;
+use crate::view;
 use hddp::problem::file::{self, Overrides, ProblemSpec, SolverKind, SpecError, TaskSpec};
 use hddp::solver::Solution;
 use hddp::tasks::FrameReach;
@@ -29,6 +30,9 @@ pub struct Args {
     /// Write the problem as solved, the trajectory, the gains and the iteration log as JSON.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
+    /// Also write a self-contained HTML page that animates the solution in 3D (as `hddp view`).
+    #[arg(long, value_name = "FILE.html")]
+    html: Option<PathBuf>,
     /// Iteration limit, overriding the file's settings.max_iterations.
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     max_iterations: Option<usize>,
@@ -52,12 +56,14 @@ pub fn run(args: &Args) -> Result<()> {
     let invalid = |e: SpecError| Error::invalid(format!("problem file {}", args.problem.display()), e.to_string());
     let overrides = Overrides { max_iterations: args.max_iterations, verbose: args.verbose, threads: args.threads };
     let spec = file::parse(&text).and_then(|f| f.resolve(overrides)).map_err(invalid)?;
-    if let Some(out) = &args.out {
-        if same_file(out, &args.problem) {
-            return Err(Error::invalid(
-                "--out",
-                format!("{} is the problem file itself; write the solution elsewhere", out.display()),
-            ));
+    for (flag, out) in [("--out", &args.out), ("--html", &args.html)] {
+        if let Some(out) = out {
+            if same_file(out, &args.problem) {
+                return Err(Error::invalid(
+                    flag,
+                    format!("{} is the problem file itself; write the output elsewhere", out.display()),
+                ));
+            }
         }
     }
     let warm = args.warm_start.as_deref().map(read_controls).transpose()?;
@@ -66,19 +72,23 @@ pub fn run(args: &Args) -> Result<()> {
         SolverKind::Ilqr => Some(term_costs(&spec, &solution)?),
         _ => None,
     };
-    let line = summary(&args.problem, &spec, &solution, terms.as_ref());
-    match &args.out {
-        Some(out) => {
-            let json = to_json(&spec, &solution, terms.as_ref())?;
-            let mut bytes = serde_json::to_vec(&json).map_err(|e| Error::invalid("JSON output", e.to_string()))?;
-            bytes.push(b'\n');
-            write_atomic(out, &bytes)?;
-            println!("{line}; wrote {}", out.display());
-        }
-        None => {
-            println!("{line}");
-            details(&spec, &solution, terms.as_ref())?;
-        }
+    let mut line = summary(&args.problem, &spec, &solution, terms.as_ref());
+    let json = to_json(&spec, &solution, terms.as_ref())?;
+    if let Some(out) = &args.out {
+        let mut bytes = serde_json::to_vec(&json).map_err(|e| Error::invalid("JSON output", e.to_string()))?;
+        bytes.push(b'\n');
+        write_atomic(out, &bytes)?;
+        line.push_str(&format!("; wrote {}", out.display()));
+    }
+    if let Some(html) = &args.html {
+        // The page is made from the same JSON as --out, so that `hddp view` of that file gives the same page.
+        let solved = view::motion::from_solution_json(&json, format!("hddp: {}", args.problem.display()))?;
+        view::write(html, &solved)?;
+        line.push_str(&format!("; wrote {}", html.display()));
+    }
+    println!("{line}");
+    if args.out.is_none() {
+        details(&spec, &solution, terms.as_ref())?;
     }
     Ok(())
 }

@@ -9,6 +9,7 @@ mod paper_figures;
 mod plots;
 
 use crate::output::write_atomic;
+use crate::view::{motion::Reach, Solved};
 use experiments::{Config, MethodResult, ScalingRow, TestResult, WeightResult};
 use hddp::experiments::paper::{self, Ending};
 use hddp::robots::{self, Robot};
@@ -78,7 +79,7 @@ pub struct Args {
     /// Write table1.csv, table2.csv and scaling.csv into this folder.
     #[arg(long)]
     csv: Option<PathBuf>,
-    /// Write SVG figures into this folder.
+    /// Write SVG figures, and a 3D motion page (HTML, as `hddp view`) of the first trial of each test, into this folder.
     #[arg(long)]
     plots: Option<PathBuf>,
     /// Print a per-iteration table of every solve (to standard error).
@@ -182,6 +183,8 @@ struct FigureData {
     hddp_history: Option<Vec<Vec<f64>>>,
     ilqr_history: Option<Vec<Vec<f64>>>,
     paths: Option<plots::Paths>,
+    /// The first trial of each test (paper ending), for its motion page.
+    motions: Vec<(u8, Solved)>,
 }
 
 pub fn run(args: &Args) -> Result<()> {
@@ -224,6 +227,9 @@ fn table1(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
             for (t, off) in offsets.iter().enumerate() {
                 bar.set_message(format!("Test {n} HDDP trial {}", t + 1));
                 let (run, solution) = experiments::hddp_trial(plan.robot, &test, off, ending, &plan.settings)?;
+                if t == 0 && ending == Ending::Paper && a.plots.is_some() {
+                    figures.motions.push((n, motion_of(plan.robot, &test, off, &solution)));
+                }
                 if n == 2 && t == 0 && ending == Ending::Paper {
                     let frames: Vec<&str> = test.reaches.iter().map(|r| r.0).collect();
                     let path = experiments::frame_paths(plan.robot, &frames, &solution.trajectory.states)?;
@@ -315,13 +321,49 @@ fn outputs(a: &Args, report: &Report, figures: &FigureData) -> Result<()> {
             figures.ilqr_history.as_deref(),
             figures.paths.as_ref(),
         )?;
+        let mut written = written;
+        for (n, solved) in &figures.motions {
+            let name = format!("test{n}_motion.html");
+            crate::view::write(&dir.join(&name), solved)?;
+            written.push(name);
+        }
         if written.is_empty() {
-            println!("no figure to draw: the figures need Test 2 of Table I (paper ending), Table II or --scaling");
+            println!("no figure to draw: the figures need Table I (paper ending), Table II or --scaling");
         } else {
             println!("wrote {} in {}", written.join(", "), dir.display());
         }
     }
     Ok(())
+}
+
+/// The motion page's data of one HDDP trial of `test` with target `offsets`.
+fn motion_of(robot: Robot, test: &paper::PaperTest, offsets: &[[f64; 3]], solution: &hddp::solver::Solution) -> Solved {
+    let rows = |v: &[nalgebra::DVector<f64>]| v.iter().map(|x| x.as_slice().to_vec()).collect();
+    let reaches = test
+        .reaches
+        .iter()
+        .zip(offsets.iter().chain(std::iter::repeat(&[0.0; 3])))
+        .enumerate()
+        .map(|(k, ((frame, t), o))| Reach {
+            frame: frame.to_string(),
+            target: [t[0] + o[0], t[1] + o[1], t[2] + o[2]],
+            priority: k + 1,
+        })
+        .collect();
+    Solved {
+        title: format!("hddp reproduce: Test {}, trial 1 ({})", test.number, test.description),
+        robot,
+        solver: "hddp".to_string(),
+        status: solution.status.to_string(),
+        iterations: solution.iterations,
+        task_names: solution.task_names.clone(),
+        costs: solution.costs.clone(),
+        reach_tasks: (0..solution.task_names.len()).map(|k| k < test.reaches.len()).collect(),
+        reaches,
+        states: rows(&solution.trajectory.states),
+        controls: rows(&solution.trajectory.controls),
+        history: solution.log.iter().map(|e| e.costs.clone()).collect(),
+    }
 }
 
 fn ending_name(e: Ending) -> &'static str {
