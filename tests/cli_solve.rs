@@ -7,31 +7,20 @@ use hddp::robots;
 use hddp::solver::{Hddp, Settings};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn hddp(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_hddp")).args(args).output().expect("run the hddp binary")
-}
+#[path = "common/cli.rs"]
+mod cli;
 
-fn text(bytes: &[u8]) -> String {
-    String::from_utf8_lossy(bytes).into_owned()
-}
+use cli::{error_line, hddp, s, text};
 
 /// An empty scratch folder for one test.
 fn scratch(name: &str) -> PathBuf {
-    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli_solve").join(name);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+    cli::scratch("cli_solve", name)
 }
 
 fn example(n: u8) -> String {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("examples/test{n}.toml"));
     std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// Runs `hddp solve` on `problem` with `--out` and `extra` arguments; returns stdout and the JSON.
@@ -210,15 +199,6 @@ fn ilqr_sums_the_tasks_and_poc_has_no_feedback() {
         gains.iter().flat_map(|k| k.as_array().unwrap()).flat_map(|r| numbers(r, "gain row")).all(|g| g == 0.0),
         "POC is open loop"
     );
-}
-
-/// The single line an invocation that must fail wrote to stderr.
-fn error_line(out: &Output) -> String {
-    assert!(!out.status.success(), "expected a failure, got stdout {}", text(&out.stdout));
-    let err = text(&out.stderr).trim().to_string();
-    assert_eq!(err.lines().count(), 1, "one-line error expected, got:\n{err}");
-    assert!(err.starts_with("error: ") && !err.contains("panicked"), "{err}");
-    err
 }
 
 #[test]
