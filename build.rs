@@ -20,6 +20,9 @@ struct Manifest {
     nx: usize,
     nu: usize,
     dt: f64,
+    /// Reflected rotor inertia per joint; absent: none.
+    #[serde(default)]
+    armature: Vec<f64>,
     joints: Vec<String>,
     frames: Vec<FrameEntry>,
     functions: Vec<Function>,
@@ -151,6 +154,16 @@ fn load(root: &Path, dir: &Path, codegen: Option<&str>) -> Manifest {
             manifest.nx,
             manifest.nu,
             manifest.joints.len()
+        ));
+    }
+    if !(manifest.armature.is_empty() || manifest.armature.len() == manifest.nv)
+        || manifest.armature.iter().any(|a| !(a.is_finite() && *a >= 0.0))
+    {
+        fail(format!(
+            "{}: armature must be absent or {} finite values >= 0, got {:?}; {regenerate}",
+            path.display(),
+            manifest.nv,
+            manifest.armature
         ));
     }
     for file in &manifest.files {
@@ -326,10 +339,11 @@ fn main() {
         let joints: Vec<String> = m.joints.iter().map(|j| rust_str(j)).collect();
         let dir_str = dir.display().to_string();
         registry.push(format!(
-            "RobotSpec {{\n    name: {name},\n    nv: {nv},\n    dt: {dt:?},\n    joints: &[{joints}],\n    frames: &[{frames}],\n    step: {step},\n    derivatives: {deriv},\n    gravity: {grav},\n    model_urdf: include_str!({urdf}),\n    manifest: include_str!({manifest}),\n}}",
+            "RobotSpec {{\n    name: {name},\n    nv: {nv},\n    dt: {dt:?},\n    armature: &[{armature}],\n    joints: &[{joints}],\n    frames: &[{frames}],\n    step: {step},\n    derivatives: {deriv},\n    gravity: {grav},\n    model_urdf: include_str!({urdf}),\n    manifest: include_str!({manifest}),\n}}",
             name = rust_str(&m.name),
             nv = m.nv,
             dt = m.dt,
+            armature = m.armature.iter().map(|a| format!("{a:?}")).collect::<Vec<_>>().join(", "),
             joints = joints.join(", "),
             frames = frames.join(", "),
             step = function_spec(m, &format!("{}_step", m.name)),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -81,13 +82,16 @@ def cmd_generate(args: argparse.Namespace) -> int:
     if args.urdf:
         if not (args.name and args.frames and args.dt):
             raise RobotError("--urdf needs --name, --frames and --dt")
-        specs = [RobotSpec(args.name, args.urdf, tuple(args.frames), args.dt, tuple(args.keep) or None, dict(_parse_lock(s) for s in args.lock))]
+        specs = [RobotSpec(args.name, args.urdf, tuple(args.frames), args.dt, tuple(args.keep) or None, dict(_parse_lock(s) for s in args.lock),
+                           tuple(args.armature))]
     else:
         names = args.names or list(GENERATED)
         unknown = [n for n in names if n not in GENERATED]
         if unknown:
             raise RobotError(f"unknown robot {unknown[0]}; the catalog has: {', '.join(GENERATED)} (or use --urdf)")
         specs = [GENERATED[n] for n in names]
+        if args.armature:
+            specs = [dataclasses.replace(spec, armature=tuple(args.armature)) for spec in specs]
     for spec in specs:
         print(f"generating {spec.name} ...", flush=True)
         target = generate(spec, out_dir)
@@ -150,6 +154,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dt", type=float, help="time step of the discrete dynamics, s")
     p.add_argument("--keep", nargs="+", default=[], metavar="JOINT", help="joints to keep; all others are locked at neutral")
     p.add_argument("--lock", nargs="+", default=[], metavar="JOINT=VALUE", help="joints to lock at a value")
+    p.add_argument("--armature", nargs="+", type=float, default=[], metavar="VALUE",
+                   help="reflected rotor inertia added to the mass matrix (kg m^2), as Pinocchio's model.armature: "
+                        "one value for every joint, or one per joint in the model's order (default: none)")
     p.add_argument("--out-dir", help="parent folder of the output (default: generated/)")
     p.set_defaults(run=cmd_generate)
 

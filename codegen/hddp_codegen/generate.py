@@ -35,7 +35,7 @@ from .urdf_writer import write_urdf
 
 @dataclass(frozen=True)
 class RobotSpec:
-    """What to generate: a URDF, the joints to keep or lock, task frames, time step."""
+    """What to generate: a URDF, the joints to keep or lock, task frames, time step, armature."""
 
     name: str
     urdf: str  # a path (relative to the repository root for the catalog) or example-robot-data:...
@@ -43,6 +43,10 @@ class RobotSpec:
     dt: float
     keep: tuple[str, ...] | None = None
     lock: dict[str, float] = field(default_factory=dict)
+    #: Reflected rotor inertia (kg m^2, or kg for a prismatic joint) added to the mass matrix's
+    #: diagonal, as Pinocchio's ``model.armature``: none (empty), one value for every joint, or
+    #: one per joint in the model's joint order.
+    armature: tuple[float, ...] = ()
 
     def command(self) -> str:
         """The command line that regenerates this robot."""
@@ -54,6 +58,8 @@ class RobotSpec:
             parts.append("--keep " + " ".join(self.keep))
         if self.lock:
             parts.append("--lock " + " ".join(f"{k}={v!r}" for k, v in self.lock.items()))
+        if self.armature:
+            parts.append("--armature " + " ".join(repr(a) for a in self.armature))
         return " ".join(parts)
 
 
@@ -150,6 +156,16 @@ def _shapes(f: ca.Function, io: str) -> list[dict]:
     return out
 
 
+def armature_values(spec: RobotSpec, nv: int) -> np.ndarray:
+    """The armature of every joint: ``spec.armature`` checked and broadcast (zeros if none)."""
+    values = np.array(spec.armature, dtype=float)
+    if values.size not in (0, 1, nv):
+        raise RobotError(f"--armature has {values.size} values; give one for every joint or {nv} (one per joint, in the model's order)")
+    if not np.all(np.isfinite(values) & (values >= 0)):
+        raise RobotError(f"--armature {' '.join(map(repr, spec.armature))}: an armature must be finite and >= 0 (kg m^2)")
+    return np.zeros(nv) if values.size == 0 else np.broadcast_to(values, (nv,)).copy()
+
+
 def generate_files(spec: RobotSpec, root: Path = ROOT) -> dict[str, str]:
     """Every file of ``generated/<name>/``, by file name."""
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", spec.name):
@@ -160,6 +176,7 @@ def generate_files(spec: RobotSpec, root: Path = ROOT) -> dict[str, str]:
         raise RobotError("give at least one task frame (--frames)")
     urdf = resolve_urdf(spec.urdf if Path(spec.urdf).is_absolute() or spec.urdf.startswith("example-robot-data:") else str(root / spec.urdf))
     model = load_reduced(urdf, list(spec.keep) if spec.keep else None, spec.lock)
+    model.armature = armature_values(spec, model.nv)
     sym = SymbolicModel(model)
     files_by_source = build_functions(sym, spec)
     command = spec.command()
@@ -192,6 +209,7 @@ def generate_files(spec: RobotSpec, root: Path = ROOT) -> dict[str, str]:
         "nq": sym.nv, "nv": sym.nv, "nx": 2 * sym.nv, "nu": sym.nv,
         "dt": spec.dt,
         "gravity": [float(g) for g in model.gravity.linear],
+        **({"armature": [float(a) for a in model.armature]} if np.any(model.armature) else {}),
         "joints": list(model.names)[1:],
         "frames": [{"name": f, "position": f"{p}_{c_identifier(f)}_position", "jacobian": f"{p}_{c_identifier(f)}_jacobian"} for f in spec.frames],
         "conventions": {

@@ -51,6 +51,9 @@ def _spec(**changes):
         ({"frames": ()}, "at least one task frame"),
         ({"urdf": "models/nothing.urdf"}, "URDF not found"),
         ({"frames": ("panda_hand", "panda-hand")}, "map to the same C name"),
+        ({"armature": (0.1, 0.2)}, "--armature has 2 values; give one for every joint or 9"),
+        ({"armature": (-0.1,)}, "armature must be finite and >= 0"),
+        ({"armature": (float("inf"),)}, "armature must be finite and >= 0"),
     ],
 )
 def test_bad_requests_are_clear_errors(changes, message):

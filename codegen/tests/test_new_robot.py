@@ -1,9 +1,11 @@
 """End to end for a URDF the project has never seen: in a copy of the project, generate
-``synth`` from ``tests/fixtures/synthetic.urdf`` with the codegen command line, rebuild, and
-``hddp check-derivatives --robot synth`` passes for every generated function."""
+``synth`` from ``tests/fixtures/synthetic.urdf`` with the codegen command line (with armature),
+rebuild, and ``hddp check-derivatives --robot synth`` passes for every generated function (the
+generated code against the native model with the same armature, and finite differences)."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -15,6 +17,8 @@ import pytest
 from hddp_codegen.robots import ROOT
 
 FRAMES = ("tool", "side_arm")
+#: Armature of every joint (kg m^2): large enough to change the dynamics of the small synthetic links.
+ARMATURE = 0.02
 
 
 def _project_files() -> list[str]:
@@ -41,10 +45,12 @@ def test_a_new_urdf_is_generated_built_and_checked(tmp_path):
 
     env = dict(os.environ, PYTHONPATH=str(copy / "codegen"))
     cmd = [sys.executable, "-m", "hddp_codegen", "generate", "--urdf", "tests/fixtures/synthetic.urdf", "--name", "synth",
-           "--frames", *FRAMES, "--dt", "0.01"]
+           "--frames", *FRAMES, "--dt", "0.01", "--armature", str(ARMATURE)]
     gen = subprocess.run(cmd, cwd=copy, env=env, capture_output=True, text=True)
     assert gen.returncode == 0, gen.stdout + gen.stderr
-    assert (copy / "generated" / "synth" / "manifest.json").is_file(), gen.stdout
+    manifest = json.loads((copy / "generated" / "synth" / "manifest.json").read_text())
+    assert manifest["armature"] == [ARMATURE] * manifest["nv"], manifest.get("armature")
+    assert f"--armature {ARMATURE!r}" in manifest["made_by"], manifest["made_by"]
     assert "check-derivatives --robot synth" in gen.stdout, gen.stdout  # the next step, for this robot
     _step("generated generated/synth", start)
 

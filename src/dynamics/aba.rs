@@ -31,7 +31,7 @@ pub fn aba<'d>(model: &Model, data: &'d mut Data, q: &[f64], v: &[f64], tau: &[f
     for i in (0..joints.len()).rev() {
         let s = joints[i].kind.subspace().to_vector();
         let u = data.articulated[i] * s;
-        let d = s.dot(&u);
+        let d = s.dot(&u) + model.armature()[i];
         if !(d > 0.0) || !d.is_finite() {
             return Err(Error::Numerical {
                 what: "aba".into(),

@@ -35,5 +35,8 @@ pub fn crba<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> Result<&'d DMat
             data.composite[p] = data.composite[p].combined(&moved);
         }
     }
+    for (i, a) in model.armature().iter().enumerate() {
+        data.mass_matrix[(i, i)] += a;
+    }
     Ok(&data.mass_matrix)
 }

@@ -41,7 +41,7 @@ fn rnea_unchecked(model: &Model, data: &mut Data, q: &[f64], v: Option<&[f64]>, 
         data.accelerations[i] = ai;
     }
     for (i, joint) in model.joints().iter().enumerate().rev() {
-        data.tau[i] = joint.kind.subspace().dot_force(&data.forces[i]);
+        data.tau[i] = joint.kind.subspace().dot_force(&data.forces[i]) + model.armature()[i] * a.map_or(0.0, |a| a[i]);
         if let Some(p) = joint.parent {
             let f = data.parent_placements[i].act_force(&data.forces[i]);
             data.forces[p] = data.forces[p].add(&f);

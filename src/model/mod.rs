@@ -127,6 +127,8 @@ pub struct Model {
     joints: Vec<Joint>,
     frames: Vec<Frame>,
     gravity: Vector3<f64>,
+    /// Reflected rotor inertia of each joint, added to the mass matrix's diagonal.
+    armature: Vec<f64>,
     /// Joint indices from each joint to the root (itself first), for Jacobians.
     supports: Vec<Vec<usize>>,
 }
@@ -156,7 +158,34 @@ impl Model {
         }
         let supports =
             (0..joints.len()).map(|i| std::iter::successors(Some(i), |&k| joints[k].parent).collect()).collect();
-        Ok(Model { name: name.into(), joints, frames, gravity, supports })
+        let armature = vec![0.0; joints.len()];
+        Ok(Model { name: name.into(), joints, frames, gravity, armature, supports })
+    }
+
+    /// The same model with armature (reflected rotor inertia, kg m^2; kg for a prismatic
+    /// joint) added to the mass matrix's diagonal, as Pinocchio's `model.armature`: RNEA adds
+    /// `armature_i a_i` to each torque, CRBA `armature_i` to `M_ii`, and ABA to each joint's
+    /// articulated inertia along its axis. One value per joint, finite and >= 0.
+    pub fn with_armature(mut self, armature: &[f64]) -> Result<Model> {
+        if armature.len() != self.joints.len() {
+            return Err(Error::invalid(
+                "armature",
+                format!("{} values for {} joints; give one per joint", armature.len(), self.joints.len()),
+            ));
+        }
+        if let Some((i, a)) = armature.iter().enumerate().find(|(_, a)| !(a.is_finite() && **a >= 0.0)) {
+            return Err(Error::invalid(
+                "armature",
+                format!("{a} for joint '{}'; an armature must be finite and >= 0", self.joints[i].name),
+            ));
+        }
+        self.armature.copy_from_slice(armature);
+        Ok(self)
+    }
+
+    /// Reflected rotor inertia of each joint (zeros unless set by [`Model::with_armature`]).
+    pub fn armature(&self) -> &[f64] {
+        &self.armature
     }
 
     /// Loads a URDF file (see [`LoadOptions`] for locking joints and gravity).

@@ -62,6 +62,8 @@ pub struct RobotSpec {
     pub nv: usize,
     /// Time step of the discrete dynamics, s.
     pub dt: f64,
+    /// Reflected rotor inertia of each joint (the manifest's `armature`); empty: none.
+    pub armature: &'static [f64],
     /// Joint names in state order.
     pub joints: &'static [&'static str],
     /// Task frames.

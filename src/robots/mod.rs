@@ -85,10 +85,26 @@ impl Robot {
         self.spec.manifest
     }
 
-    /// The native rigid-body model of the same (lumped) URDF, for cross-checks.
+    /// The native rigid-body model of the same (lumped) URDF, with the same armature, for
+    /// cross-checks.
     pub fn native_model(&self) -> Result<Model> {
         let origin = format!("generated/{}/model.urdf", self.name());
-        Model::from_urdf_source(self.spec.model_urdf, &origin, &LoadOptions::default())
+        let model = Model::from_urdf_source(self.spec.model_urdf, &origin, &LoadOptions::default())?;
+        if self.spec.armature.is_empty() {
+            Ok(model)
+        } else {
+            model.with_armature(self.spec.armature)
+        }
+    }
+
+    /// Reflected rotor inertia of each joint the code was generated with (`scripts/codegen
+    /// generate --armature`; zeros if none), also in [`Robot::native_model`].
+    pub fn armature(&self) -> Vec<f64> {
+        if self.spec.armature.is_empty() {
+            vec![0.0; self.nv()]
+        } else {
+            self.spec.armature.to_vec()
+        }
     }
 
     /// The generated discrete dynamics, usable by the solvers.
