@@ -28,6 +28,7 @@ pub(crate) fn matmul<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, S
 {
     assert_eq!((a.nrows(), b.ncols()), c.shape(), "matmul: shapes of C and A B differ");
     assert_eq!(a.ncols(), b.nrows(), "matmul: inner dimensions differ");
+    let inner = a.ncols();
     for j in 0..c.ncols() {
         let mut cj = c.column_mut(j);
         let cj = cj.as_mut_slice();
@@ -36,26 +37,48 @@ pub(crate) fn matmul<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, S
         } else if beta != 1.0 {
             cj.iter_mut().for_each(|v| *v *= beta);
         }
-        // Four columns of A per pass over the column of C.
-        let inner = a.ncols();
+        let s = |k: usize| alpha * b[(k, j)];
+        let col = |k: usize| a.column(k).data.into_slice();
+        // Four columns of A per pass over the column of C, then the last one to three.
         let mut k = 0;
         while k + 3 < inner {
-            let s = [alpha * b[(k, j)], alpha * b[(k + 1, j)], alpha * b[(k + 2, j)], alpha * b[(k + 3, j)]];
-            let (a0, a1, a2, a3) = (a.column(k), a.column(k + 1), a.column(k + 2), a.column(k + 3));
-            let n = cj.len();
-            let (a0, a1, a2, a3) = (&a0.as_slice()[..n], &a1.as_slice()[..n], &a2.as_slice()[..n], &a3.as_slice()[..n]);
-            for i in 0..n {
-                cj[i] += s[0] * a0[i] + s[1] * a1[i] + s[2] * a2[i] + s[3] * a3[i];
-            }
+            axpy4(cj, [s(k), s(k + 1), s(k + 2), s(k + 3)], [col(k), col(k + 1), col(k + 2), col(k + 3)]);
             k += 4;
         }
-        while k < inner {
-            let s0 = alpha * b[(k, j)];
-            for (ci, x) in cj.iter_mut().zip(a.column(k).as_slice()) {
-                *ci += s0 * x;
-            }
-            k += 1;
+        match inner - k {
+            1 => axpy_tail(cj, [s(k)], [col(k)]),
+            2 => axpy_tail(cj, [s(k), s(k + 1)], [col(k), col(k + 1)]),
+            3 => axpy_tail(cj, [s(k), s(k + 1), s(k + 2)], [col(k), col(k + 1), col(k + 2)]),
+            _ => {}
         }
+    }
+}
+
+/// `c += s[0] a[0] + s[1] a[1] + s[2] a[2] + s[3] a[3]`, summed left to right per entry: the
+/// rounding [`matmul`] has always had. A function of its own (as [`axpy_tail`]), so that the
+/// compiler knows that `c` aliases no `a` and vectorises the loop without run-time overlap
+/// checks.
+#[inline(never)]
+fn axpy4(c: &mut [f64], s: [f64; 4], a: [&[f64]; 4]) {
+    let n = c.len();
+    let (a0, a1, a2, a3) = (&a[0][..n], &a[1][..n], &a[2][..n], &a[3][..n]);
+    for ((((ci, x0), x1), x2), x3) in c.iter_mut().zip(a0).zip(a1).zip(a2).zip(a3) {
+        *ci += s[0] * x0 + s[1] * x1 + s[2] * x2 + s[3] * x3;
+    }
+}
+
+/// `c = ((c + s[0] a[0]) + s[1] a[1]) + ...` for `R <= 3` columns in one pass over `c`: the
+/// rounding of `R` separate axpys, with one load and store of `c`.
+#[inline(never)]
+fn axpy_tail<const R: usize>(c: &mut [f64], s: [f64; R], a: [&[f64]; R]) {
+    let n = c.len();
+    let a = a.map(|col| &col[..n]);
+    for (i, ci) in c.iter_mut().enumerate() {
+        let mut t = *ci;
+        for r in 0..R {
+            t += s[r] * a[r][i];
+        }
+        *ci = t;
     }
 }
 
@@ -231,21 +254,29 @@ pub(crate) fn cholesky_in_place(a: &mut DMatrix<f64>, n: usize) -> bool {
 }
 
 /// Solves `L L^T x = b` for every column of `b[..n, ..cols]` in place, `L` from [`cholesky_in_place`].
+///
+/// The forward substitution runs by columns of `L` (contiguous, and every `b_i` still sees the
+/// terms `l_ik x_k` subtracted in increasing `k`, as the row form subtracts them); the backward
+/// one by rows of `L^T`, that is columns of `L` again, in increasing `k`.
 pub(crate) fn cholesky_solve(l: &DMatrix<f64>, n: usize, b: &mut DMatrix<f64>, cols: usize) {
     for c in 0..cols {
-        for i in 0..n {
-            let mut s = b[(i, c)];
-            for k in 0..i {
-                s -= l[(i, k)] * b[(k, c)];
+        let mut bc = b.column_mut(c);
+        let x = &mut bc.as_mut_slice()[..n];
+        for k in 0..n {
+            let lk = l.column(k);
+            let lk = &lk.as_slice()[..n];
+            x[k] /= lk[k];
+            let (head, tail) = x.split_at_mut(k + 1);
+            let xk = head[k];
+            for (xi, lik) in tail.iter_mut().zip(&lk[k + 1..]) {
+                *xi -= lik * xk;
             }
-            b[(i, c)] = s / l[(i, i)];
         }
         for i in (0..n).rev() {
-            let mut s = b[(i, c)];
-            for k in i + 1..n {
-                s -= l[(k, i)] * b[(k, c)];
-            }
-            b[(i, c)] = s / l[(i, i)];
+            let li = l.column(i);
+            let li = &li.as_slice()[..n];
+            let s = li[i + 1..].iter().zip(&x[i + 1..]).fold(x[i], |s, (lki, xk)| s - lki * xk);
+            x[i] = s / li[i];
         }
     }
 }
@@ -310,6 +341,73 @@ mod tests {
         matmul(1.0, &big.view((2, 3), (5, 4)), &b, 0.0, &mut out.columns_mut(0, 3));
         assert!((out.columns(0, 3) - big.view((2, 3), (5, 4)) * &b).amax() < 1e-13);
         assert!(out.columns(3, 3).iter().all(|v| *v == 0.0));
+    }
+
+    /// The product's rounding, entry by entry, as the kernels must reproduce it bit for bit
+    /// (the solver's iterates depend on it): per four columns of A,
+    /// `c + (((s0 a0 + s1 a1) + s2 a2) + s3 a3)`, then the remaining columns one at a time.
+    #[test]
+    fn matmul_keeps_its_rounding() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        for (m, k, n) in [(22, 22, 22), (11, 22, 7), (3, 5, 1), (22, 1, 3), (11, 11, 22), (5, 7, 2), (6, 0, 4)] {
+            let mut rand_m = |r, c| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
+            let (a, b, c0) = (rand_m(m, k), rand_m(k, n), rand_m(m, n));
+            for (alpha, beta) in [(1.0, 0.0), (-0.5, 1.0), (2.0, 0.25)] {
+                let mut c = c0.clone();
+                matmul(alpha, &a, &b, beta, &mut c);
+                let expected = DMatrix::from_fn(m, n, |i, j| {
+                    let mut v = if beta == 0.0 {
+                        0.0
+                    } else if beta == 1.0 {
+                        c0[(i, j)]
+                    } else {
+                        c0[(i, j)] * beta
+                    };
+                    let t = |l: usize| alpha * b[(l, j)] * a[(i, l)];
+                    let mut l = 0;
+                    while l + 3 < k {
+                        v += t(l) + t(l + 1) + t(l + 2) + t(l + 3);
+                        l += 4;
+                    }
+                    for l in l..k {
+                        v += t(l);
+                    }
+                    v
+                });
+                assert_eq!(c, expected, "{m}x{k}x{n}, alpha {alpha}, beta {beta}");
+            }
+        }
+    }
+
+    /// The column-oriented substitutions give the row-oriented ones bit for bit.
+    #[test]
+    fn cholesky_solve_keeps_its_rounding() {
+        let n = 7;
+        let a = psd_of_rank(n, n, 4) + DMatrix::identity(n, n) * 0.1;
+        let mut l = a.clone();
+        assert!(cholesky_in_place(&mut l, n));
+        let b = DMatrix::from_fn(n, 3, |i, j| (i as f64 - 2.5 * j as f64).sin());
+        let mut x = b.clone();
+        cholesky_solve(&l, n, &mut x, 3);
+        let mut expected = b.clone();
+        for c in 0..3 {
+            for i in 0..n {
+                let mut s = expected[(i, c)];
+                for k in 0..i {
+                    s -= l[(i, k)] * expected[(k, c)];
+                }
+                expected[(i, c)] = s / l[(i, i)];
+            }
+            for i in (0..n).rev() {
+                let mut s = expected[(i, c)];
+                for k in i + 1..n {
+                    s -= l[(k, i)] * expected[(k, c)];
+                }
+                expected[(i, c)] = s / l[(i, i)];
+            }
+        }
+        assert_eq!(x, expected);
     }
 
     #[test]

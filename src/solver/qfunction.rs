@@ -106,12 +106,15 @@ pub(crate) fn value_update(
     matmul(1.0, &q.uu, b, 0.0, &mut sc.quu_b);
     matmul(1.0, &sc.bt, &sc.quu_b, 1.0, vxx);
     matmul(1.0, &sc.bt, &q.ux, 0.0, &mut sc.tmp_xx);
+    // On the column-major slices: (r, c) is r + c n.
     let n = vxx.nrows();
+    let (v, t) = (vxx.as_mut_slice(), sc.tmp_xx.as_slice());
     for c in 0..n {
         for r in c..n {
-            let m = 0.5 * (vxx[(r, c)] + vxx[(c, r)]) + sc.tmp_xx[(r, c)] + sc.tmp_xx[(c, r)];
-            vxx[(r, c)] = m;
-            vxx[(c, r)] = m;
+            let (rc, cr) = (r + c * n, c + r * n);
+            let m = 0.5 * (v[rc] + v[cr]) + t[rc] + t[cr];
+            v[rc] = m;
+            v[cr] = m;
         }
     }
 }
