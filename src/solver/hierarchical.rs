@@ -13,7 +13,7 @@
 //! curvature (lambda, section IV.A) and the damped pseudoinverse (mu).
 
 use super::backward::{sealed, BackwardOutcome, TaskPass, TaskStats};
-use super::linalg::{cholesky_in_place, cholesky_solve, matmul, range_basis, RangeWorkspace};
+use super::linalg::{cholesky_in_place, cholesky_solve, matmul, outer_products, range_basis, RangeWorkspace};
 use super::linearize::Linearization;
 use super::qfunction::{levenberg_scale, q_terms, value_update, Scratch};
 use super::settings::Settings;
@@ -48,6 +48,8 @@ pub struct Hierarchical {
     fut_fx: DMatrix<f64>,
     a: DVector<f64>,
     b: DMatrix<f64>,
+    /// Whether `b` is still zero in this step's sweep (no task above has taken a step).
+    b_zero: bool,
     z: DMatrix<f64>,
     z_next: DMatrix<f64>,
     quu_z: DMatrix<f64>,
@@ -111,6 +113,7 @@ impl Hierarchical {
             fut_fx: DMatrix::zeros(nu, nx),
             a: DVector::zeros(nu),
             b: DMatrix::zeros(nu, nx),
+            b_zero: true,
             z: DMatrix::zeros(nu, nu),
             z_next: DMatrix::zeros(nu, nu),
             quu_z: DMatrix::zeros(nu, nu),
@@ -216,6 +219,7 @@ impl Hierarchical {
         // The sweep over the hierarchy, highest priority first.
         self.a.fill(0.0);
         self.b.fill(0.0);
+        self.b_zero = true;
         self.z.fill_with_identity();
         let mut free = nu;
         for k in 0..tasks {
@@ -272,13 +276,9 @@ impl Hierarchical {
         let q = &mut self.q[k];
         q.x.gemv(1.0, fxt, &self.vx[k], 0.0);
         q.u.gemv(1.0, fut, &self.vx[k], 0.0);
-        q.uu.fill(0.0);
-        q.ux.fill(0.0);
-        for c in 0..r {
-            let (gc, mc) = (self.factor_g[k].column(c), self.factor_m[k].column(c));
-            q.uu.ger(1.0, &gc, &gc, 1.0);
-            q.ux.ger(1.0, &gc, &mc, 1.0);
-        }
+        let (g, m) = (self.factor_g[k].columns(0, r), self.factor_m[k].columns(0, r));
+        outer_products(&g, &g, &mut q.uu);
+        outer_products(&g, &m, &mut q.ux);
     }
 
     /// Whether lower tasks are restricted to the null space of the higher ones (always, except
@@ -354,7 +354,10 @@ impl Hierarchical {
         self.grad *= pass.pull;
         self.grad.gemv(1.0, &self.quu_reg, &self.a, 1.0);
         self.gx.copy_from(&self.qux_reg);
-        matmul(1.0, &self.quu_reg, &self.b, 1.0, &mut self.gx);
+        // With B = 0 the product adds only zeros to Q_ux (never -0): skip it, same bits.
+        if !self.b_zero {
+            matmul(1.0, &self.quu_reg, &self.b, 1.0, &mut self.gx);
+        }
         self.rhs.column_mut(0).rows_mut(0, rank).gemv_tr(1.0, &p, &self.grad, 0.0);
         self.rhs.view_mut((0, 1), (rank, nx)).gemm_tr(1.0, &p, &self.gx, 0.0);
         if !cholesky_in_place(&mut self.hr, rank) {
@@ -364,6 +367,7 @@ impl Hierarchical {
         // d = -P y (eq. 8, feed-forward), B -= P Y (feedback), a += d.
         self.d.gemv(-1.0, &p, &self.rhs.view((0, 0), (rank, 1)).column(0), 0.0);
         matmul(-1.0, &p, &self.rhs.view((0, 1), (rank, nx)), 1.0, &mut self.b);
+        self.b_zero = false;
         // Predicted change of task k along its own step (undamped model).
         self.tmp_u.copy_from(&q.u);
         self.tmp_u.gemv(1.0, &q.uu, &self.a, 1.0);

@@ -82,6 +82,40 @@ fn axpy_tail<const R: usize>(c: &mut [f64], s: [f64; R], a: [&[f64]; R]) {
     }
 }
 
+/// `C = A B^T = sum_k a_k b_k^T` (`a_k`, `b_k` the columns of A and B), the rank-one terms
+/// added one after the other from zero: the rounding of `C = 0` followed by one nalgebra
+/// `ger` per column pair, without `ger`'s strided, per-column-view loop.
+pub(crate) fn outer_products<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>(
+    a: &Matrix<f64, R1, C1, SA>,
+    b: &Matrix<f64, R2, C2, SB>,
+    c: &mut Matrix<f64, R3, C3, SC>,
+) where
+    SA: Storage<f64, R1, C1, RStride = U1>,
+    SB: Storage<f64, R2, C2>,
+    SC: StorageMut<f64, R3, C3, RStride = U1>,
+{
+    assert_eq!((a.nrows(), b.nrows()), c.shape(), "outer_products: shapes of C and A B^T differ");
+    assert_eq!(a.ncols(), b.ncols(), "outer_products: A and B have different numbers of columns");
+    let terms = a.ncols();
+    for j in 0..c.ncols() {
+        let mut cj = c.column_mut(j);
+        let cj = cj.as_mut_slice();
+        cj.fill(0.0);
+        let s = |k: usize| b[(j, k)];
+        let col = |k: usize| a.column(k).data.into_slice();
+        let mut k = 0;
+        while k + 2 < terms {
+            axpy_tail(cj, [s(k), s(k + 1), s(k + 2)], [col(k), col(k + 1), col(k + 2)]);
+            k += 3;
+        }
+        match terms - k {
+            1 => axpy_tail(cj, [s(k)], [col(k)]),
+            2 => axpy_tail(cj, [s(k), s(k + 1)], [col(k), col(k + 1)]),
+            _ => {}
+        }
+    }
+}
+
 /// Scratch for [`range_basis`] on matrices up to `m x m`.
 #[derive(Clone, Debug)]
 pub(crate) struct RangeWorkspace {
@@ -377,6 +411,24 @@ mod tests {
                 });
                 assert_eq!(c, expected, "{m}x{k}x{n}, alpha {alpha}, beta {beta}");
             }
+        }
+    }
+
+    /// `outer_products` gives `C = 0` then one `ger` per column pair, bit for bit.
+    #[test]
+    fn outer_products_equal_gers() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(13);
+        for (m, n, r) in [(11, 11, 3), (11, 22, 3), (22, 22, 11), (5, 3, 1), (4, 6, 2), (3, 3, 0)] {
+            let mut rand_m = |r, c| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
+            let (a, b) = (rand_m(m, r), rand_m(n, r));
+            let mut c = rand_m(m, n);
+            outer_products(&a, &b, &mut c);
+            let mut expected = DMatrix::zeros(m, n);
+            for k in 0..r {
+                expected.ger(1.0, &a.column(k), &b.column(k), 1.0);
+            }
+            assert_eq!(c, expected, "{m}x{n}, {r} terms");
         }
     }
 

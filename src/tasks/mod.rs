@@ -140,13 +140,14 @@ impl Quadratic {
         }
     }
 
-    /// Sets every entry to zero.
+    /// Sets every entry to zero (on the contiguous storage: a `memset`, where nalgebra's `fill`
+    /// walks an iterator).
     pub fn clear(&mut self) {
-        self.x.fill(0.0);
-        self.u.fill(0.0);
-        self.xx.fill(0.0);
-        self.uu.fill(0.0);
-        self.ux.fill(0.0);
+        self.x.as_mut_slice().fill(0.0);
+        self.u.as_mut_slice().fill(0.0);
+        for m in [&mut self.xx, &mut self.uu, &mut self.ux] {
+            m.as_mut_slice().fill(0.0);
+        }
     }
 }
 
