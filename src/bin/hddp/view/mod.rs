@@ -39,11 +39,17 @@ pub fn run(args: &Args) -> Result<()> {
     let path = &args.solution;
     let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.clone(), source })?;
     let what = format!("solution {}", path.display());
+    // Errors name the file, then the field.
+    let in_file = |e: Error| match e {
+        Error::Invalid { what: field, message } => Error::invalid(&what, format!("{field}: {message}")),
+        other => other,
+    };
     let json: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| Error::invalid(&what, format!("not JSON: {e}")))?;
     let title = args.title.clone().unwrap_or_else(|| format!("hddp: {}", path.display()));
-    let solved = motion::from_solution_json(&json, title).map_err(|e| Error::invalid(&what, e.to_string()))?;
-    write(&args.out, &solved)?;
+    let solved = motion::from_solution_json(&json, title).map_err(in_file)?;
+    let motion = Motion::new(&solved).map_err(in_file)?;
+    write_atomic(&args.out, page(&motion)?.as_bytes())?;
     println!("wrote {}", args.out.display());
     Ok(())
 }

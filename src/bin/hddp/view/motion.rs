@@ -115,7 +115,7 @@ impl Motion {
     pub fn new(solved: &Solved) -> Result<Motion> {
         let robot = solved.robot;
         let (nv, nx) = (robot.nv(), robot.nx());
-        let bad = |what: &str, message: String| Error::invalid(format!("motion {what}"), message);
+        let bad = |field: &str, message: String| Error::invalid(format!("field \"{field}\""), message);
         if solved.states.is_empty() || solved.controls.len() + 1 != solved.states.len() {
             return Err(bad(
                 "states",
@@ -247,7 +247,7 @@ fn skeleton(model: &Model) -> (Vec<Point>, Vec<(usize, usize)>) {
 
 /// Reads a solution written by `hddp solve --out` (its problem, trajectory and log).
 pub fn from_solution_json(json: &Value, title: String) -> Result<Solved> {
-    let bad = |field: &str, message: &str| Error::invalid(format!("solution field \"{field}\""), message.to_string());
+    let bad = |field: &str, message: &str| Error::invalid(format!("field \"{field}\""), message.to_string());
     let problem = &json["problem"];
     let robot_name = problem["robot"]
         .as_str()
