@@ -267,6 +267,14 @@ fn build_rs_refuses_every_fault_of_the_generated_code_with_the_fix() {
 
     fails_with(
         &copy,
+        "an armature of the wrong length",
+        &[MANIFEST],
+        |c| edit_json(c, MANIFEST, |v| v["armature"] = serde_json::json!([0.1, 0.2])),
+        &[m, ": armature must be absent or 11 finite values >= 0, got [0.1, 0.2]; ", REGENERATE],
+    );
+
+    fails_with(
+        &copy,
         "a function the C does not define",
         &[MANIFEST],
         |c| {
