@@ -73,3 +73,8 @@ def test_a_new_urdf_is_generated_built_and_checked(tmp_path):
         expected += [f"synth_{frame}_position.h", f"synth_{frame}_jacobian.h", f"synth_{frame}_jacobian.J"]
     assert sorted(rows) == sorted(expected), run.stdout
     assert all(result == "PASS" for result in rows.values()), run.stdout
+    listing = subprocess.run(["cargo", "run", "-q", "--locked", "--config", separate, "--", "robots"],
+                             cwd=copy, env=env, capture_output=True, text=True)
+    assert listing.returncode == 0, listing.stderr
+    synth = listing.stdout[listing.stdout.index("synth:"):]
+    assert f"armature: {', '.join([str(ARMATURE)] * manifest['nv'])}" in synth, listing.stdout

@@ -15,6 +15,10 @@ pub fn robots() -> Result<()> {
         println!("{}: nv = {}, dt = {} s", r.name(), r.nv(), r.dt());
         println!("  joints: {}", r.joints().join(", "));
         println!("  task frames: {}", r.frame_names().collect::<Vec<_>>().join(", "));
+        let armature = r.armature();
+        if armature.iter().any(|&a| a != 0.0) {
+            println!("  armature: {}", armature.iter().map(|a| format!("{a}")).collect::<Vec<_>>().join(", "));
+        }
     }
     if !any {
         println!("no generated robots in this build (generate one with scripts/codegen generate, then rebuild)");
