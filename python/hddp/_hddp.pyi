@@ -25,6 +25,12 @@ class Robot:
     def nx(self) -> int: ...
     @property
     def dt(self) -> float: ...
+    @property
+    def limits(self) -> dict[str, npt.NDArray[np.float64]]:
+        """URDF joint limits by joint: "lower", "upper", "velocity", "effort" (inf where absent)."""
+    @property
+    def armature(self) -> npt.NDArray[np.float64]:
+        """Reflected rotor inertia per joint the code was generated with (zeros if none)."""
     def gravity_compensation(self, x: npt.ArrayLike) -> npt.NDArray[np.float64]: ...
 
 class Solution:

@@ -86,6 +86,29 @@ impl Robot {
         self.inner.dt()
     }
 
+    /// Joint limits from the robot's URDF, by joint: a dict of arrays "lower" and "upper"
+    /// (rad or m), "velocity" (rad/s or m/s) and "effort" (N m or N); infinite where the URDF
+    /// gives none.
+    #[getter]
+    fn limits<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let model = self.inner.native_model().map_err(error)?;
+        let column = |f: fn(&hddp::model::JointLimits) -> f64| -> Vec<f64> {
+            model.joints().iter().map(|j| f(&j.limits)).collect()
+        };
+        let limits = pyo3::types::PyDict::new(py);
+        limits.set_item("lower", column(|l| l.lower).into_pyarray(py))?;
+        limits.set_item("upper", column(|l| l.upper).into_pyarray(py))?;
+        limits.set_item("velocity", column(|l| l.velocity).into_pyarray(py))?;
+        limits.set_item("effort", column(|l| l.effort).into_pyarray(py))?;
+        Ok(limits)
+    }
+
+    /// Reflected rotor inertia of each joint the code was generated with (kg m^2; zeros if none).
+    #[getter]
+    fn armature<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        self.inner.armature().into_pyarray(py)
+    }
+
     /// The torques that hold the robot still at state `x` (length nx): g(q).
     fn gravity_compensation<'py>(&self, py: Python<'py>, x: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let x = float_array(x, "x", 1, "a 1-D array (the state, length nx)")?;

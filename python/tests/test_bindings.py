@@ -60,6 +60,16 @@ def test_a_problem_built_in_python_is_the_file_it_describes(tmp_path):
     assert p.solve().costs.tolist() == binary_solution(file, tmp_path)["costs"]
 
 
+def test_a_robot_gives_its_urdf_limits_and_armature():
+    coman = hddp.robot("coman")
+    limits = coman.limits
+    assert sorted(limits) == ["effort", "lower", "upper", "velocity"]
+    assert all(a.shape == (coman.nv,) for a in limits.values())
+    assert np.all(limits["effort"] == 50.0)  # models/coman.urdf: 50 N m on every joint
+    assert np.all(limits["lower"] < limits["upper"])
+    assert np.array_equal(coman.armature, np.zeros(coman.nv))
+
+
 def test_gravity_compensation_holds_the_robot():
     coman = hddp.robot("coman")
     tau = coman.gravity_compensation(np.zeros(coman.nx))
