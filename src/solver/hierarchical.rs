@@ -13,7 +13,7 @@
 //! curvature (lambda, section IV.A) and the damped pseudoinverse (mu).
 
 use super::backward::{sealed, BackwardOutcome, TaskPass, TaskStats};
-use super::linalg::{cholesky_in_place, cholesky_solve, matmul, outer_products, range_basis, RangeWorkspace};
+use super::linalg::{cholesky_in_place, cholesky_solve, gemm_tr, matmul, outer_products, range_basis, RangeWorkspace};
 use super::linearize::Linearization;
 use super::qfunction::{levenberg_scale, q_terms, value_update, Scratch};
 use super::settings::Settings;
@@ -305,7 +305,7 @@ impl Hierarchical {
         let mut quu_z = self.quu_z.columns_mut(0, free);
         matmul(1.0, &q.uu, &z, 0.0, &mut quu_z);
         let mut h = self.h_proj.view_mut((0, 0), (free, free));
-        h.gemm_tr(1.0, &z, &quu_z, 0.0);
+        gemm_tr(1.0, &z, &quu_z, 0.0, &mut h);
         // Relative to the largest curvature the task showed at this or any later step (see
         // `step`): where later steps can fully correct a task, its value function cancels to
         // round-off, and a threshold relative to that round-off would read noise as rank.
@@ -341,7 +341,7 @@ impl Hierarchical {
         let mut quu_reg_p = self.quu_reg_p.columns_mut(0, rank);
         matmul(1.0, &self.quu_reg, &p, 0.0, &mut quu_reg_p);
         let mut hr = self.hr.view_mut((0, 0), (rank, rank));
-        hr.gemm_tr(1.0, &p, &quu_reg_p, 0.0);
+        gemm_tr(1.0, &p, &quu_reg_p, 0.0, &mut hr);
         if mu > 0.0 {
             let scale = (0..rank).map(|j| hr[(j, j)]).sum::<f64>() / rank as f64;
             for j in 0..rank {
@@ -358,8 +358,8 @@ impl Hierarchical {
         if !self.b_zero {
             matmul(1.0, &self.quu_reg, &self.b, 1.0, &mut self.gx);
         }
-        self.rhs.column_mut(0).rows_mut(0, rank).gemv_tr(1.0, &p, &self.grad, 0.0);
-        self.rhs.view_mut((0, 1), (rank, nx)).gemm_tr(1.0, &p, &self.gx, 0.0);
+        gemm_tr(1.0, &p, &self.grad, 0.0, &mut self.rhs.column_mut(0).rows_mut(0, rank));
+        gemm_tr(1.0, &p, &self.gx, 0.0, &mut self.rhs.view_mut((0, 1), (rank, nx)));
         if !cholesky_in_place(&mut self.hr, rank) {
             return None;
         }
@@ -442,7 +442,7 @@ fn factored_value_update(
 ) {
     let (m, g) = (m.columns(0, r), g.columns(0, r));
     let mut ga = ga.rows_mut(0, r);
-    ga.gemv_tr(1.0, &g, a, 0.0);
+    gemm_tr(1.0, &g, a, 0.0, &mut ga);
     vx.copy_from(&q.x);
     vx.gemv(1.0, &m, &ga, 1.0);
     sc.tmp_u.copy_from(&q.u);

@@ -116,6 +116,100 @@ pub(crate) fn outer_products<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Di
     }
 }
 
+/// `C = alpha A^T B + beta C` (`C` is never read if `beta` is zero): nalgebra's `gemm_tr` (and,
+/// for one column, `gemv_tr`) bit for bit, each entry `alpha (a_i . b_j) [+ beta c_ij]` with
+/// the dot product summed as nalgebra's [`dot`](nalgebra::Matrix::dot) sums it (see
+/// [`dot_nalgebra`]), but over contiguous columns and two columns of A per pass over `b_j`.
+pub(crate) fn gemm_tr<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>(
+    alpha: f64,
+    a: &Matrix<f64, R1, C1, SA>,
+    b: &Matrix<f64, R2, C2, SB>,
+    beta: f64,
+    c: &mut Matrix<f64, R3, C3, SC>,
+) where
+    SA: Storage<f64, R1, C1, RStride = U1>,
+    SB: Storage<f64, R2, C2, RStride = U1>,
+    SC: StorageMut<f64, R3, C3, RStride = U1>,
+{
+    assert_eq!((a.ncols(), b.ncols()), c.shape(), "gemm_tr: shapes of C and A^T B differ");
+    assert_eq!(a.nrows(), b.nrows(), "gemm_tr: inner dimensions differ");
+    let col = |k: usize| a.column(k).data.into_slice();
+    let entry = |d: f64, c: f64| if beta == 0.0 { alpha * d } else { alpha * d + beta * c };
+    for j in 0..c.ncols() {
+        let bj = b.column(j).data.into_slice();
+        let mut cj = c.column_mut(j);
+        let cj = cj.as_mut_slice();
+        let mut i = 0;
+        while i + 1 < cj.len() {
+            let (d0, d1) = dot2_nalgebra(col(i), col(i + 1), bj);
+            cj[i] = entry(d0, cj[i]);
+            cj[i + 1] = entry(d1, cj[i + 1]);
+            i += 2;
+        }
+        if i < cj.len() {
+            cj[i] = entry(dot_nalgebra(col(i), bj), cj[i]);
+        }
+    }
+}
+
+/// `a . b` summed as nalgebra's `dot` sums a dynamically sized column: eight partial sums
+/// over the blocks of eight entries, folded into `res = 0` as `acc0 + acc4`, `acc1 + acc5`,
+/// `acc2 + acc6`, `acc3 + acc7`, then the last `n % 8` products added one at a time.
+#[inline(always)]
+fn dot_nalgebra(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len();
+    let b = &b[..n];
+    let mut acc = [0.0f64; 8];
+    for (ca, cb) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
+        for l in 0..8 {
+            acc[l] += ca[l] * cb[l];
+        }
+    }
+    let mut res = 0.0;
+    res += acc[0] + acc[4];
+    res += acc[1] + acc[5];
+    res += acc[2] + acc[6];
+    res += acc[3] + acc[7];
+    let tail = n - n % 8;
+    for (x, y) in a[tail..].iter().zip(&b[tail..]) {
+        res += x * y;
+    }
+    res
+}
+
+/// `(a0 . b, a1 . b)`, each summed as [`dot_nalgebra`], in one pass over `b`.
+#[inline(always)]
+fn dot2_nalgebra(a0: &[f64], a1: &[f64], b: &[f64]) -> (f64, f64) {
+    let n = b.len();
+    let (a0, a1) = (&a0[..n], &a1[..n]);
+    let mut acc0 = [0.0f64; 8];
+    let mut acc1 = [0.0f64; 8];
+    for ((c0, c1), cb) in a0.chunks_exact(8).zip(a1.chunks_exact(8)).zip(b.chunks_exact(8)) {
+        // Column by column (not interleaved), so that each column's partial sums share vectors.
+        for l in 0..8 {
+            acc0[l] += c0[l] * cb[l];
+        }
+        for l in 0..8 {
+            acc1[l] += c1[l] * cb[l];
+        }
+    }
+    let fold = |acc: [f64; 8]| {
+        let mut res = 0.0;
+        res += acc[0] + acc[4];
+        res += acc[1] + acc[5];
+        res += acc[2] + acc[6];
+        res += acc[3] + acc[7];
+        res
+    };
+    let (mut r0, mut r1) = (fold(acc0), fold(acc1));
+    let tail = n - n % 8;
+    for ((x0, x1), y) in a0[tail..].iter().zip(&a1[tail..]).zip(&b[tail..]) {
+        r0 += x0 * y;
+        r1 += x1 * y;
+    }
+    (r0, r1)
+}
+
 /// Scratch for [`range_basis`] on matrices up to `m x m`.
 #[derive(Clone, Debug)]
 pub(crate) struct RangeWorkspace {
@@ -148,10 +242,9 @@ pub(crate) fn range_basis(
     basis: &mut DMatrix<f64>,
 ) -> usize {
     let w = &mut ws.work;
+    let m = w.nrows();
     for c in 0..n {
-        for r in 0..n {
-            w[(r, c)] = h[(r, c)];
-        }
+        w.column_mut(c).as_mut_slice()[..n].copy_from_slice(&h.column(c).as_slice()[..n]);
         ws.perm[c] = c;
     }
     // Pivoted Cholesky, outer-product form, on the lower triangle.
@@ -166,15 +259,19 @@ pub(crate) fn range_basis(
             symmetric_swap(w, n, j, p);
             ws.perm.swap(j, p);
         }
-        let d = w[(j, j)].sqrt();
-        w[(j, j)] = d;
-        for i in j + 1..n {
-            w[(i, j)] /= d;
+        let data = w.as_mut_slice();
+        let (left, right) = data.split_at_mut((j + 1) * m);
+        let wj = &mut left[j * m..j * m + n];
+        let d = wj[j].sqrt();
+        wj[j] = d;
+        for v in &mut wj[j + 1..] {
+            *v /= d;
         }
-        for k in j + 1..n {
-            let wkj = w[(k, j)];
-            for i in k..n {
-                w[(i, k)] -= w[(i, j)] * wkj;
+        let wj = &*wj;
+        for (k, wk) in (j + 1..n).zip(right.chunks_exact_mut(m)) {
+            let wkj = wj[k];
+            for (v, x) in wk[k..n].iter_mut().zip(&wj[k..n]) {
+                *v -= x * wkj;
             }
         }
     }
@@ -210,29 +307,32 @@ fn symmetric_swap(w: &mut DMatrix<f64>, n: usize, a: usize, b: usize) {
 
 /// Householder QR of `a[..n, ..r]` in place (reflectors below the diagonal, `tau` their scales).
 fn householder_qr(a: &mut DMatrix<f64>, n: usize, r: usize, tau: &mut DVector<f64>) {
+    let m = a.nrows();
     for j in 0..r {
-        let norm = (j..n).map(|i| a[(i, j)] * a[(i, j)]).sum::<f64>().sqrt();
+        let (left, right) = a.as_mut_slice().split_at_mut((j + 1) * m);
+        let aj = &mut left[j * m..j * m + n];
+        let norm = aj[j..].iter().map(|x| x * x).sum::<f64>().sqrt();
         if norm == 0.0 {
             tau[j] = 0.0;
             continue;
         }
-        let alpha = if a[(j, j)] > 0.0 { -norm } else { norm };
-        let v0 = a[(j, j)] - alpha;
+        let alpha = if aj[j] > 0.0 { -norm } else { norm };
+        let v0 = aj[j] - alpha;
         // v = (1, a[j+1..n, j] / v0), tau = (alpha - a_jj) / alpha ... LAPACK dlarfg convention.
-        for i in j + 1..n {
-            a[(i, j)] /= v0;
+        for v in &mut aj[j + 1..] {
+            *v /= v0;
         }
         tau[j] = -v0 / alpha;
-        a[(j, j)] = alpha;
-        for c in j + 1..r {
-            let mut dot = a[(j, c)];
-            for i in j + 1..n {
-                dot += a[(i, j)] * a[(i, c)];
-            }
-            let s = tau[j] * dot;
-            a[(j, c)] -= s;
-            for i in j + 1..n {
-                a[(i, c)] -= s * a[(i, j)];
+        aj[j] = alpha;
+        let (tj, v) = (tau[j], &aj[j + 1..]);
+        for ac in right.chunks_exact_mut(m).take(r - j - 1) {
+            let ac = &mut ac[j..n];
+            let (head, tail) = ac.split_at_mut(1);
+            let dot = v.iter().zip(&*tail).fold(head[0], |dot, (x, y)| dot + x * y);
+            let s = tj * dot;
+            head[0] -= s;
+            for (y, x) in tail.iter_mut().zip(v) {
+                *y -= s * x;
             }
         }
     }
@@ -240,24 +340,23 @@ fn householder_qr(a: &mut DMatrix<f64>, n: usize, r: usize, tau: &mut DVector<f6
 
 /// `Q = H_0 H_1 ... H_{r-1}` (n x n) from the reflectors of [`householder_qr`].
 fn form_q(a: &DMatrix<f64>, n: usize, r: usize, tau: &DVector<f64>, q: &mut DMatrix<f64>) {
-    for c in 0..n {
-        for i in 0..n {
-            q[(i, c)] = if i == c { 1.0 } else { 0.0 };
-        }
+    let m = q.nrows();
+    for (c, qc) in q.as_mut_slice().chunks_exact_mut(m).take(n).enumerate() {
+        qc[..n].fill(0.0);
+        qc[c] = 1.0;
     }
     for j in (0..r).rev() {
         if tau[j] == 0.0 {
             continue;
         }
-        for c in 0..n {
-            let mut dot = q[(j, c)];
-            for i in j + 1..n {
-                dot += a[(i, j)] * q[(i, c)];
-            }
-            let s = tau[j] * dot;
-            q[(j, c)] -= s;
-            for i in j + 1..n {
-                q[(i, c)] -= s * a[(i, j)];
+        let (tj, v) = (tau[j], &a.as_slice()[j * a.nrows() + j + 1..j * a.nrows() + n]);
+        for qc in q.as_mut_slice().chunks_exact_mut(m).take(n) {
+            let (head, tail) = qc[j..n].split_at_mut(1);
+            let dot = v.iter().zip(&*tail).fold(head[0], |dot, (x, y)| dot + x * y);
+            let s = tj * dot;
+            head[0] -= s;
+            for (y, x) in tail.iter_mut().zip(v) {
+                *y -= s * x;
             }
         }
     }
@@ -411,6 +510,139 @@ mod tests {
                 });
                 assert_eq!(c, expected, "{m}x{k}x{n}, alpha {alpha}, beta {beta}");
             }
+        }
+    }
+
+    /// `gemm_tr` gives nalgebra's `gemm_tr` and `gemv_tr` bit for bit (their `dot` sums eight
+    /// partial sums, then the tail), on views and for every residue of the length mod 8.
+    #[test]
+    fn gemm_tr_keeps_nalgebras_rounding() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(17);
+        for (m, k, n) in [(11, 11, 11), (11, 5, 22), (22, 22, 3), (3, 1, 2), (7, 8, 1), (16, 9, 4), (0, 3, 2)] {
+            for k in [k, k + 1, k + 2, k + 3, k + 4, k + 5, k + 6, k + 7] {
+                let mut rand_m = |r, c| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
+                let (a, b, c0) = (rand_m(m + 2, k + 1), rand_m(m + 2, n), rand_m(k + 1, n));
+                let (a, b) = (a.view((1, 1), (m, k)), b.rows(1, m));
+                for (alpha, beta) in [(1.0, 0.0), (-0.5, 1.0), (2.0, 0.25)] {
+                    let mut c = c0.rows(0, k).into_owned();
+                    gemm_tr(alpha, &a, &b, beta, &mut c);
+                    let mut expected = c0.rows(0, k).into_owned();
+                    expected.gemm_tr(alpha, &a, &b, beta);
+                    assert_eq!(c, expected, "{m}x{k}x{n}, alpha {alpha}, beta {beta}");
+                    let mut v = c0.column(0).rows(0, k).into_owned();
+                    gemm_tr(alpha, &a, &b.column(0), beta, &mut v);
+                    let mut expected = c0.column(0).rows(0, k).into_owned();
+                    expected.gemv_tr(alpha, &a, &b.column(0), beta);
+                    assert_eq!(v, expected, "{m}x{k}, vector, alpha {alpha}, beta {beta}");
+                }
+            }
+        }
+    }
+
+    /// `range_basis` over column slices gives the element-indexed loops it replaced bit for bit.
+    #[test]
+    fn range_basis_keeps_its_rounding() {
+        fn reference(
+            h: &DMatrix<f64>,
+            n: usize,
+            threshold: f64,
+            ws: &mut RangeWorkspace,
+            q: &mut DMatrix<f64>,
+        ) -> usize {
+            let w = &mut ws.work;
+            for c in 0..n {
+                for r in 0..n {
+                    w[(r, c)] = h[(r, c)];
+                }
+                ws.perm[c] = c;
+            }
+            let mut rank = n;
+            for j in 0..n {
+                let p = (j..n).max_by(|&a, &b| w[(a, a)].total_cmp(&w[(b, b)])).unwrap_or(j);
+                if !(w[(p, p)] > threshold) {
+                    rank = j;
+                    break;
+                }
+                if p != j {
+                    symmetric_swap(w, n, j, p);
+                    ws.perm.swap(j, p);
+                }
+                let d = w[(j, j)].sqrt();
+                w[(j, j)] = d;
+                for i in j + 1..n {
+                    w[(i, j)] /= d;
+                }
+                for k in j + 1..n {
+                    let wkj = w[(k, j)];
+                    for i in k..n {
+                        w[(i, k)] -= w[(i, j)] * wkj;
+                    }
+                }
+            }
+            let (a, tau) = (&mut ws.factor, &mut ws.tau);
+            for c in 0..rank {
+                for i in 0..n {
+                    a[(ws.perm[i], c)] = if i >= c { w[(i, c)] } else { 0.0 };
+                }
+            }
+            for j in 0..rank {
+                let norm = (j..n).map(|i| a[(i, j)] * a[(i, j)]).sum::<f64>().sqrt();
+                if norm == 0.0 {
+                    tau[j] = 0.0;
+                    continue;
+                }
+                let alpha = if a[(j, j)] > 0.0 { -norm } else { norm };
+                let v0 = a[(j, j)] - alpha;
+                for i in j + 1..n {
+                    a[(i, j)] /= v0;
+                }
+                tau[j] = -v0 / alpha;
+                a[(j, j)] = alpha;
+                for c in j + 1..rank {
+                    let mut dot = a[(j, c)];
+                    for i in j + 1..n {
+                        dot += a[(i, j)] * a[(i, c)];
+                    }
+                    let s = tau[j] * dot;
+                    a[(j, c)] -= s;
+                    for i in j + 1..n {
+                        a[(i, c)] -= s * a[(i, j)];
+                    }
+                }
+            }
+            for c in 0..n {
+                for i in 0..n {
+                    q[(i, c)] = if i == c { 1.0 } else { 0.0 };
+                }
+            }
+            for j in (0..rank).rev() {
+                if tau[j] == 0.0 {
+                    continue;
+                }
+                for c in 0..n {
+                    let mut dot = q[(j, c)];
+                    for i in j + 1..n {
+                        dot += a[(i, j)] * q[(i, c)];
+                    }
+                    let s = tau[j] * dot;
+                    q[(j, c)] -= s;
+                    for i in j + 1..n {
+                        q[(i, c)] -= s * a[(i, j)];
+                    }
+                }
+            }
+            rank
+        }
+        for (m, n, r) in [(11, 11, 3), (11, 7, 7), (11, 11, 11), (13, 5, 2), (6, 6, 0)] {
+            let mut h = DMatrix::zeros(m, m);
+            h.view_mut((0, 0), (n, n)).copy_from(&psd_of_rank(n, r, 21 + m as u64 + n as u64 * 3 + r as u64));
+            let threshold = 1e-12 * h.trace().max(1e-300);
+            let (mut ws, mut ws_ref) = (RangeWorkspace::new(m), RangeWorkspace::new(m));
+            let (mut q, mut q_ref) = (DMatrix::from_element(m, m, 7.0), DMatrix::from_element(m, m, 7.0));
+            let rank = range_basis(&h, n, threshold, &mut ws, &mut q);
+            assert_eq!(rank, reference(&h, n, threshold, &mut ws_ref, &mut q_ref), "{m} {n} {r}");
+            assert_eq!(q, q_ref, "{m} {n} {r}");
         }
     }
 
