@@ -73,7 +73,11 @@ pub fn run(args: &Args) -> Result<()> {
         _ => None,
     };
     let mut line = summary(&args.problem, &spec, &solution, terms.as_ref());
-    let json = to_json(&spec, &solution, terms.as_ref())?;
+    // The JSON of --out, also the source of the --html page; not built when neither is asked.
+    let json = match (&args.out, &args.html) {
+        (None, None) => Value::Null,
+        _ => to_json(&spec, &solution, terms.as_ref())?,
+    };
     if let Some(out) = &args.out {
         let mut bytes = serde_json::to_vec(&json).map_err(|e| Error::invalid("JSON output", e.to_string()))?;
         bytes.push(b'\n');

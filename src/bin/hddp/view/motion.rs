@@ -137,8 +137,7 @@ impl Motion {
             }
         }
         let model = robot.native_model()?;
-        let (points, mut frame_points) = skeleton(&model);
-        let mut points = points;
+        let (mut points, mut frame_points, base) = skeleton(&model);
         let mut reaches = Vec::new();
         for r in &solved.reaches {
             let id = model.frame_id(&r.frame)?;
@@ -149,7 +148,7 @@ impl Motion {
                     points.push(Point {
                         name: frame.name.clone(),
                         kind: "frame",
-                        parent: frame.parent.map(|j| j + usize::from(has_base(&model))),
+                        parent: frame.parent.map(|j| j + base),
                     });
                     frame_points.push((id.0, points.len() - 1));
                     points.len() - 1
@@ -158,13 +157,12 @@ impl Motion {
             reaches.push(ReachData { name: r.frame.clone(), priority: r.priority, point, target: r.target });
         }
         let mut data = model.create_data();
-        let base = has_base(&model);
         let mut positions = Vec::with_capacity(solved.states.len());
         for x in &solved.states {
             forward_kinematics(&model, &mut data, &x[..nv])?;
             update_frame_placements(&model, &mut data);
             let mut row = Vec::with_capacity(3 * points.len());
-            if base {
+            if base == 1 {
                 row.extend([0.0; 3]);
             }
             for p in &data.placements {
@@ -219,8 +217,8 @@ fn has_base(model: &Model) -> bool {
 
 /// The drawn points of `model`: an optional base, every joint origin (in joint order), then
 /// every link frame that hangs from a joint away from its origin; with `(frame index, point)`
-/// of those frames.
-fn skeleton(model: &Model) -> (Vec<Point>, Vec<(usize, usize)>) {
+/// of those frames, and the number of base points (0 or 1: joint `j` is point `j + base`).
+fn skeleton(model: &Model) -> (Vec<Point>, Vec<(usize, usize)>, usize) {
     let base = usize::from(has_base(model));
     let mut points = Vec::new();
     if base == 1 {
@@ -242,7 +240,7 @@ fn skeleton(model: &Model) -> (Vec<Point>, Vec<(usize, usize)>) {
             }
         }
     }
-    (points, frames)
+    (points, frames, base)
 }
 
 /// Reads a solution written by `hddp solve --out` (its problem, trajectory and log).
