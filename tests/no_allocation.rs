@@ -8,7 +8,7 @@
 
 use hddp::dynamics::{ModelFrame, SemiImplicitEuler};
 use hddp::experiments::paper::{self, Ending};
-use hddp::problem::Problem;
+use hddp::problem::{ControlBounds, Problem};
 use hddp::robots;
 use hddp::solver::{Hddp, Ilqr, Settings};
 use hddp::tasks::{Effort, FrameReach, Quadratic, Task, Timing};
@@ -77,6 +77,30 @@ fn hddp_and_ilqr_iterations_on_generated_dynamics_allocate_nothing() {
         }
     });
     assert_eq!(n, 0, "weighted iLQR allocated {n} times in {ITERATIONS} iterations");
+}
+
+#[test]
+fn bounded_hddp_iterations_allocate_nothing() {
+    let robot = robots::robot("coman").unwrap();
+    let test = paper::test2();
+    let limit = 50.0;
+    let nu = robot.nv();
+    let bounds = ControlBounds::new(vec![-limit; nu], vec![limit; nu], nu).unwrap();
+    let problem = paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap())
+        .unwrap()
+        .with_control_bounds(bounds)
+        .unwrap();
+    let mut hddp = Hddp::new(problem, settings()).unwrap();
+    hddp.reset().unwrap();
+    let n = allocations(|| {
+        for _ in 0..ITERATIONS {
+            hddp.iterate().unwrap();
+        }
+    });
+    // The bounds must have been met, or the clamps' code did not run.
+    let at_bound = hddp.current().0.controls.iter().flat_map(|u| u.iter()).filter(|v| v.abs() >= limit).count();
+    assert!(at_bound > 0, "no control reached the {limit} N m bounds in {ITERATIONS} iterations");
+    assert_eq!(n, 0, "bounded HDDP allocated {n} times in {ITERATIONS} iterations");
 }
 
 #[test]

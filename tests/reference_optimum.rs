@@ -81,3 +81,21 @@ fn the_reference_optimum_is_a_fixed_point_of_every_test() {
         assert_at_reference(&format!("{name} warm-started at the reference"), &solution, &spec, &reference, 0.01);
     }
 }
+
+#[test]
+fn test3_with_the_urdf_torque_limits_converges_to_the_same_optimum() {
+    // The reference's torques stay far inside CoMan's 50 N m, so the bounded problem has the
+    // same lexicographic optimum; the bounds bind on the way there.
+    let (mut spec, reference) = load("test3");
+    let limits: Vec<f64> = spec.robot.native_model().unwrap().joints().iter().map(|j| j.limits.effort).collect();
+    let largest = reference["max_abs_tau"].as_f64().unwrap();
+    assert!(limits.iter().all(|&l| l > 2.0 * largest), "the reference's torques ({largest} N m) near the limits");
+    spec.torque_limits = Some(limits.clone());
+    let solution = spec.solve().unwrap();
+    assert_eq!(solution.status.to_string(), "converged", "{:?}", solution.costs);
+    assert!(solution.iterations <= 50, "{} iterations", solution.iterations);
+    for u in &solution.trajectory.controls {
+        assert!(u.iter().zip(&limits).all(|(v, l)| v.abs() <= *l), "a torque beyond its limit: {u}");
+    }
+    assert_at_reference("test 3 with torque limits", &solution, &spec, &reference, 0.01);
+}

@@ -14,6 +14,9 @@
 //! solver = "hddp"                # "hddp" (default, strict priorities), "ilqr" (every task
 //!                                # summed, with its own weight, into one weighted cost) or
 //!                                # "poc" (dense prioritized optimal control)
+//! torque_limits = "urdf"         # optional: |u_j| <= limit_j at every step, hard at every
+//!                                # priority level (HDDP only): "urdf" (the effort limits of the
+//!                                # robot's URDF) or nv numbers > 0 (N m or N); default none
 //!
 //! [settings]                     # optional, any subset; defaults are the library's
 //! max_iterations = 500           # 1..=100000
@@ -303,6 +306,8 @@ pub struct ProblemFile {
     #[serde(skip_serializing_if = "Option::is_none")]
     pub solver: Option<SolverKind>,
     #[serde(skip_serializing_if = "Option::is_none")]
+    pub torque_limits: Option<Values>,
+    #[serde(skip_serializing_if = "Option::is_none")]
     /// Any subset of the solver settings; the others keep the library's defaults.
     pub settings: Option<Settings>,
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -377,6 +382,8 @@ pub struct ProblemSpec {
     pub initial_controls: Vec<f64>,
     /// The solver.
     pub solver: SolverKind,
+    /// Symmetric control limits `|u_j| <= torque_limits[j]`, if any.
+    pub torque_limits: Option<Vec<f64>>,
     /// Solver settings (file, then command line).
     pub settings: Settings,
     /// The tasks in priority order.
@@ -521,6 +528,7 @@ impl ProblemFile {
         };
 
         let solver = self.solver.unwrap_or_default();
+        let torque_limits = self.torque_limits(robot, solver)?;
 
         let settings = self.settings(overrides)?;
 
@@ -553,10 +561,60 @@ impl ProblemFile {
             x0: Some(x0.clone()),
             initial_controls: Some(initial),
             solver: Some(solver),
+            torque_limits: torque_limits.clone().map(Values::List),
             settings: Some(settings.clone()),
             tasks: Some(resolved_tasks),
         };
-        Ok(ProblemSpec { robot, horizon, x0, initial_controls, solver, settings, tasks, resolved })
+        Ok(ProblemSpec { robot, horizon, x0, initial_controls, solver, torque_limits, settings, tasks, resolved })
+    }
+
+    /// `torque_limits`: "urdf" (every joint's URDF effort limit, which must be given) or nv
+    /// positive numbers; only HDDP takes them.
+    fn torque_limits(&self, robot: Robot, solver: SolverKind) -> Result<Option<Vec<f64>>, SpecError> {
+        let Some(values) = &self.torque_limits else {
+            return Ok(None);
+        };
+        let (nv, name) = (robot.nv(), robot.name());
+        let limits = match values {
+            Values::Named(n) if n == "urdf" => {
+                let model = robot.native_model().map_err(|e| SpecError::library("torque_limits", e))?;
+                let mut limits = Vec::with_capacity(nv);
+                for joint in model.joints() {
+                    let e = joint.limits.effort;
+                    if !(e > 0.0 && e.is_finite()) {
+                        return Err(SpecError::new(
+                            "torque_limits",
+                            format!("\"urdf\", but the URDF of robot '{name}' gives joint '{}' no effort limit (<limit effort=...>); give torque_limits as a list of nv = {nv} numbers", joint.name),
+                        ));
+                    }
+                    limits.push(e);
+                }
+                limits
+            }
+            Values::List(l) => {
+                check_list("torque_limits", l, nv, &format!("nv = {nv} limits (N m) for robot '{name}'"))?;
+                if let Some(j) = l.iter().position(|&v| !(v > 0.0)) {
+                    return Err(SpecError::new(
+                        "torque_limits",
+                        format!("{} for joint {j}; every limit must be > 0 (the bounds are -limit..limit)", l[j]),
+                    ));
+                }
+                l.clone()
+            }
+            Values::Named(n) => {
+                return Err(SpecError::new(
+                    "torque_limits",
+                    format!("'{n}'; give \"urdf\" (the URDF's effort limits) or a list of nv = {nv} numbers > 0"),
+                ))
+            }
+        };
+        if solver != SolverKind::Hddp {
+            return Err(SpecError::new(
+                "torque_limits",
+                format!("given with solver = \"{}\"; only \"hddp\" takes control bounds (with one task it is a box-constrained iLQR)", solver.name()),
+            ));
+        }
+        Ok(Some(limits))
     }
 
     /// The library's defaults, the file's `[settings]`, then the command line, validated by
@@ -797,7 +855,16 @@ impl ProblemSpec {
             let terms = tasks.into_iter().map(|t| (1.0, t)).collect();
             tasks = vec![Box::new(WeightedSum::new("weighted sum", terms)?)];
         }
-        Problem::new(self.robot.dynamics(), self.x0.clone(), self.horizon, tasks, self.initial_controls.clone())
+        let problem =
+            Problem::new(self.robot.dynamics(), self.x0.clone(), self.horizon, tasks, self.initial_controls.clone())?;
+        match &self.torque_limits {
+            Some(l) => problem.with_control_bounds(super::ControlBounds::new(
+                l.iter().map(|v| -v).collect(),
+                l.clone(),
+                l.len(),
+            )?),
+            None => Ok(problem),
+        }
     }
 
     /// Solves the problem with the file's solver, from its initial controls.

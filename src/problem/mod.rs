@@ -19,6 +19,61 @@ pub struct Problem<D: DiscreteDynamics> {
     pub(crate) horizon: usize,
     pub(crate) tasks: Vec<Box<dyn Task>>,
     pub(crate) initial_controls: Vec<DVector<f64>>,
+    pub(crate) bounds: Option<ControlBounds>,
+    /// How many initial control entries were outside the bounds and clamped.
+    clamped_initial: usize,
+}
+
+/// Box bounds on the controls, `lower <= u_i <= upper` at every step (N m for torques): hard
+/// constraints at every priority level of HDDP (`docs/hddp-derivation.md`, section 2.6).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ControlBounds {
+    /// Lower bounds (nu).
+    pub lower: DVector<f64>,
+    /// Upper bounds (nu).
+    pub upper: DVector<f64>,
+}
+
+impl ControlBounds {
+    /// Checks `lower` and `upper` for `nu` controls: the right lengths, finite, `lower <= upper`.
+    pub fn new(lower: Vec<f64>, upper: Vec<f64>, nu: usize) -> Result<Self> {
+        check_vector("control bounds: lower", &lower, nu)?;
+        check_vector("control bounds: upper", &upper, nu)?;
+        for (j, (&l, &u)) in lower.iter().zip(&upper).enumerate() {
+            if !(l.is_finite() && u.is_finite()) {
+                return Err(Error::invalid(
+                    format!("control bounds of control {j}"),
+                    format!("[{l}, {u}]; bounds must be finite (leave a control unbounded with a large bound, or no bounds)"),
+                ));
+            }
+            if l > u {
+                return Err(Error::invalid(
+                    format!("control bounds of control {j}"),
+                    format!("lower {l} > upper {u}; the lower bound must not exceed the upper"),
+                ));
+            }
+        }
+        Ok(ControlBounds { lower: DVector::from_vec(lower), upper: DVector::from_vec(upper) })
+    }
+
+    /// `u` clamped into the box, in place; returns how many entries moved.
+    pub fn clamp(&self, u: &mut DVector<f64>) -> usize {
+        let mut moved = 0;
+        for ((v, &l), &h) in u.iter_mut().zip(&self.lower).zip(&self.upper) {
+            let c = v.clamp(l, h);
+            if c != *v {
+                moved += 1;
+                *v = c;
+            }
+        }
+        moved
+    }
+
+    /// Whether `u_j` is at one of its bounds (within `1e-9` of the box's width, or of 1).
+    pub fn active(&self, j: usize, u: f64) -> bool {
+        let tol = 1e-9 * (self.upper[j] - self.lower[j]).max(1.0);
+        u <= self.lower[j] + tol || u >= self.upper[j] - tol
+    }
 }
 
 impl<D: DiscreteDynamics> Problem<D> {
@@ -35,7 +90,43 @@ impl<D: DiscreteDynamics> Problem<D> {
         check_vector("x0", &x0, dynamics.nx())?;
         check_vector("initial control", &u_init, dynamics.nu())?;
         let initial_controls = vec![DVector::from_vec(u_init); horizon];
-        Ok(Problem { dynamics, x0: DVector::from_vec(x0), horizon, tasks, initial_controls })
+        Ok(Problem {
+            dynamics,
+            x0: DVector::from_vec(x0),
+            horizon,
+            tasks,
+            initial_controls,
+            bounds: None,
+            clamped_initial: 0,
+        })
+    }
+
+    /// Adds box bounds on the controls at every step (see [`ControlBounds`]; solved by HDDP,
+    /// whose every task then steps only within them). Initial controls outside them are
+    /// clamped into them ([`Self::clamped_initial_controls`] says how many entries).
+    pub fn with_control_bounds(mut self, bounds: ControlBounds) -> Result<Self> {
+        check_vector("control bounds: lower", bounds.lower.as_slice(), self.dynamics.nu())?;
+        self.bounds = Some(bounds);
+        self.clamp_initial();
+        Ok(self)
+    }
+
+    /// The control bounds, if any.
+    pub fn control_bounds(&self) -> Option<&ControlBounds> {
+        self.bounds.as_ref()
+    }
+
+    /// How many entries of the initial controls were outside the bounds and clamped (by
+    /// [`Self::with_control_bounds`] or when the initial controls were last set).
+    pub fn clamped_initial_controls(&self) -> usize {
+        self.clamped_initial
+    }
+
+    fn clamp_initial(&mut self) {
+        self.clamped_initial = match &self.bounds {
+            Some(b) => self.initial_controls.iter_mut().map(|u| b.clamp(u)).sum(),
+            None => 0,
+        };
     }
 
     /// Replaces the initial controls by a whole trajectory (`N` vectors of length `nu`).
@@ -61,6 +152,7 @@ impl<D: DiscreteDynamics> Problem<D> {
         for (dst, src) in self.initial_controls.iter_mut().zip(controls) {
             dst.copy_from(src);
         }
+        self.clamp_initial();
         Ok(())
     }
 

@@ -75,6 +75,16 @@ pub struct Hierarchical {
     factor_g: Vec<DMatrix<f64>>,
     factor_ga: DVector<f64>,
     stats: Vec<TaskStats>,
+    /// Control bounds (section 2.6): which controls are clamped at this step, `a` before the
+    /// current task, snapshots to compute a task's step again after a clamp, and scratch of
+    /// [`Self::clamp`].
+    clamped: Vec<bool>,
+    a_start: DVector<f64>,
+    zv: DVector<f64>,
+    hv: DVector<f64>,
+    snap_a: DVector<f64>,
+    snap_b: DMatrix<f64>,
+    snap_z: DMatrix<f64>,
     #[cfg(test)]
     pub(crate) fault: Fault,
 }
@@ -137,6 +147,13 @@ impl Hierarchical {
             factor_g: vec![DMatrix::zeros(nu, nx); tasks],
             factor_ga: DVector::zeros(nx),
             stats: vec![TaskStats::default(); tasks],
+            clamped: vec![false; nu],
+            a_start: DVector::zeros(nu),
+            zv: DVector::zeros(nu),
+            hv: DVector::zeros(nu),
+            snap_a: DVector::zeros(nu),
+            snap_b: DMatrix::zeros(nu, nx),
+            snap_z: DMatrix::zeros(nu, nu),
             #[cfg(test)]
             fault: Fault::None,
         }
@@ -222,10 +239,21 @@ impl Hierarchical {
         self.b_zero = true;
         self.z.fill_with_identity();
         let mut free = nu;
+        self.clamped.fill(false);
+        let du_box = lin.du_box.as_ref().map(|(lo, hi)| (&lo[i], &hi[i]));
         for k in 0..tasks {
             policy.feedforward[k][i].fill(0.0);
             if free > 0 {
-                let Some(rank) = self.task_step(k, free, self.lambda_eff[k], reg[k], rank_tol) else {
+                let rank = match du_box {
+                    // A task within its tolerance (pull < 1) holds, and claims no bound: its
+                    // step is round-off-sized, and a clamp would take the control from the
+                    // tasks below (the rollout clamps whatever such a step leaves outside).
+                    Some((lo, hi)) if reg[k].pull >= 1.0 => {
+                        self.bounded_task_step(k, &mut free, reg[k], rank_tol, lo, hi)
+                    }
+                    _ => self.task_step(k, free, self.lambda_eff[k], reg[k], rank_tol),
+                };
+                let Some(rank) = rank else {
                     return Some(k);
                 };
                 self.stats[k].max_rank = self.stats[k].max_rank.max(rank);
@@ -287,6 +315,103 @@ impl Hierarchical {
         #[cfg(test)]
         if self.fault == Fault::NoProjection {
             return false;
+        }
+        true
+    }
+
+    /// [`Self::task_step`] within the box `lo <= a <= hi` of this step's control variation
+    /// (section 2.6): while the hierarchy's step so far takes a control out of its box, the
+    /// one furthest out is clamped at the bound it crossed, by the directions still free (`a`
+    /// moves there, its feedback row is cancelled, and `Z` loses that direction for this task
+    /// and every task below), and the task's step is computed again. Writes the task's whole
+    /// step, clamps included, into `d`; decrements `free` by the clamps.
+    fn bounded_task_step(
+        &mut self,
+        k: usize,
+        free: &mut usize,
+        pass: TaskPass,
+        rank_tol: f64,
+        lo: &DVector<f64>,
+        hi: &DVector<f64>,
+    ) -> Option<usize> {
+        let stats = self.stats[k];
+        self.a_start.copy_from(&self.a);
+        let mut clamps = 0;
+        loop {
+            self.snap_a.copy_from(&self.a);
+            self.snap_b.copy_from(&self.b);
+            let snap_b_zero = self.b_zero;
+            self.snap_z.columns_mut(0, *free).copy_from(&self.z.columns(0, *free));
+            let rank = if *free > 0 { self.task_step(k, *free, self.lambda_eff[k], pass, rank_tol)? } else { 0 };
+            let Some((j, bound)) = worst_violation(&self.a, lo, hi, &self.clamped) else {
+                if clamps == 0 {
+                    return Some(rank); // the unbounded step, bit for bit
+                }
+                // The whole step, and its prediction, from where the tasks above left `a`.
+                self.d.copy_from(&self.a);
+                self.d -= &self.a_start;
+                let q = &self.q[k];
+                self.tmp_u.copy_from(&q.u);
+                self.tmp_u.gemv(1.0, &q.uu, &self.a_start, 1.0);
+                self.stats[k].dv_linear = stats.dv_linear + self.tmp_u.dot(&self.d);
+                self.tmp_u.gemv(1.0, &q.uu, &self.d, 0.0);
+                self.stats[k].dv_quadratic = stats.dv_quadratic + self.d.dot(&self.tmp_u);
+                return Some(rank);
+            };
+            // Undo the task's step, clamp control j, and compute the step again.
+            self.a.copy_from(&self.snap_a);
+            self.b.copy_from(&self.snap_b);
+            self.b_zero = snap_b_zero;
+            self.z.columns_mut(0, *free).copy_from(&self.snap_z.columns(0, *free));
+            self.stats[k] = TaskStats { max_rank: self.stats[k].max_rank, ..stats };
+            self.clamped[j] = true;
+            clamps += 1;
+            if self.clamp(j, bound, *free) {
+                *free -= 1;
+            }
+        }
+    }
+
+    /// Moves control `j` of `a` to `target` and cancels its feedback, along the free
+    /// directions `Z` (the smallest such move), and removes that direction from `Z`; `false`
+    /// (nothing changed) if no free direction moves control `j`.
+    fn clamp(&mut self, j: usize, target: f64, free: usize) -> bool {
+        let nx = self.nx;
+        let z = self.z.columns(0, free);
+        let n2 = z.row(j).norm_squared();
+        if !(n2 > 1e-24) {
+            return false;
+        }
+        // a += Z z^T (target - a_j) / |z|^2 and B -= Z z^T B_j / |z|^2, z = row j of Z.
+        for c in 0..free {
+            self.hv[c] = z[(j, c)];
+        }
+        self.zv.gemv(1.0, &z, &self.hv.rows(0, free), 0.0);
+        let shift = (target - self.a[j]) / n2;
+        self.a.axpy(shift, &self.zv, 1.0);
+        for c in 0..nx {
+            let bj = self.b[(j, c)];
+            if bj != 0.0 {
+                self.b.column_mut(c).axpy(-bj / n2, &self.zv, 1.0);
+            }
+        }
+        self.a[j] = target;
+        self.b.row_mut(j).fill(0.0);
+        // The free directions orthogonal to z: columns 2.. of Z H, with the Householder
+        // reflection H = I - 2 v v^T / |v|^2, v = z / |z| + sign(z_0) e_0, which maps z to e_0.
+        let norm = n2.sqrt();
+        let mut v = self.hv.rows_mut(0, free); // still row j of Z
+        v /= norm;
+        let sign = if v[0] >= 0.0 { 1.0 } else { -1.0 };
+        v[0] += sign;
+        let v2 = v.norm_squared();
+        let v = self.hv.rows(0, free);
+        self.zv.gemv(1.0, &self.z.columns(0, free), &v, 0.0);
+        let mut zn = self.z_next.columns_mut(0, free);
+        zn.copy_from(&self.z.columns(0, free));
+        zn.ger(-2.0 / v2, &self.zv, &v, 1.0);
+        for c in 1..free {
+            self.z.column_mut(c - 1).copy_from(&self.z_next.column(c));
         }
         true
     }
@@ -382,6 +507,28 @@ impl Hierarchical {
         debug_assert!(nu >= free);
         Some(rank)
     }
+}
+
+/// The control furthest out of its box `lo <= a <= hi` (beyond round-off), among those not
+/// clamped yet, and the bound it crossed.
+fn worst_violation(a: &DVector<f64>, lo: &DVector<f64>, hi: &DVector<f64>, clamped: &[bool]) -> Option<(usize, f64)> {
+    let mut worst = None;
+    let mut excess = 0.0;
+    for j in (0..a.len()).filter(|&j| !clamped[j]) {
+        let tol = 1e-12 * (hi[j] - lo[j]).max(1.0);
+        let (e, bound) = if a[j] > hi[j] + tol {
+            (a[j] - hi[j], hi[j])
+        } else if a[j] < lo[j] - tol {
+            (lo[j] - a[j], lo[j])
+        } else {
+            continue;
+        };
+        if e > excess {
+            excess = e;
+            worst = Some((j, bound));
+        }
+    }
+    worst
 }
 
 /// Relative threshold of the factorisation of a final Hessian: what remains is round-off.

@@ -7,7 +7,7 @@ use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
 use crate::problem::Problem;
 use crate::tasks::Quadratic;
-use nalgebra::DMatrix;
+use nalgebra::{DMatrix, DVector};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// The Jacobian buffers, shared by the threads of a linearization, each step written by the
@@ -20,6 +20,9 @@ struct Jacobians {
 // SAFETY: the threads write disjoint elements (one claim per step, see `compute`).
 unsafe impl Sync for Jacobians {}
 
+/// Per step, the lower and the upper bounds of the control variation.
+pub(crate) type StepBoxes = (Vec<DVector<f64>>, Vec<DVector<f64>>);
+
 /// `fx_i`, `fu_i` and the task models `[k][i]` (running, `None` when a task has no running
 /// cost) and `[k]` (final).
 pub(crate) struct Linearization {
@@ -27,6 +30,9 @@ pub(crate) struct Linearization {
     pub fu: Vec<DMatrix<f64>>,
     pub running: Vec<Option<Vec<Quadratic>>>,
     pub final_: Vec<Quadratic>,
+    /// With control bounds, the box of each step's control variation: `[lower - u_i,
+    /// upper - u_i]` around the nominal controls.
+    pub du_box: Option<StepBoxes>,
 }
 
 impl Linearization {
@@ -41,6 +47,7 @@ impl Linearization {
                 .map(|t| t.timing().running().then(|| vec![Quadratic::zeros(nx, nu); n]))
                 .collect(),
             final_: vec![Quadratic::zeros(nx, nu); problem.tasks.len()],
+            du_box: problem.bounds.as_ref().map(|_| (vec![DVector::zeros(nu); n], vec![DVector::zeros(nu); n])),
         }
     }
 
@@ -54,6 +61,14 @@ impl Linearization {
         traj: &Trajectory,
     ) -> Result<()> {
         let n = problem.horizon;
+        if let (Some(bounds), Some((lo, hi))) = (&problem.bounds, &mut self.du_box) {
+            for (i, u) in traj.controls.iter().enumerate() {
+                lo[i].copy_from(&bounds.lower);
+                lo[i] -= u;
+                hi[i].copy_from(&bounds.upper);
+                hi[i] -= u;
+            }
+        }
         for slot in &workers.slots {
             lock(slot).error = None;
         }

@@ -127,6 +127,12 @@ impl DenseCascade {
 impl sealed::Pass for DenseCascade {
     /// Fails if the dense matrices would need more than [`MAX_MEMORY_GIB`].
     fn for_problem<D: DiscreteDynamics>(problem: &Problem<D>) -> Result<Self> {
+        if problem.control_bounds().is_some() {
+            return Err(crate::Error::invalid(
+                "control bounds",
+                "dense POC does not take control bounds; solve a bounded problem with HDDP (solver = \"hddp\"; with one task it is iLQR with a box-constrained step)",
+            ));
+        }
         let (nu, horizon, tasks) = (problem.dynamics().nu(), problem.horizon(), problem.num_tasks());
         let gib = memory_gib(nu, horizon, tasks);
         if gib > MAX_MEMORY_GIB {

@@ -57,6 +57,12 @@ impl Riccati {
 impl sealed::Pass for Riccati {
     /// Fails unless the problem has exactly one task.
     fn for_problem<D: DiscreteDynamics>(problem: &Problem<D>) -> Result<Self> {
+        if problem.control_bounds().is_some() {
+            return Err(crate::Error::invalid(
+                "control bounds",
+                "iLQR does not take control bounds; solve a bounded problem with HDDP (solver = \"hddp\"; with one task it is iLQR with a box-constrained step)",
+            ));
+        }
         if problem.num_tasks() != 1 {
             return Err(Error::invalid(
                 "iLQR problem",

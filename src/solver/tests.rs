@@ -351,3 +351,72 @@ fn an_interrupted_solve_says_after_how_many_iterations() {
     assert!(matches!(err, crate::Error::Interrupted { iterations: 3 }), "{err}");
     assert!(solver.solve_interruptible(&mut || true).is_ok(), "a solver interrupted once solves again");
 }
+
+/// `lq`'s problem with the bounds `lower <= u_j <= upper` on every control.
+fn bounded(lq: &Lq, lower: f64, upper: f64) -> Problem<LinearSystem> {
+    let nu = lq.system.b().ncols();
+    let bounds = crate::problem::ControlBounds::new(vec![lower; nu], vec![upper; nu], nu).unwrap();
+    lq.problem().with_control_bounds(bounds).unwrap()
+}
+
+#[test]
+fn bounds_that_never_bind_change_nothing() {
+    let lq = robot_like(4, 12, 0.05, false, 1);
+    let settings = Settings::builder().max_iterations(20).build().unwrap();
+    let free = Hddp::new(lq.problem(), settings.clone()).unwrap().solve().unwrap();
+    let wide = Hddp::new(bounded(&lq, -1e9, 1e9), settings).unwrap().solve().unwrap();
+    assert_eq!(free.trajectory.controls, wide.trajectory.controls);
+    assert_eq!(free.costs, wide.costs);
+}
+
+/// The box-constrained least squares `min |A dU - b|^2` over `lo <= u0 + dU <= hi`, by
+/// projected gradient (convex: it converges to the optimum), as the reference of the top task.
+fn box_least_squares(a: &DMatrix<f64>, b: &DVector<f64>, u0: &DVector<f64>, lo: f64, hi: f64) -> f64 {
+    let lipschitz = 2.0 * a.norm_squared(); // >= 2 sigma_max^2
+    let mut du = DVector::zeros(a.ncols());
+    for _ in 0..200_000 {
+        let g = a.transpose() * (a * &du - b) * 2.0;
+        du -= g / lipschitz;
+        for (d, &u) in du.iter_mut().zip(u0.iter()) {
+            *d = (u + *d).clamp(lo, hi) - u;
+        }
+    }
+    (a * &du - b).norm_squared()
+}
+
+#[test]
+fn bounded_hddp_meets_a_task_as_well_as_the_bounds_allow() {
+    // Task 1 alone would need larger controls than the bounds allow: the top task is then the
+    // box-constrained least squares, whose optimum a projected gradient finds independently.
+    let mut lq = robot_like(4, 12, 0.05, false, 1);
+    lq.specs.remove(1); // task 1, then effort
+    let reference_free = lq.lexicographic_optimum();
+    let largest = reference_free.amax();
+    let (lo, hi) = (-0.3 * largest, 0.3 * largest);
+    let settings = Settings::builder().max_iterations(200).tol_abs(0.0).tol_rel(0.0).build().unwrap();
+    let solution = Hddp::new(bounded(&lq, lo, hi), settings).unwrap().solve().unwrap();
+    let u = stacked(&solution);
+    assert!(u.iter().all(|&v| v >= lo && v <= hi), "a control outside [{lo}, {hi}]");
+    assert!(u.iter().filter(|&&v| v == lo || v == hi).count() > 0, "no bound is active");
+    // The reference, from the same stacked residual as the unbounded optimum.
+    let (a, b) = (lq.system.a(), lq.system.b());
+    let (nx, nu, n) = (a.nrows(), b.ncols(), lq.horizon);
+    let mut phi = vec![lq.x0.clone()];
+    let mut s = vec![DMatrix::zeros(nx, nu * n)];
+    for i in 0..n {
+        phi.push(a * &phi[i] + b * DVector::from_column_slice(&lq.u0[i]) + lq.system.c());
+        let mut next = a * &s[i];
+        next.view_mut((0, i * nu), (nx, nu)).copy_from(b);
+        s.push(next);
+    }
+    let (ra, rb) = stacked_residual(&lq.specs[0], &phi, &s, &lq.u0, n);
+    let u0 = DVector::from_iterator(nu * n, lq.u0.iter().flat_map(|u| u.iter().copied()));
+    let best = box_least_squares(&ra, &rb, &u0, lo, hi);
+    assert!(best > 1e-6, "the bounds do not make task 1 unattainable ({best:e})");
+    // Not to round-off: the clamps are chosen greedily, step by step, and re-chosen by every
+    // backward pass, so the tail is slow (measured: 1.4e-4 above after 200 iterations, with
+    // the regularization held at 0.5-4 by rejected trials; docs/hddp-derivation.md, 2.6).
+    let cost = solution.costs[0];
+    assert!(cost >= best * (1.0 - 1e-9), "task 1 {cost:e} below the box-constrained optimum {best:e}");
+    assert!(cost <= best * (1.0 + 1e-3), "task 1 {cost:e}, box-constrained optimum {best:e}");
+}

@@ -106,6 +106,9 @@ pub(crate) fn rollout<D: DiscreteDynamics>(
             }
             u.gemv(-1.0, &law.gains[i], dx, 1.0);
         }
+        if let Some(bounds) = &problem.bounds {
+            bounds.clamp(&mut out.controls[i]);
+        }
         let (head, tail) = out.states.split_at_mut(i + 1);
         match problem.dynamics.step(ws, head[i].as_slice(), out.controls[i].as_slice(), tail[0].as_mut_slice()) {
             Ok(()) => {}

@@ -7,8 +7,9 @@
 //! "solve_time_s", "task_names", "costs", "states": [[nx] x (N+1)], "controls": [[nu] x N],
 //! "gains": [[[nx] x nu] x N], "gain_convention", "log": [{"iteration", "accepted", "costs",
 //! "steps", "lambda", "mu", "predicted", "rollouts", "time_s", "phases": {"linearize_s",
-//! "backward_s", "line_search_s"}}]}`, and for `solver = "ilqr"` also `"terms"`: the cost of
-//! each task of the weighted sum. Gains are row-major `nu x nx` with the library's sign:
+//! "backward_s", "line_search_s"}}]}`, for `solver = "ilqr"` also `"terms"`: the cost of
+//! each task of the weighted sum, and with `torque_limits` also `"active_limits"`: for each
+//! joint, the number of steps whose control is at its limit. Gains are row-major `nu x nx` with the library's sign:
 //! `u = u_bar - K (x - x_bar)`.
 
 use crate::output::write_atomic;
@@ -67,6 +68,17 @@ pub fn run(args: &Args) -> Result<()> {
         }
     }
     let warm = args.warm_start.as_deref().map(read_controls).transpose()?;
+    if let Some(limits) = &spec.torque_limits {
+        let outside = match &warm {
+            Some(w) => w.iter().map(|u| outside_limits(u, limits)).sum(),
+            None => outside_limits(&spec.initial_controls, limits) * spec.horizon,
+        };
+        if outside > 0 {
+            eprintln!(
+                "warning: {outside} initial control entries lie outside torque_limits; they are clamped into them"
+            );
+        }
+    }
     let solution = spec.solve_from(warm)?;
     let terms = match spec.solver {
         SolverKind::Ilqr => Some(term_costs(&spec, &solution)?),
@@ -91,10 +103,50 @@ pub fn run(args: &Args) -> Result<()> {
         line.push_str(&format!("; wrote {}", html.display()));
     }
     println!("{line}");
+    if let Some(limits) = &spec.torque_limits {
+        println!("  {}", active_limits(&spec.robot, limits, &solution));
+    }
     if args.out.is_none() {
         details(&spec, &solution, terms.as_ref())?;
     }
     Ok(())
+}
+
+/// Entries of `u` outside `-limits..limits`.
+fn outside_limits(u: &[f64], limits: &[f64]) -> usize {
+    u.iter().zip(limits).filter(|(v, l)| v.abs() > **l).count()
+}
+
+/// Controls at a torque limit (at or within 1e-9 of it) in the solution, by joint.
+fn active_counts(limits: &[f64], solution: &Solution) -> Vec<usize> {
+    let mut counts = vec![0; limits.len()];
+    for u in &solution.trajectory.controls {
+        for (j, (&v, &l)) in u.iter().zip(limits).enumerate() {
+            if v.abs() >= l * (1.0 - 1e-9) {
+                counts[j] += 1;
+            }
+        }
+    }
+    counts
+}
+
+/// "torque limits: K of N nu controls at a limit (joint: steps, ...)".
+fn active_limits(robot: &hddp::robots::Robot, limits: &[f64], solution: &Solution) -> String {
+    let counts = active_counts(limits, solution);
+    let total: usize = counts.iter().sum();
+    let all = solution.trajectory.controls.len() * limits.len();
+    let mut line = format!("torque limits: {total} of {all} controls at a limit");
+    let joints: Vec<String> = robot
+        .joints()
+        .iter()
+        .zip(&counts)
+        .filter(|(_, &c)| c > 0)
+        .map(|(name, c)| format!("{name} {c} steps"))
+        .collect();
+    if !joints.is_empty() {
+        line.push_str(&format!(" ({})", joints.join(", ")));
+    }
+    line
 }
 
 /// The "controls" of a solution or reference JSON file.
@@ -234,6 +286,9 @@ fn to_json(spec: &ProblemSpec, s: &Solution, terms: Option<&Terms>) -> Result<Va
     });
     if let Some(t) = terms {
         out["terms"] = json!({ "task_names": t.names, "costs": t.costs });
+    }
+    if let Some(limits) = &spec.torque_limits {
+        out["active_limits"] = json!(active_counts(limits, s));
     }
     Ok(out)
 }

@@ -1,0 +1,100 @@
+//! Control bounds on CoMan: no accepted iterate of a bounded HDDP solve leaves the box, while
+//! the unbounded solve of the same problem does (so the bounds are what keeps it inside), and
+//! problem files reject bad limits with a message naming the field.
+
+use hddp::experiments::paper::{self, Ending};
+use hddp::problem::file::{parse, Overrides};
+use hddp::problem::ControlBounds;
+use hddp::robots;
+use hddp::solver::{Hddp, Settings};
+
+#[test]
+fn no_accepted_iterate_leaves_the_bounds() {
+    let robot = robots::robot("coman").unwrap();
+    let nu = robot.nv();
+    let limit = 50.0;
+    let settings = Settings::builder().max_iterations(30).build().unwrap();
+    let problem =
+        || paper::problem(robot, paper::hierarchy(robot, &paper::test2(), &[], Ending::Paper).unwrap()).unwrap();
+    let largest = |solver: &Hddp<_>| {
+        solver.current().0.controls.iter().flat_map(|u| u.iter()).fold(0.0f64, |m, v| m.max(v.abs()))
+    };
+    let mut free = Hddp::new(problem(), settings.clone()).unwrap();
+    free.reset().unwrap();
+    let mut free_largest = 0.0f64;
+    for _ in 0..30 {
+        if free.iterate().unwrap().is_some() {
+            break;
+        }
+        free_largest = free_largest.max(largest(&free));
+    }
+    assert!(free_largest > 2.0 * limit, "unbounded, the torques stay below {limit} N m ({free_largest})");
+    let bounds = ControlBounds::new(vec![-limit; nu], vec![limit; nu], nu).unwrap();
+    let mut bounded = Hddp::new(problem().with_control_bounds(bounds).unwrap(), settings).unwrap();
+    bounded.reset().unwrap();
+    let mut at_limit = 0;
+    for i in 0..30 {
+        let status = bounded.iterate().unwrap();
+        let m = largest(&bounded);
+        assert!(m <= limit, "iteration {i}: a torque of {m} N m");
+        at_limit = at_limit
+            .max(bounded.current().0.controls.iter().flat_map(|u| u.iter()).filter(|v| v.abs() == limit).count());
+        if status.is_some() {
+            break;
+        }
+    }
+    assert!(at_limit > 0, "no torque ever reached the limit");
+}
+
+#[test]
+fn control_bounds_reject_bad_values_naming_them() {
+    for (lower, upper, expect) in [
+        (vec![1.0, 0.0], vec![0.0, 1.0], "lower 1 > upper 0"),
+        (vec![f64::NEG_INFINITY, 0.0], vec![1.0, 1.0], "must be finite"),
+        (vec![0.0, f64::NAN], vec![1.0, 1.0], "must be finite"),
+        (vec![0.0], vec![1.0, 1.0], "control bounds: lower"),
+    ] {
+        let err = ControlBounds::new(lower, upper, 2).unwrap_err().to_string();
+        assert!(err.contains(expect), "{err}");
+    }
+}
+
+const FILE: &str = r#"
+robot = "coman"
+horizon = 5
+[[tasks]]
+kind = "effort"
+"#;
+
+#[test]
+fn problem_files_take_urdf_or_listed_torque_limits() {
+    let spec = parse(&format!("torque_limits = \"urdf\"\n{FILE}")).unwrap().resolve(Overrides::default()).unwrap();
+    assert_eq!(spec.torque_limits, Some(vec![50.0; 11]));
+    let bounds = spec.problem().unwrap();
+    assert_eq!(bounds.control_bounds().unwrap().upper.as_slice(), &[50.0; 11]);
+    // The resolved file records the numbers, and reads back as the same problem.
+    let again = parse(&toml::to_string(&spec.resolved).unwrap()).unwrap().resolve(Overrides::default()).unwrap();
+    assert_eq!(again.torque_limits, spec.torque_limits);
+    let listed = parse(&format!("torque_limits = [{}]\n{FILE}", ["20"; 11].join(", "))).unwrap();
+    assert_eq!(listed.resolve(Overrides::default()).unwrap().torque_limits, Some(vec![20.0; 11]));
+}
+
+#[test]
+fn bad_torque_limits_are_one_line_errors_naming_the_field() {
+    let ones = ["1"; 11].join(", ");
+    let zero = format!("0, {}", ["1"; 10].join(", "));
+    for (line, expect) in [
+        ("torque_limits = [1, 2]".to_string(), "torque_limits"),
+        ("torque_limits = \"none\"".to_string(), "give \"urdf\""),
+        (format!("torque_limits = [{zero}]"), "must be > 0"),
+        (format!("torque_limits = [{ones}]\nsolver = \"ilqr\""), "only \"hddp\""),
+        (format!("torque_limits = [{ones}]\nsolver = \"poc\""), "only \"hddp\""),
+    ] {
+        let err = match parse(&format!("{line}\n{FILE}")) {
+            Ok(f) => f.resolve(Overrides::default()).unwrap_err().to_string(),
+            Err(e) => e.to_string(),
+        };
+        assert!(err.contains("torque_limits") && err.contains(expect), "{line}: {err}");
+        assert!(!err.contains('\n'), "{err}");
+    }
+}
