@@ -104,6 +104,25 @@ fn bounded_hddp_iterations_allocate_nothing() {
 }
 
 #[test]
+fn hddp_iterations_with_the_tolerance_slack_allocate_nothing() {
+    let robot = robots::robot("coman").unwrap();
+    let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
+    let settings = Settings::builder().max_iterations(100).use_slack(true).build().unwrap();
+    let mut hddp = Hddp::new(problem, settings).unwrap();
+    hddp.reset().unwrap();
+    let iterations = 40;
+    let n = allocations(|| {
+        for _ in 0..iterations {
+            hddp.iterate().unwrap();
+        }
+    });
+    // Task 1 on its tolerance, not at a quarter of it: the shifts ran.
+    let task1 = hddp.current().1[0];
+    assert!(task1 > 0.5 * 1e-8 && task1 <= 1e-8, "task 1 at {task1:e}: no target shift ran");
+    assert_eq!(n, 0, "HDDP with the slack allocated {n} times in {iterations} iterations");
+}
+
+#[test]
 fn hddp_iterations_on_the_native_model_allocate_nothing() {
     // ABA rollouts, finite-difference Jacobians, native frame kinematics.
     let robot = robots::robot("coman").unwrap();

@@ -99,3 +99,35 @@ fn test3_with_the_urdf_torque_limits_converges_to_the_same_optimum() {
     }
     assert_at_reference("test 3 with torque limits", &solution, &spec, &reference, 0.01);
 }
+
+/// The reference's controls with seeded uniform noise in `[-amplitude, amplitude]` N m.
+fn perturbed(reference: &Value, amplitude: f64) -> Vec<Vec<f64>> {
+    use rand::{RngExt, SeedableRng};
+    let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+    controls(reference)
+        .into_iter()
+        .map(|u| u.into_iter().map(|v| v + rng.random_range(-amplitude..=amplitude)).collect())
+        .collect()
+}
+
+#[test]
+fn with_the_slack_test1_returns_to_the_references_higher_tasks_from_a_perturbed_start() {
+    // Away from the optimum (0.1 N m of noise on every control) task 1 is far above its
+    // tolerance. Held at a quarter of it, task 1 leaves task 2 short of the reference, which
+    // uses task 1's whole tolerance; with the slack, task 1 moves onto its tolerance where task
+    // 2 gains most, and task 2 returns to the reference's optimum. (The effort is not claimed:
+    // it stays 10-30% above the reference's, docs/results.md.)
+    let (mut spec, reference) = load("test1");
+    spec.settings.max_iterations = 100;
+    spec.settings.lambda_min = 3e-3;
+    let start = perturbed(&reference, 0.1);
+    let optimum = reference["stages"][1]["optimum"].as_f64().unwrap();
+    let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
+    let bound = optimum * (1.0 + tol_rel) + 2.0 * tol_abs;
+    let held = spec.solve_from(Some(start.clone())).unwrap();
+    assert!(held.costs[1] > bound, "without the slack task 2 reached the reference ({:e})", held.costs[1]);
+    spec.settings.use_slack = true;
+    let slack = spec.solve_from(Some(start)).unwrap();
+    assert!(slack.costs[0] <= tol_abs, "task 1 at {:e}", slack.costs[0]);
+    assert!(slack.costs[1] <= bound, "task 2 at {:e}, the reference's bound {bound:e}", slack.costs[1]);
+}

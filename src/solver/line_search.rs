@@ -150,6 +150,11 @@ impl LineSearch {
         }
     }
 
+    /// The linearization of the restorations.
+    pub(crate) fn restoration_lin(&mut self) -> &mut Linearization {
+        &mut self.restoration.lin
+    }
+
     /// Chooses the step sizes. On return `best` holds the accepted trajectory and `costs` its
     /// task costs (the nominal ones if no step was taken).
     pub(crate) fn run<D: DiscreteDynamics, B: BackwardPass>(
@@ -245,7 +250,11 @@ impl LineSearch {
             return Ok(false);
         }
         for (k, pass) in r.reg.iter_mut().enumerate() {
-            let own = if k <= j { pull(self.trial_costs[k], settings) } else { 0.0 };
+            let own = match k <= j {
+                true if r.lin.shifted(k) => 1.0,
+                true => pull(self.trial_costs[k], settings),
+                false => 0.0,
+            };
             *pass = TaskPass { pull: own, ..at.reg[k] };
         }
         if at.backward.run(&r.lin, &r.reg, settings, &mut r.policy)? != BackwardOutcome::Solved {

@@ -2,6 +2,7 @@
 //! model of every task along the nominal trajectory.
 
 use super::parallel::{lock, Slot, Workers};
+use super::slack::Slack;
 use super::trajectory::Trajectory;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
@@ -33,6 +34,10 @@ pub(crate) struct Linearization {
     /// With control bounds, the box of each step's control variation: `[lower - u_i,
     /// upper - u_i]` around the nominal controls.
     pub du_box: Option<StepBoxes>,
+    /// Tolerance slack (`Settings::use_slack`): the target shifts of satisfied tasks, and
+    /// the tolerance they shift onto.
+    pub(crate) slack: Option<Slack>,
+    pub(crate) tol_abs: f64,
 }
 
 impl Linearization {
@@ -47,6 +52,8 @@ impl Linearization {
                 .map(|t| t.timing().running().then(|| vec![Quadratic::zeros(nx, nu); n]))
                 .collect(),
             final_: vec![Quadratic::zeros(nx, nu); problem.tasks.len()],
+            slack: None,
+            tol_abs: 0.0,
             du_box: problem.bounds.as_ref().map(|_| (vec![DVector::zeros(nu); n], vec![DVector::zeros(nu); n])),
         }
     }
@@ -139,7 +146,16 @@ impl Linearization {
                 }
             }
         }
+        if let Some(slack) = &mut self.slack {
+            slack.apply(&mut problem.tasks, traj.states[problem.horizon].as_slice(), &mut self.final_, self.tol_abs)?;
+        }
         Ok(())
+    }
+
+    /// Whether task `k`'s target shifts onto its tolerance in this linearization; such a task
+    /// steps with its whole gradient (pull 1) towards the shifted target.
+    pub(crate) fn shifted(&self, k: usize) -> bool {
+        self.slack.as_ref().is_some_and(|s| s.shift[k])
     }
 }
 

@@ -25,6 +25,7 @@ mod poc;
 mod qfunction;
 mod riccati;
 mod settings;
+mod slack;
 mod solution;
 #[cfg(test)]
 mod tests;

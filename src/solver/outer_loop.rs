@@ -6,6 +6,7 @@ use super::line_search::{negligible, predicted_decrease, Around, LineSearch};
 use super::linearize::Linearization;
 use super::parallel::Workers;
 use super::settings::Settings;
+use super::slack::Slack;
 use super::solution::{IterationLog, PhaseTimes, Solution, Status};
 use super::trajectory::{rollout, task_costs, Law, Policy, Rollout, Trajectory};
 use crate::dynamics::DiscreteDynamics;
@@ -116,7 +117,36 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             start: Instant::now(),
             problem,
             settings,
-        })
+        }
+        .with_slack())
+    }
+
+    /// Gives both linearizations (the iteration's and the restorations') the buffers of the
+    /// target shifts when the settings use the tolerance slack.
+    fn with_slack(mut self) -> Self {
+        if self.settings.use_slack {
+            let nx = self.problem.dynamics.nx();
+            for lin in [&mut self.lin, self.search.restoration_lin()] {
+                lin.slack = Some(Slack::new(&self.problem.tasks, nx));
+                lin.tol_abs = self.settings.tol_abs;
+            }
+        }
+        self
+    }
+
+    /// Which tasks shift their target onto their tolerance at the next linearization: once the
+    /// higher tasks have settled, a satisfied final least-squares task above an unsatisfied one.
+    fn mark_shifts(&mut self) {
+        let (settled, tol, costs) = (self.settled, self.settings.tol_abs, &self.costs);
+        for lin in [&mut self.lin, self.search.restoration_lin()] {
+            if let Some(slack) = &mut lin.slack {
+                for j in 0..costs.len() {
+                    let below = slack.next_below(j);
+                    slack.shift[j] =
+                        settled && slack.is_square(j) && costs[j] < tol && below.is_some_and(|k| costs[k] >= tol);
+                }
+            }
+        }
     }
 
     /// Solves from the problem's initial controls.
@@ -203,6 +233,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
 
     /// Phase 1 alone: dynamics Jacobians and task models along the nominal trajectory.
     pub fn linearize(&mut self) -> Result<()> {
+        self.mark_shifts();
         self.lin.compute(&mut self.problem, &self.workers, &self.nominal)?;
         self.linearized = true;
         Ok(())
@@ -211,7 +242,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// Phase 2 alone, on the last linearization, with the current regularization.
     pub fn backward_pass(&mut self) -> Result<BackwardOutcome> {
         for k in 0..self.reg.len() {
-            let pull = pull(self.costs[k], &self.settings);
+            let pull = if self.lin.shifted(k) { 1.0 } else { pull(self.costs[k], &self.settings) };
             self.reg[k] = TaskPass { lambda: self.lambda[k].value, mu: self.mu[k].value, pull };
         }
         self.backward.run(&self.lin, &self.reg, &self.settings, &mut self.policy)

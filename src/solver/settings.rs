@@ -64,6 +64,13 @@ pub struct Settings {
     /// feedback stay for the tasks below. Without it, a satisfied task keeps driving its cost
     /// towards zero with the full gradient, which the lower tasks pay for.
     pub hold_satisfied: bool,
+    /// Whether a task within `tol_abs` leaves the tasks below the slack of the cascade (3):
+    /// once the higher tasks have settled, a satisfied final least-squares task (a reach) aims
+    /// at a point on its tolerance instead of at zero, the point where the next such task gains
+    /// most to first order (`docs/hddp-derivation.md` section 6.4). The lexicographic optimum
+    /// with tolerances, which the IPOPT references compute, has its higher tasks there. Off by
+    /// default: measured in `docs/results.md`.
+    pub use_slack: bool,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
     /// about a millisecond, and on a machine shared with other work extra threads compete for
@@ -94,6 +101,7 @@ impl Default for Settings {
             line_search: LineSearchKind::Auto,
             corrections: 1,
             hold_satisfied: true,
+            use_slack: false,
             threads: 1,
             verbose: false,
         }
@@ -230,6 +238,8 @@ setters! {
     corrections: usize,
     /// See [`Settings::hold_satisfied`].
     hold_satisfied: bool,
+    /// See [`Settings::use_slack`].
+    use_slack: bool,
     /// See [`Settings::threads`].
     threads: usize,
     /// See [`Settings::verbose`].

@@ -14,10 +14,32 @@
 /// Implements [`Task`] for a type whose cost depends on the state only and is the same
 /// function at every step and at the end; the type provides `name: String`, `timing: Timing`
 /// and the methods `cost(&mut self, x) -> Result<f64>` and
-/// `add(&mut self, x, scale, out) -> Result<()>`.
+/// `add(&mut self, x, scale, out) -> Result<()>`; with `, residual` also `residual_len` and
+/// `residual` (a cost that is a sum of squares, [`Task::final_residual`]).
 macro_rules! state_task {
     ($ty:ty) => {
+        state_task!($ty, {});
+    };
+    ($ty:ty, residual) => {
+        state_task!($ty, {
+            fn final_residual_len(&self) -> usize {
+                self.residual_len()
+            }
+
+            fn final_residual(
+                &mut self,
+                x: &[f64],
+                r: &mut nalgebra::DVector<f64>,
+                jx: &mut nalgebra::DMatrix<f64>,
+            ) -> $crate::Result<()> {
+                self.residual(x, r, jx)
+            }
+        });
+    };
+    ($ty:ty, { $($extra:item)* }) => {
         impl $crate::tasks::Task for $ty {
+            $($extra)*
+
             fn name(&self) -> &str {
                 &self.name
             }
@@ -187,6 +209,19 @@ pub trait Task: Send {
     /// Adds `scale *` the derivatives of `phi_N(x_N)` into `out`, its `u` parts untouched
     /// (default: none).
     fn add_final_derivatives(&mut self, _x: &[f64], _scale: f64, _out: &mut Quadratic) -> Result<()> {
+        Ok(())
+    }
+
+    /// Length of the residual `r` when the final cost is a sum of squares `phi_N = |r(x_N)|^2`
+    /// (default 0: it is not, or the task does not say). The solver then knows where the
+    /// task's cost is zero, which [`crate::solver::Settings::use_slack`] needs.
+    fn final_residual_len(&self) -> usize {
+        0
+    }
+
+    /// Writes `r(x_N)` into `r` and `dr/dx` into `jx` (`final_residual_len x nx`); called only
+    /// when [`Task::final_residual_len`] is not 0.
+    fn final_residual(&mut self, _x: &[f64], _r: &mut DVector<f64>, _jx: &mut DMatrix<f64>) -> Result<()> {
         Ok(())
     }
 }

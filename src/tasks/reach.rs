@@ -8,7 +8,7 @@
 use super::{check_weight, Quadratic, Timing};
 use crate::dynamics::FrameKinematics;
 use crate::error::{check_vector, Result};
-use nalgebra::{Matrix3xX, Vector3};
+use nalgebra::{DMatrix, DVector, Matrix3xX, Vector3};
 
 /// Squared distance (m^2) of a frame origin to a target point in the world.
 pub struct FrameReach {
@@ -73,4 +73,28 @@ impl FrameReach {
     }
 }
 
-super::state_task!(FrameReach);
+impl FrameReach {
+    fn residual_len(&self) -> usize {
+        3
+    }
+
+    /// `r = sqrt(w) (h(q) - target)`, so that the cost is `|r|^2`, and `dr/dx` (zero in `v`).
+    fn residual(&mut self, x: &[f64], r: &mut DVector<f64>, jx: &mut DMatrix<f64>) -> Result<()> {
+        check_vector("x", x, 2 * self.nq)?;
+        let n = self.nq;
+        let s = self.weight.sqrt();
+        let p = self.kinematics.position_jacobian(&x[..n], &mut self.jacobian)? - self.target;
+        for a in 0..3 {
+            r[a] = s * p[a];
+        }
+        jx.fill(0.0);
+        for c in 0..n {
+            for a in 0..3 {
+                jx[(a, c)] = s * self.jacobian[(a, c)];
+            }
+        }
+        Ok(())
+    }
+}
+
+super::state_task!(FrameReach, residual);
