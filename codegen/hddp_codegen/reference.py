@@ -56,10 +56,11 @@ REFERENCE_DIR = ROOT / "tests" / "reference"
 MAX_HORIZON = 100_000
 #: Keys of ``[settings]`` that ``hddp solve`` accepts; only ``tol_abs`` matters here.
 SETTINGS_KEYS = (
-    "max_iterations", "tol_abs", "tol_rel", "rank_tol", "lambda_init", "mu_init", "reg_min",
-    "reg_max", "reg_factor", "step_beta", "step_min", "armijo", "state_bound",
+    "max_iterations", "tol_abs", "tol_rel", "rank_tol", "lambda_init", "lambda_min", "mu_init", "reg_min",
+    "reg_max", "reg_factor", "step_beta", "step_min", "armijo", "state_bound", "line_search",
+    "corrections", "hold_satisfied", "use_slack", "threads",
 )
-TOP_KEYS = ("robot", "horizon", "dt", "x0", "initial_controls", "solver", "settings", "tasks")
+TOP_KEYS = ("robot", "horizon", "dt", "x0", "initial_controls", "solver", "torque_limits", "settings", "tasks")
 TASK_FIELDS = {
     "reach": ("frame", "target", "timing", "weight"),
     "effort": ("weight", "reference"),
@@ -148,6 +149,8 @@ class Problem:
     tasks: list[Task]
     frames: list[str] = field(default_factory=list)
     tol_abs_override: float | None = None
+    #: ``|u_j| <= torque_limits[j]`` at every step (``torque_limits`` of the file), or None.
+    torque_limits: np.ndarray | None = None
 
 
 def _is_number(v) -> bool:
@@ -273,6 +276,10 @@ def load_problem(path: Path, tol_abs: float | None = None) -> Problem:
             raise ProblemError("--tol-abs", f"{tol_abs}; must be finite and >= 0")
         tol = tol_abs
 
+    limits = _torque_limits(doc, urdf, nv, robot, solver)
+    if limits is not None:
+        u_init = np.clip(u_init, -limits, limits)
+
     tables = doc.get("tasks")
     if not tables:
         raise ProblemError("tasks", "no task; give at least one [[tasks]] table, highest priority first")
@@ -280,7 +287,28 @@ def load_problem(path: Path, tol_abs: float | None = None) -> Problem:
         raise ProblemError("tasks", "give [[tasks]] tables")
     tasks = [_task(i, t, robot, nv, frames, x0, g0) for i, t in enumerate(tables)]
     return Problem(path, robot, urdf, nv, horizon, float(dt), x0, np.asarray(u_init, float),
-                   solver, float(tol), tasks, frames, tol_abs)
+                   solver, float(tol), tasks, frames, tol_abs, limits)
+
+
+def _torque_limits(doc: dict, urdf: Path, nv: int, robot: str, solver: str) -> np.ndarray | None:
+    """``torque_limits``: "urdf" (every joint's effort limit in the robot's URDF) or nv numbers
+    > 0, as ``hddp solve`` reads them; only the strict hierarchy (``hddp``) takes them."""
+    if "torque_limits" not in doc:
+        return None
+    value = doc["torque_limits"]
+    if value == "urdf":
+        limits = np.asarray(pin.buildModelFromUrdf(str(urdf)).effortLimit, float)
+        if limits.shape != (nv,) or not np.all((limits > 0) & np.isfinite(limits)):
+            raise ProblemError("torque_limits", f"\"urdf\", but the URDF of robot '{robot}' lacks an effort limit; give a list of nv = {nv} numbers")
+    elif isinstance(value, list):
+        limits = _numbers("torque_limits", value, nv, f"nv = {nv} limits (N m) for robot '{robot}'")
+        if not np.all(limits > 0):
+            raise ProblemError("torque_limits", "every limit must be > 0 (the bounds are -limit..limit)")
+    else:
+        raise ProblemError("torque_limits", f"{value!r}; give \"urdf\" (the URDF's effort limits) or a list of nv = {nv} numbers > 0")
+    if solver != "hddp":
+        raise ProblemError("torque_limits", f"given with solver = {solver!r}; only \"hddp\" takes control bounds")
+    return limits
 
 
 def _task(i: int, t: dict, robot: str, nv: int, frames: list[str], x0: np.ndarray, g0) -> Task:
@@ -638,9 +666,14 @@ class Cascade:
         square root of the factor (the factor grows back after a success)."""
         k = self.k
         elastic = np.array([j in bounds for j in range(k)])
+        lower, upper = np.full(self.n_w, -np.inf), np.full(self.n_w, np.inf)
+        if self.problem.torque_limits is not None:  # w = (u_0, x_1, u_1, x_2, ...)
+            for i in range(self.problem.horizon):
+                lower[i * self.nz: i * self.nz + self.nu] = -self.problem.torque_limits
+                upper[i * self.nz: i * self.nz + self.nu] = self.problem.torque_limits
         args = {
-            "lbx": np.concatenate([np.full(self.n_w, -np.inf), np.zeros(k)]),
-            "ubx": np.concatenate([np.full(self.n_w, np.inf), np.where(elastic, np.inf, 0.0)]),
+            "lbx": np.concatenate([lower, np.zeros(k)]),
+            "ubx": np.concatenate([upper, np.where(elastic, np.inf, 0.0)]),
             "lbg": np.concatenate([np.zeros(self.m_dyn), np.full(k, -np.inf)]),
         }
         b = np.array([bounds.get(j, 0.0) for j in range(k)])
@@ -800,6 +833,7 @@ def problem_record(problem: Problem) -> dict:
         "solver": problem.solver,
         "tol_abs": problem.tol_abs,
         "tasks": [t.as_json() for t in problem.tasks],
+        **({} if problem.torque_limits is None else {"torque_limits": [float(a) for a in problem.torque_limits]}),
     }
 
 

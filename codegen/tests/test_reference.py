@@ -102,6 +102,20 @@ def test_small_problem_solves_and_reproduces_itself(tmp_path):
     assert second["costs"] == first["costs"] and second["controls"] == first["controls"]
 
 
+def test_torque_limits_bound_every_control_of_the_solution(tmp_path):
+    # The small reach's optimum has torques of about 9 N m; 4 N m binds.
+    path = tmp_path / "small.toml"
+    path.write_text("torque_limits = " + str([4.0] * 11) + "\n" + SMALL)
+    problem = ref.load_problem(path)
+    assert np.all(problem.torque_limits == 4.0)
+    result = ref.solve(problem, log=lambda m: None, rho_starts=(1e4,))
+    assert ref.check(result) == []
+    tau = np.abs(np.asarray(result["controls"]))
+    assert tau.max() <= 4.0 * (1 + 1e-9)
+    assert np.sum(tau >= 4.0 * (1 - 1e-6)) > 0, "no bound is active"
+    assert result["problem"]["torque_limits"] == [4.0] * 11
+
+
 def test_ipopt_failure_is_a_clear_error(tmp_path):
     path = tmp_path / "small.toml"
     path.write_text(SMALL)
@@ -152,6 +166,10 @@ BAD = [
      "tasks[0].weights: all zero"),
     ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'final_velocity'\ntiming = 'running'\n", "tasks[0].timing: not a field of a final_velocity task"),
     ("robot = 'coman'\nhorizon = = 10\n", "file: invalid TOML"),
+    ("robot = 'coman'\nhorizon = 10\ntorque_limits = 'none'\n", "torque_limits: 'none'; give \"urdf\""),
+    ("robot = 'coman'\nhorizon = 10\ntorque_limits = [1.0, 2.0]\n", "torque_limits: 2 numbers; give 11"),
+    ("robot = 'coman'\nhorizon = 10\ntorque_limits = " + str([0.0] * 11) + "\n", "torque_limits: every limit must be > 0"),
+    ("robot = 'coman'\nhorizon = 10\nsolver = 'ilqr'\ntorque_limits = 'urdf'\n", "torque_limits: given with solver = 'ilqr'"),
 ]
 
 
