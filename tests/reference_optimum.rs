@@ -131,3 +131,16 @@ fn with_the_slack_test1_returns_to_the_references_higher_tasks_from_a_perturbed_
     assert!(slack.costs[0] <= tol_abs, "task 1 at {:e}", slack.costs[0]);
     assert!(slack.costs[1] <= bound, "task 2 at {:e}, the reference's bound {bound:e}", slack.costs[1]);
 }
+
+#[test]
+fn a_released_floor_lets_test3_converge_to_the_reference() {
+    // A floor on lambda held for the whole solve leaves Test 3's effort 80% above the optimum
+    // after 300 iterations (docs/results.md); released once the reaches settle, it converges.
+    let (mut spec, reference) = load("test3");
+    spec.settings.lambda_min = 3e-3;
+    spec.settings.release_floor = true;
+    spec.settings.max_iterations = 150;
+    let solution = spec.solve().unwrap();
+    assert_eq!(solution.status.to_string(), "converged", "{:?}", solution.costs);
+    assert_at_reference("test 3 with a released floor", &solution, &spec, &reference, 0.01);
+}

@@ -403,6 +403,12 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             let (before, after) = (self.costs[k], self.search.costs[k]);
             after < tol.0 || (before - after).abs() <= tol.1 * before
         });
+        if self.settled && settings.release_floor {
+            // The floor was for the approach; near the optimum the tasks step undamped.
+            for l in &mut self.lambda {
+                l.floor = 0.0;
+            }
+        }
         std::mem::swap(&mut self.nominal, &mut self.search.best);
         self.costs.copy_from_slice(&self.search.costs);
         for (low, c) in self.lowest.iter_mut().zip(&self.costs) {

@@ -34,6 +34,12 @@ pub struct Settings {
     /// the horizon (gains ~ 1/dt^2), which the conflicting tests pay with a large effort; a
     /// floor trades that for slower convergence (measured in `docs/results.md`).
     pub lambda_min: f64,
+    /// Whether the floor `lambda_min` holds only until the tasks above the lowest have settled
+    /// (below `tol_abs`, or changed by at most `tol_rel` in an iteration), after which lambda may
+    /// fall to zero: the floor keeps the first, large steps from dumping a final-time reach on
+    /// the last controls, and is then released so that a compatible hierarchy still converges
+    /// (measured in `docs/results.md`). Off by default: the floor holds for the whole solve.
+    pub release_floor: bool,
     /// Initial pseudoinverse damping mu.
     pub mu_init: f64,
     /// Smallest non-zero regularization; below it, it is switched off.
@@ -90,6 +96,7 @@ impl Default for Settings {
             rank_tol: 1e-9,
             lambda_init: 1.0,
             lambda_min: 0.0,
+            release_floor: false,
             mu_init: 0.0,
             reg_min: 1e-8,
             reg_max: 1e10,
@@ -216,6 +223,8 @@ setters! {
     lambda_init: f64,
     /// See [`Settings::lambda_min`].
     lambda_min: f64,
+    /// See [`Settings::release_floor`].
+    release_floor: bool,
     /// See [`Settings::mu_init`].
     mu_init: f64,
     /// See [`Settings::reg_min`].
