@@ -1,6 +1,6 @@
 //! The solvers on the paper's Test 2 (CoMan, N = 50, K = 4: three reaches and effort):
-//! one linearization (on one and two threads), one backward pass, one forward pass, and whole
-//! solves.
+//! one linearization (on one and two threads), one backward pass (also with torque bounds),
+//! one forward pass, and whole solves.
 //! `cargo bench --bench solver`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -47,6 +47,34 @@ fn bench(c: &mut Criterion) {
                 .unwrap();
         solver.reset().unwrap();
         g.bench_function(format!("{threads}_threads"), |b| b.iter(|| solver.linearize().unwrap()));
+    }
+    g.finish();
+
+    // The bounded backward pass (|u| <= 50 N m, the URDF's limits) against the unbounded one,
+    // at the same nominal: the bounded solve's iterate after 8 iterations, where the bounds
+    // bind.
+    let limit = 50.0;
+    let nu = robot.nv();
+    let bounds = || hddp::problem::ControlBounds::new(vec![-limit; nu], vec![limit; nu], nu).unwrap();
+    let problem = || paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap();
+    let mut bounded = Hddp::new(problem().with_control_bounds(bounds()).unwrap(), settings.clone()).unwrap();
+    bounded.reset().unwrap();
+    for _ in 0..8 {
+        bounded.iterate().unwrap();
+    }
+    let controls: Vec<Vec<f64>> = bounded.current().0.controls.iter().map(|u| u.as_slice().to_vec()).collect();
+    let at_limit = controls.iter().flatten().filter(|v| v.abs() >= limit).count();
+    assert!(at_limit > 0, "the bounds do not bind at the benchmark's nominal");
+    let mut g = c.benchmark_group("test2_bounds");
+    for (name, with_bounds) in [("unbounded_backward_pass", false), ("bounded_backward_pass", true)] {
+        let mut p = problem().with_initial_controls(controls.clone()).unwrap();
+        if with_bounds {
+            p = p.with_control_bounds(bounds()).unwrap();
+        }
+        let mut solver = Hddp::new(p, settings.clone()).unwrap();
+        solver.reset().unwrap();
+        solver.linearize().unwrap();
+        g.bench_function(name, |b| b.iter(|| solver.backward_pass().unwrap()));
     }
     g.finish();
 
