@@ -98,3 +98,38 @@ fn bad_torque_limits_are_one_line_errors_naming_the_field() {
         assert!(!err.contains('\n'), "{err}");
     }
 }
+
+#[test]
+fn a_joint_limits_task_on_top_keeps_test1_inside_the_urdf_position_limits() {
+    // Unbounded, Test 1 bends both elbows past their URDF limits (by 0.3-0.4 rad); with the
+    // hinge task first, every position along the solution stays within the limits up to the
+    // task's tolerance (its cost below tol_abs: no coordinate more than 1e-4 rad outside).
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/test1.toml")).unwrap();
+    let spec = parse(&text).unwrap().resolve(Overrides { max_iterations: Some(60), ..Overrides::default() }).unwrap();
+    let model = spec.robot.native_model().unwrap();
+    let nv = spec.robot.nv();
+    let outside = |states: &[nalgebra::DVector<f64>]| -> f64 {
+        let mut worst = 0.0f64;
+        for x in states {
+            for (j, joint) in model.joints().iter().enumerate() {
+                let (l, u) = (joint.limits.lower, joint.limits.upper);
+                worst = worst.max(x[j] - u).max(l - x[j]);
+            }
+        }
+        worst
+    };
+    let free = spec.solve().unwrap();
+    assert!(outside(&free.trajectory.states) > 0.1, "unbounded Test 1 stays inside the limits");
+    let limited = parse(&text.replacen("[[tasks]]", "[[tasks]]\nkind = \"joint_limits\"\n\n[[tasks]]", 1))
+        .unwrap()
+        .resolve(Overrides { max_iterations: Some(60), ..Overrides::default() })
+        .unwrap();
+    assert_eq!(limited.tasks.len(), 4);
+    let solution = limited.solve().unwrap();
+    assert!(solution.costs[0] < limited.settings.tol_abs, "the limits task at {:e}", solution.costs[0]);
+    let worst = outside(&solution.trajectory.states);
+    assert!(worst <= 1e-4, "a joint {worst} rad outside its limits");
+    assert_eq!(solution.trajectory.states[0].len(), 2 * nv);
+    // Below it, the first reach still reaches its target (measured 3.9e-10 m^2).
+    assert!(solution.costs[1] < limited.settings.tol_abs, "task 2 (l_wrist) at {:e}", solution.costs[1]);
+}

@@ -49,6 +49,13 @@
 //! weight = 1.0
 //!
 //! [[tasks]]
+//! kind = "joint_limits"          # w sum_j hinge(x_j)^2: zero inside the URDF's joint limits,
+//! weight = 1.0                   # quadratic outside (C1); usually the first task
+//! velocity = false               # also the velocity limits |v_j| <= velocity_j; default false
+//! margin = 0.0                   # start the hinge this far inside (rad, rad/s); default 0
+//! timing = "both"                # as for reach; default "both"
+//!
+//! [[tasks]]
 //! kind = "weighted"              # one priority level: the sum of its terms, each with its weight
 //! name = "posture and effort"    # optional; default "weighted sum"
 //! terms = [                      # tasks as above (not weighted sums themselves)
@@ -66,7 +73,7 @@ use super::Problem;
 use crate::error::check_vector;
 use crate::robots::{self, Robot, RobotDynamics};
 use crate::solver::{dense_poc_memory_gib, DensePoc, Hddp, Ilqr, Settings, Solution, DENSE_POC_MAX_MEMORY_GIB};
-use crate::tasks::{check_weight, Effort, FrameReach, StatePosture, Task, Timing, WeightedSum};
+use crate::tasks::{check_weight, Effort, FrameReach, JointLimits, StatePosture, Task, Timing, WeightedSum};
 use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::ops::Range;
@@ -151,6 +158,8 @@ pub enum TaskKind {
     Posture,
     /// [`StatePosture::final_velocity`].
     FinalVelocity,
+    /// [`JointLimits`] from the robot's URDF.
+    JointLimits,
     /// [`WeightedSum`] of other tasks (each with its own weight): one priority level.
     Weighted,
 }
@@ -162,6 +171,7 @@ impl TaskKind {
             TaskKind::Effort => "effort",
             TaskKind::Posture => "posture",
             TaskKind::FinalVelocity => "final_velocity",
+            TaskKind::JointLimits => "joint_limits",
             TaskKind::Weighted => "weighted",
         }
     }
@@ -173,6 +183,7 @@ impl TaskKind {
             TaskKind::Effort => &["weight", "reference"],
             TaskKind::Posture => &["reference", "weights", "timing"],
             TaskKind::FinalVelocity => &["weight"],
+            TaskKind::JointLimits => &["weight", "velocity", "margin", "timing"],
             TaskKind::Weighted => &["name", "terms"],
         }
     }
@@ -264,6 +275,10 @@ pub struct TaskFile {
     pub name: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub terms: Option<Vec<TaskFile>>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub velocity: Option<bool>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub margin: Option<f64>,
 }
 
 impl TaskFile {
@@ -279,6 +294,8 @@ impl TaskFile {
             ("weights", self.weights.is_some()),
             ("name", self.name.is_some()),
             ("terms", self.terms.is_some()),
+            ("velocity", self.velocity.is_some()),
+            ("margin", self.margin.is_some()),
         ] {
             if present {
                 g.push(name);
@@ -360,6 +377,17 @@ pub enum TaskSpec {
     FinalVelocity {
         /// Weight.
         weight: f64,
+    },
+    /// [`JointLimits::from_model`] on the robot's URDF.
+    JointLimits {
+        /// Weight.
+        weight: f64,
+        /// Whether the velocity limits count too.
+        velocity: bool,
+        /// How far inside the limits the hinge starts (rad, rad/s).
+        margin: f64,
+        /// When the cost applies.
+        timing: Timing,
     },
     /// [`WeightedSum`] of its terms, each with its own weight.
     Weighted {
@@ -662,7 +690,10 @@ fn resolve_task(
     let at = |field: &str| format!("{path}.{field}");
     let (nv, nx) = (robot.nv(), robot.nx());
     let kind = t.kind.ok_or_else(|| {
-        missing(&at("kind"), "give one of \"reach\", \"effort\", \"posture\", \"final_velocity\", \"weighted\"")
+        missing(
+            &at("kind"),
+            "give one of \"reach\", \"effort\", \"posture\", \"final_velocity\", \"joint_limits\", \"weighted\"",
+        )
     })?;
     if let Some(extra) = t.given().into_iter().find(|f| !kind.fields().contains(f)) {
         return Err(SpecError::new(
@@ -778,6 +809,17 @@ fn resolve_task(
             resolved.weight = Some(weight);
             TaskSpec::FinalVelocity { weight }
         }
+        TaskKind::JointLimits => {
+            let weight = weight()?;
+            let velocity = t.velocity.unwrap_or(false);
+            let margin = t.margin.unwrap_or(0.0);
+            let timing = t.timing.unwrap_or(TimingName::Both);
+            resolved.weight = Some(weight);
+            resolved.velocity = Some(velocity);
+            resolved.margin = Some(margin);
+            resolved.timing = Some(timing);
+            TaskSpec::JointLimits { weight, velocity, margin, timing: timing.into() }
+        }
         TaskKind::Weighted => {
             if !top {
                 return Err(SpecError::new(
@@ -829,6 +871,9 @@ impl TaskSpec {
                 Box::new(StatePosture::new("posture", *timing, reference.clone(), weights.clone())?)
             }
             TaskSpec::FinalVelocity { weight } => Box::new(StatePosture::final_velocity(nv, *weight)?),
+            TaskSpec::JointLimits { weight, velocity, margin, timing } => {
+                Box::new(JointLimits::from_model(&robot.native_model()?, *timing, *weight, *velocity, *margin)?)
+            }
             TaskSpec::Weighted { name, terms } => {
                 let terms = terms.iter().map(|t| Ok((1.0, t.build(robot)?))).collect::<crate::Result<Vec<_>>>()?;
                 Box::new(WeightedSum::new(name.clone(), terms)?)

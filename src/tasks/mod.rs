@@ -7,7 +7,8 @@
 //!
 //! Provided: [`FrameReach`] (squared distance of a frame to a target), [`Effort`] (squared
 //! torques, optionally about a reference such as gravity compensation), [`StatePosture`]
-//! (squared joint-space error of `q` and/or `v`), [`LinearResidual`] (linear least squares), and
+//! (squared joint-space error of `q` and/or `v`), [`JointLimits`] (a C1 hinge on the joints'
+//! position and velocity limits), [`LinearResidual`] (linear least squares), and
 //! [`WeightedSum`] (the weighted baselines).
 //! Implement [`Task`] for anything else.
 
@@ -81,12 +82,14 @@ macro_rules! state_task {
 pub(crate) use state_task;
 
 mod effort;
+mod limits;
 mod posture;
 mod reach;
 mod residual;
 mod weighted;
 
 pub use effort::Effort;
+pub use limits::JointLimits;
 pub use posture::StatePosture;
 pub use reach::FrameReach;
 pub use residual::LinearResidual;

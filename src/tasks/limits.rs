@@ -1,0 +1,149 @@
+//! Joint limits as a task: `phi(x) = w sum_j (h_j(x_j))^2` with the hinge
+//! `h(s) = max(0, s - (upper - margin)) + min(0, s - (lower + margin))`, over the positions
+//! and, optionally, the velocities of the joints that have limits.
+//!
+//! The cost is zero inside the limits (less `margin`) and grows quadratically outside, so it
+//! is C1: its gradient `2 w h` is continuous, and its Hessian `2 w [outside]` is exact wherever
+//! it is defined; the model takes that curvature already within [`HOLD_ZONE`] of a bound. At the top of a hierarchy it is a constraint that holds
+//! to `tol_abs` and costs the tasks below nothing while no limit is reached; the choice and
+//! its mathematics are in `docs/hddp-derivation.md`, section 2.7.
+
+use super::{check_weight, Quadratic, Timing};
+use crate::error::{check_vector, Error, Result};
+use crate::model::Model;
+
+/// Width of the band inside each bound where the task's model already has its curvature
+/// (rad or rad/s), though its cost and gradient are still zero there: a coordinate in the band
+/// is in the task's range, so the tasks below cannot push it out of its limits in one step.
+/// Without it, a coordinate just inside a bound is free for them, every step of theirs pushes
+/// it out, the task's cost meets its tolerance, and the line search cuts their steps to 2^-8
+/// (Test 1 with the task on top: the first reach at 0.27 m^2 after 300 iterations, against
+/// 4e-10 after 60 with the band).
+pub const HOLD_ZONE: f64 = 0.01;
+
+/// Hinge penalty of the joints' position (and optionally velocity) limits.
+#[derive(Clone, Debug)]
+pub struct JointLimits {
+    name: String,
+    timing: Timing,
+    weight: f64,
+    /// Per state coordinate `(q, v)`: the bounds the hinge starts at (infinite: none).
+    lower: Vec<f64>,
+    upper: Vec<f64>,
+}
+
+impl JointLimits {
+    /// The hinge of the bounds `lower <= x <= upper` on the state (`-inf`/`inf` where a
+    /// coordinate is free), applied where `timing` says.
+    pub fn new(timing: Timing, weight: f64, lower: Vec<f64>, upper: Vec<f64>) -> Result<Self> {
+        check_weight("joint limits weight", weight)?;
+        if lower.len() != upper.len() {
+            return Err(Error::Dimension {
+                what: "joint limits upper".into(),
+                expected: lower.len(),
+                got: upper.len(),
+            });
+        }
+        for (j, (&l, &u)) in lower.iter().zip(&upper).enumerate() {
+            if l.is_nan() || u.is_nan() || l > u {
+                return Err(Error::invalid(
+                    format!("joint limits of state coordinate {j}"),
+                    format!("[{l}, {u}]; give lower <= upper (infinite for none)"),
+                ));
+            }
+        }
+        if lower.iter().chain(&upper).all(|b| b.is_infinite()) {
+            return Err(Error::invalid("joint limits", "no coordinate has a finite limit"));
+        }
+        Ok(JointLimits { name: "joint limits".into(), timing, weight, lower, upper })
+    }
+
+    /// The URDF limits of `model`'s joints: positions, and velocities (`|v_j| <= velocity_j`)
+    /// when `velocity`, each moved inwards by `margin` (rad, rad/s).
+    pub fn from_model(model: &Model, timing: Timing, weight: f64, velocity: bool, margin: f64) -> Result<Self> {
+        if !(margin >= 0.0 && margin.is_finite()) {
+            return Err(Error::invalid("joint limits margin", format!("{margin}; must be finite and >= 0")));
+        }
+        let nv = model.nv();
+        let (mut lower, mut upper) = (vec![f64::NEG_INFINITY; 2 * nv], vec![f64::INFINITY; 2 * nv]);
+        for (j, joint) in model.joints().iter().enumerate() {
+            let l = &joint.limits;
+            if l.lower.is_finite() && l.upper.is_finite() {
+                let m = margin.min(0.5 * (l.upper - l.lower));
+                lower[j] = l.lower + m;
+                upper[j] = l.upper - m;
+            }
+            if velocity && l.velocity.is_finite() && l.velocity > 0.0 {
+                let m = margin.min(l.velocity);
+                lower[nv + j] = -(l.velocity - m);
+                upper[nv + j] = l.velocity - m;
+            }
+        }
+        Self::new(timing, weight, lower, upper)
+    }
+
+    /// How far `s` is outside `[lower, upper]` (signed), 0 inside.
+    fn hinge(&self, k: usize, s: f64) -> f64 {
+        (s - self.upper[k]).max(0.0) + (s - self.lower[k]).min(0.0)
+    }
+
+    fn cost(&mut self, x: &[f64]) -> Result<f64> {
+        check_vector("x", x, self.lower.len())?;
+        Ok(self.weight * x.iter().enumerate().map(|(k, &s)| self.hinge(k, s).powi(2)).sum::<f64>())
+    }
+
+    fn add(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+        check_vector("x", x, self.lower.len())?;
+        for (k, &s) in x.iter().enumerate() {
+            let h = self.hinge(k, s);
+            if h != 0.0 || s > self.upper[k] - HOLD_ZONE || s < self.lower[k] + HOLD_ZONE {
+                out.x[k] += 2.0 * scale * self.weight * h;
+                out.xx[(k, k)] += 2.0 * scale * self.weight;
+            }
+        }
+        Ok(())
+    }
+}
+
+super::state_task!(JointLimits);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tasks::Task;
+
+    fn task() -> JointLimits {
+        JointLimits::new(Timing::Both, 2.0, vec![-1.0, f64::NEG_INFINITY], vec![1.0, 0.5]).unwrap()
+    }
+
+    #[test]
+    fn zero_inside_quadratic_outside_with_a_continuous_gradient() {
+        let mut t = task();
+        assert_eq!(t.final_cost(&[0.3, -7.0]).unwrap(), 0.0);
+        assert!((t.final_cost(&[1.5, 0.0]).unwrap() - 2.0 * 0.25).abs() < 1e-15);
+        assert!((t.final_cost(&[-1.5, 0.75]).unwrap() - 2.0 * (0.25 + 0.0625)).abs() < 1e-15);
+        // Gradient against central differences, on both sides of each bound and across it.
+        for x in [[0.9999, 0.2], [1.2, 0.6], [-1.3, 0.4999], [-0.2, 2.0]] {
+            let mut q = Quadratic::zeros(2, 1);
+            t.add_final_derivatives(&x, 1.0, &mut q).unwrap();
+            for k in 0..2 {
+                let h = 1e-7;
+                let (mut p, mut m) = (x, x);
+                p[k] += h;
+                m[k] -= h;
+                let fd = (t.final_cost(&p).unwrap() - t.final_cost(&m).unwrap()) / (2.0 * h);
+                assert!((q.x[k] - fd).abs() < 1e-6, "x {x:?}, k {k}: {} vs {fd}", q.x[k]);
+            }
+        }
+    }
+
+    #[test]
+    fn bad_limits_are_errors_naming_them() {
+        let err = JointLimits::new(Timing::Both, 1.0, vec![1.0], vec![0.0]).unwrap_err().to_string();
+        assert!(err.contains("coordinate 0") && err.contains("lower <= upper"), "{err}");
+        let err = JointLimits::new(Timing::Both, 1.0, vec![f64::NEG_INFINITY], vec![f64::INFINITY]).unwrap_err();
+        assert!(err.to_string().contains("no coordinate"), "{err}");
+        let err = JointLimits::new(Timing::Both, 0.0, vec![0.0], vec![1.0]).unwrap_err().to_string();
+        assert!(err.contains("weight"), "{err}");
+    }
+}
