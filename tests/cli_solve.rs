@@ -322,3 +322,37 @@ fn warm_start_reads_the_controls_of_a_solution_and_refuses_bad_files() {
         assert!(err.contains(message), "{content}: {err}");
     }
 }
+
+#[test]
+fn torque_limits_clamp_the_initial_controls_with_a_warning_and_the_solution_reports_the_limits() {
+    let dir = scratch("torque_limits");
+    let file = dir.join("problem.toml");
+    // Initial controls of 80 N m on the first joint, outside the URDF's 50 N m.
+    let problem = example(2)
+        .replace("solver = \"hddp\"", "solver = \"hddp\"\ntorque_limits = \"urdf\"")
+        .replace("initial_controls = \"gravity\"", &format!("initial_controls = [80.0{}]", ", 0.0".repeat(10)));
+    std::fs::write(&file, &problem).unwrap();
+    let out = dir.join("solution.json");
+    let run = hddp(&["solve", s(&file), "--max-iterations", "12", "--out", s(&out)]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let err = text(&run.stderr);
+    assert!(err.contains("warning: 50 initial control entries lie outside torque_limits; they are clamped"), "{err}");
+    let stdout = text(&run.stdout);
+    let line = stdout.lines().find(|l| l.contains("torque limits:")).expect("a torque limits line");
+    assert!(line.contains("of 550 controls at a limit"), "{line}");
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let active: Vec<u64> = json["active_limits"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    assert_eq!(active.len(), 11);
+    let controls = json["controls"].as_array().unwrap();
+    let mut at_limit = 0;
+    for u in controls {
+        for v in u.as_array().unwrap() {
+            let v = v.as_f64().unwrap();
+            assert!(v.abs() <= 50.0, "a torque of {v} N m");
+            at_limit += usize::from(v.abs() >= 50.0 * (1.0 - 1e-9));
+        }
+    }
+    assert_eq!(active.iter().sum::<u64>() as usize, at_limit, "active_limits counts the controls at a limit");
+    assert!(line.contains(&format!("{at_limit} of 550")), "{line}");
+    assert_eq!(json["problem"]["torque_limits"].as_array().unwrap().len(), 11, "the resolved problem records them");
+}
