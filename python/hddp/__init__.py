@@ -33,6 +33,7 @@ __all__ = [
     "__version__",
     "effort",
     "final_velocity",
+    "joint_limits",
     "load_problem",
     "posture",
     "problem",
@@ -67,6 +68,12 @@ def posture(reference: str | Sequence[float], weights: Sequence[float], timing: 
 def final_velocity(weight: float = 1.0) -> dict:
     """``weight |v_N|^2``: end the motion at rest."""
     return {"kind": "final_velocity", "weight": weight}
+
+
+def joint_limits(weight: float = 1.0, velocity: bool = False, margin: float = 0.0, timing: str = "both") -> dict:
+    """``weight sum_j hinge(x_j)^2``: zero inside the URDF's joint position limits (and, with
+    ``velocity``, velocity limits) less ``margin``, quadratic outside; usually the first task."""
+    return {"kind": "joint_limits", "weight": weight, "velocity": bool(velocity), "margin": margin, "timing": timing}
 
 
 def weighted(terms: Iterable[Mapping[str, Any]], name: str | None = None) -> dict:
@@ -104,11 +111,13 @@ def problem(
     x0: Sequence[float] | None = None,
     initial_controls: str | Sequence[float] = "gravity",
     solver: str = "hddp",
+    torque_limits: str | Sequence[float] | None = None,
     settings: Mapping[str, Any] | None = None,
 ) -> Problem:
     """A problem on a compiled robot: ``tasks`` in priority order (from :func:`reach`,
-    :func:`effort`, :func:`posture`, :func:`final_velocity`, :func:`weighted`, :func:`python_task`), ``solver`` one of ``"hddp"``
+    :func:`effort`, :func:`posture`, :func:`final_velocity`, :func:`joint_limits`, :func:`weighted`, :func:`python_task`), ``solver`` one of ``"hddp"``
     (strict priorities), ``"ilqr"`` (the tasks summed with their weights) or ``"poc"``;
+    ``torque_limits`` ``"urdf"`` or nv limits, ``|u_j| <= limit_j`` at every step (HDDP only);
     ``settings`` any subset of the solver settings (``hddp::solver::Settings``)."""
     doc: dict[str, Any] = {
         "robot": robot.name if isinstance(robot, Robot) else robot,
@@ -118,6 +127,8 @@ def problem(
     }
     if x0 is not None:
         doc["x0"] = _vector("x0", x0)
+    if torque_limits is not None:
+        doc["torque_limits"] = torque_limits if isinstance(torque_limits, str) else _vector("torque_limits", torque_limits)
     if settings:
         doc["settings"] = dict(settings)
     doc["tasks"], custom = [], []

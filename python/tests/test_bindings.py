@@ -197,3 +197,20 @@ def test_a_weighted_level_is_the_files_weighted_task(tmp_path):
     assert s.costs.tolist() == binary_solution(file, tmp_path)["costs"]
     with pytest.raises(hddp.HddpError, match=r"tasks\[1\].terms\[0\].weight"):
         hddp.problem("coman", [hddp.effort(), hddp.weighted([hddp.effort(-1.0)])], horizon=5)
+
+
+def test_limits_are_the_files_torque_limits_and_joint_limits_task(tmp_path):
+    tasks = [hddp.joint_limits(margin=0.01), hddp.reach("l_wrist", [0.0, 0.6, 0.2]), hddp.effort(1e-3)]
+    p = hddp.problem("coman", tasks, horizon=20, torque_limits="urdf", settings={"max_iterations": 6})
+    text = p.to_toml()
+    assert 'torque_limits = [50.0, 50.0' in text and 'kind = "joint_limits"' in text  # resolved: the URDF's numbers
+    s = p.solve()
+    assert s.task_names[0] == "joint limits"
+    assert np.abs(s.controls).max() <= 50.0
+    file = tmp_path / "limits.toml"
+    file.write_text(text)
+    assert s.costs.tolist() == binary_solution(file, tmp_path)["costs"]
+    with pytest.raises(hddp.HddpError, match=r"torque_limits"):
+        hddp.problem("coman", [hddp.effort()], horizon=5, torque_limits=[1.0, 2.0])
+    with pytest.raises(hddp.HddpError, match=r"torque_limits.*only \"hddp\""):
+        hddp.problem("coman", [hddp.effort()], horizon=5, solver="ilqr", torque_limits="urdf")
