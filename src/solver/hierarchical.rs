@@ -75,16 +75,17 @@ pub struct Hierarchical {
     factor_g: Vec<DMatrix<f64>>,
     factor_ga: DVector<f64>,
     stats: Vec<TaskStats>,
-    /// Control bounds (section 2.6): which controls are clamped at this step, `a` before the
-    /// current task, snapshots to compute a task's step again after a clamp, and scratch of
+    /// Control bounds (section 2.6): which controls are clamped at this step, the sweep's
+    /// state before the current task (`a`, `B`, `Z`), that task's clamps, and scratch of
     /// [`Self::clamp`].
     clamped: Vec<bool>,
     a_start: DVector<f64>,
     zv: DVector<f64>,
     hv: DVector<f64>,
-    snap_a: DVector<f64>,
-    snap_b: DMatrix<f64>,
-    snap_z: DMatrix<f64>,
+    b_start: DMatrix<f64>,
+    z_start: DMatrix<f64>,
+    /// The current task's clamps at this step, `(control, bound)` (capacity nu).
+    clamps: Vec<(usize, f64)>,
     #[cfg(test)]
     pub(crate) fault: Fault,
 }
@@ -151,9 +152,9 @@ impl Hierarchical {
             a_start: DVector::zeros(nu),
             zv: DVector::zeros(nu),
             hv: DVector::zeros(nu),
-            snap_a: DVector::zeros(nu),
-            snap_b: DMatrix::zeros(nu, nx),
-            snap_z: DMatrix::zeros(nu, nu),
+            b_start: DMatrix::zeros(nu, nx),
+            z_start: DMatrix::zeros(nu, nu),
+            clamps: Vec::with_capacity(4 * nu),
             #[cfg(test)]
             fault: Fault::None,
         }
@@ -320,11 +321,13 @@ impl Hierarchical {
     }
 
     /// [`Self::task_step`] within the box `lo <= a <= hi` of this step's control variation
-    /// (section 2.6): while the hierarchy's step so far takes a control out of its box, the
-    /// one furthest out is clamped at the bound it crossed, by the directions still free (`a`
-    /// moves there, its feedback row is cancelled, and `Z` loses that direction for this task
-    /// and every task below), and the task's step is computed again. Writes the task's whole
-    /// step, clamps included, into `d`; decrements `free` by the clamps.
+    /// (section 2.6), an active-set loop: while the hierarchy's step so far takes a control
+    /// out of its box, the one furthest out is clamped at the bound it crossed, by the
+    /// directions still free (`a` moves there, its feedback row is cancelled, and `Z` loses
+    /// that direction for this task and every task below), and the task's step is computed
+    /// again; once none is out, a control this task clamped is released if, without its clamp,
+    /// the task's step would keep it inside its box (the release rule of projected Newton).
+    /// Writes the task's whole step, clamps included, into `d`; decrements `free` by the clamps.
     fn bounded_task_step(
         &mut self,
         k: usize,
@@ -336,39 +339,98 @@ impl Hierarchical {
     ) -> Option<usize> {
         let stats = self.stats[k];
         self.a_start.copy_from(&self.a);
-        let mut clamps = 0;
+        self.b_start.copy_from(&self.b);
+        let (b_zero_start, free_start) = (self.b_zero, *free);
+        self.z_start.columns_mut(0, free_start).copy_from(&self.z.columns(0, free_start));
+        self.clamps.clear();
+        // Bounds the work at one time step; each try is one step of the task.
+        let mut budget = 4 * self.nu;
+        let mut rank = self.task_step(k, free_start, self.lambda_eff[k], pass, rank_tol)?;
         loop {
-            self.snap_a.copy_from(&self.a);
-            self.snap_b.copy_from(&self.b);
-            let snap_b_zero = self.b_zero;
-            self.snap_z.columns_mut(0, *free).copy_from(&self.z.columns(0, *free));
-            let rank = if *free > 0 { self.task_step(k, *free, self.lambda_eff[k], pass, rank_tol)? } else { 0 };
-            let Some((j, bound)) = worst_violation(&self.a, lo, hi, &self.clamped) else {
-                if clamps == 0 {
-                    return Some(rank); // the unbounded step, bit for bit
+            if let Some((j, bound)) = worst_violation(&self.a, lo, hi, &self.clamped) {
+                if budget > 0 {
+                    budget -= 1;
+                    self.clamps.push((j, bound));
+                    rank = self.clamped_step(k, free, pass, rank_tol, None, (b_zero_start, free_start), stats)?;
+                    continue;
                 }
-                // The whole step, and its prediction, from where the tasks above left `a`.
-                self.d.copy_from(&self.a);
-                self.d -= &self.a_start;
-                let q = &self.q[k];
-                self.tmp_u.copy_from(&q.u);
-                self.tmp_u.gemv(1.0, &q.uu, &self.a_start, 1.0);
-                self.stats[k].dv_linear = stats.dv_linear + self.tmp_u.dot(&self.d);
-                self.tmp_u.gemv(1.0, &q.uu, &self.d, 0.0);
-                self.stats[k].dv_quadratic = stats.dv_quadratic + self.d.dot(&self.tmp_u);
-                return Some(rank);
-            };
-            // Undo the task's step, clamp control j, and compute the step again.
-            self.a.copy_from(&self.snap_a);
-            self.b.copy_from(&self.snap_b);
-            self.b_zero = snap_b_zero;
-            self.z.columns_mut(0, *free).copy_from(&self.snap_z.columns(0, *free));
-            self.stats[k] = TaskStats { max_rank: self.stats[k].max_rank, ..stats };
+            }
+            if self.clamps.is_empty() {
+                return Some(rank); // the unbounded step, bit for bit
+            }
+            // Release: the first clamp without which the step keeps that control inside.
+            let mut released = false;
+            for c in 0..self.clamps.len() {
+                if budget == 0 {
+                    break;
+                }
+                budget -= 1;
+                let (j, bound) = self.clamps[c];
+                self.clamped_step(k, free, pass, rank_tol, Some(c), (b_zero_start, free_start), stats)?;
+                let tol = 1e-12 * (hi[j] - lo[j]).max(1.0);
+                let inside = if bound == hi[j] { self.a[j] < hi[j] - tol } else { self.a[j] > lo[j] + tol };
+                if inside && worst_violation(&self.a, lo, hi, &self.clamped).is_none() {
+                    self.clamps.remove(c);
+                    released = true;
+                    break;
+                }
+            }
+            rank = self.clamped_step(k, free, pass, rank_tol, None, (b_zero_start, free_start), stats)?;
+            if !released {
+                break;
+            }
+        }
+        // The whole step, and its prediction, from where the tasks above left `a`.
+        self.d.copy_from(&self.a);
+        self.d -= &self.a_start;
+        let q = &self.q[k];
+        self.tmp_u.copy_from(&q.u);
+        self.tmp_u.gemv(1.0, &q.uu, &self.a_start, 1.0);
+        self.stats[k].dv_linear = stats.dv_linear + self.tmp_u.dot(&self.d);
+        self.tmp_u.gemv(1.0, &q.uu, &self.d, 0.0);
+        self.stats[k].dv_quadratic = stats.dv_quadratic + self.d.dot(&self.tmp_u);
+        Some(rank)
+    }
+
+    /// Task `k`'s step from where the tasks above left the sweep (`a_start`, `b_start`,
+    /// `z_start`, `start = (b_zero, free)`), with this task's clamps applied first, all of them
+    /// or all but the one at index `skip`.
+    #[allow(clippy::too_many_arguments)]
+    fn clamped_step(
+        &mut self,
+        k: usize,
+        free: &mut usize,
+        pass: TaskPass,
+        rank_tol: f64,
+        skip: Option<usize>,
+        start: (bool, usize),
+        stats: TaskStats,
+    ) -> Option<usize> {
+        let (b_zero_start, free_start) = start;
+        self.a.copy_from(&self.a_start);
+        self.b.copy_from(&self.b_start);
+        self.b_zero = b_zero_start;
+        *free = free_start;
+        self.z.columns_mut(0, free_start).copy_from(&self.z_start.columns(0, free_start));
+        self.stats[k] = TaskStats { max_rank: self.stats[k].max_rank, ..stats };
+        for c in 0..self.clamps.len() {
+            self.clamped[self.clamps[c].0] = false;
+        }
+        for c in 0..self.clamps.len() {
+            if Some(c) == skip {
+                continue;
+            }
+            let (j, bound) = self.clamps[c];
             self.clamped[j] = true;
-            clamps += 1;
             if self.clamp(j, bound, *free) {
                 *free -= 1;
             }
+        }
+        if *free > 0 {
+            self.task_step(k, *free, self.lambda_eff[k], pass, rank_tol)
+        } else {
+            self.d.fill(0.0);
+            Some(0)
         }
     }
 

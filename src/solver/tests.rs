@@ -413,10 +413,9 @@ fn bounded_hddp_meets_a_task_as_well_as_the_bounds_allow() {
     let u0 = DVector::from_iterator(nu * n, lq.u0.iter().flat_map(|u| u.iter().copied()));
     let best = box_least_squares(&ra, &rb, &u0, lo, hi);
     assert!(best > 1e-6, "the bounds do not make task 1 unattainable ({best:e})");
-    // Not to round-off: the clamps are chosen greedily, step by step, and re-chosen by every
-    // backward pass, so the tail is slow (measured: 1.4e-4 above after 200 iterations, with
-    // the regularization held at 0.5-4 by rejected trials; docs/hddp-derivation.md, 2.6).
+    // The clamps' active-set loop with its release rule reaches the box-constrained optimum
+    // (measured: 7e-16 relative after 33 iterations; without the release rule 1.4e-4 after 200).
     let cost = solution.costs[0];
     assert!(cost >= best * (1.0 - 1e-9), "task 1 {cost:e} below the box-constrained optimum {best:e}");
-    assert!(cost <= best * (1.0 + 1e-3), "task 1 {cost:e}, box-constrained optimum {best:e}");
+    assert!(cost <= best * (1.0 + 1e-9), "task 1 {cost:e}, box-constrained optimum {best:e}");
 }
