@@ -194,3 +194,36 @@ fn tempdir(name: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
+
+#[test]
+fn the_physical_variant_keeps_torques_and_positions_within_the_urdf_limits() {
+    let dir = tempdir("limits");
+    let (out, plots) = (dir.join("r.json"), dir.join("plots"));
+    std::fs::create_dir_all(&plots).unwrap();
+    let o = reproduce(&[
+        "--limits",
+        "--test",
+        "3",
+        "--limits-horizon",
+        "40",
+        "--max-iterations",
+        "20",
+        "--json",
+        out.to_str().unwrap(),
+        "--plots",
+        plots.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("Physical variant") && stdout.contains("Test 3"), "{stdout}");
+    let r = json(&out);
+    assert!(r["table1"].as_array().unwrap().is_empty(), "--limits alone runs the physical variant only");
+    let l = &r["limits"][0];
+    assert_eq!((l["test"].as_u64(), l["horizon"].as_u64()), (Some(3), Some(40)));
+    assert_eq!(l["task_names"][0], "joint limits");
+    assert!(l["max_torque"].as_f64().unwrap() <= l["torque_limit"].as_f64().unwrap());
+    let tol = r["config"]["tol_abs"].as_f64().unwrap();
+    assert!(numbers(&l["costs"])[0] <= tol, "the limits task above its tolerance: {l}");
+    assert!(l["position_violation"].as_f64().unwrap() <= (tol).sqrt(), "{l}");
+    assert!(plots.join("test3_limits_motion.html").exists());
+}

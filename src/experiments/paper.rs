@@ -119,3 +119,20 @@ pub fn problem_with_horizon(robot: Robot, tasks: Vec<Box<dyn Task>>, horizon: us
     let u = robot.gravity_compensation(&x0)?;
     Problem::new(robot.dynamics(), x0, horizon, tasks, u)
 }
+
+/// Horizon of the physical variant of the tests (0.5 s at dt = 5 ms): the paper's 0.25 s
+/// motions need joint speeds well beyond CoMan's URDF limits.
+pub const PHYSICAL_HORIZON: usize = 100;
+
+/// The physical variant of a test: the URDF's position limits as a first task
+/// ([`crate::tasks::JointLimits`]), then the paper's hierarchy, over `horizon` steps, with
+/// every torque bounded by the URDF's effort limit.
+pub fn physical_problem(robot: Robot, test: &PaperTest, horizon: usize) -> Result<Problem<RobotDynamics>> {
+    let model = robot.native_model()?;
+    let mut tasks: Vec<Box<dyn Task>> =
+        vec![Box::new(crate::tasks::JointLimits::from_model(&model, Timing::Both, 1.0, false, 0.0)?)];
+    tasks.extend(hierarchy(robot, test, &[], Ending::Paper)?);
+    let limits: Vec<f64> = model.joints().iter().map(|j| j.limits.effort).collect();
+    let bounds = crate::problem::ControlBounds::new(limits.iter().map(|l| -l).collect(), limits, robot.nv())?;
+    problem_with_horizon(robot, tasks, horizon)?.with_control_bounds(bounds)
+}

@@ -22,7 +22,7 @@
 //! max_iterations = 500           # 1..=100000
 //! # tol_abs, tol_rel, rank_tol, lambda_init, lambda_min, mu_init, reg_min, reg_max, reg_factor,
 //! # step_beta, step_min, armijo, state_bound, corrections, hold_satisfied, use_slack,
-//! # release_floor: see
+//! # release_floor, release_clamps: see
 //! # hddp::solver::Settings
 //! line_search = "auto"           # "auto" (default), "joint" or "sequential"
 //!

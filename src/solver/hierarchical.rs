@@ -86,6 +86,8 @@ pub struct Hierarchical {
     z_start: DMatrix<f64>,
     /// The current task's clamps at this step, `(control, bound)` (capacity nu).
     clamps: Vec<(usize, f64)>,
+    /// `Settings::release_clamps`.
+    release_clamps: bool,
     #[cfg(test)]
     pub(crate) fault: Fault,
 }
@@ -103,6 +105,7 @@ impl sealed::Pass for Hierarchical {
         settings: &Settings,
         policy: &mut Policy,
     ) -> Result<BackwardOutcome> {
+        self.release_clamps = settings.release_clamps;
         Hierarchical::run(self, lin, reg, settings.rank_tol, policy)
     }
 
@@ -155,6 +158,7 @@ impl Hierarchical {
             b_start: DMatrix::zeros(nu, nx),
             z_start: DMatrix::zeros(nu, nu),
             clamps: Vec::with_capacity(4 * nu),
+            release_clamps: false,
             #[cfg(test)]
             fault: Fault::None,
         }
@@ -325,8 +329,9 @@ impl Hierarchical {
     /// out of its box, the one furthest out is clamped at the bound it crossed, by the
     /// directions still free (`a` moves there, its feedback row is cancelled, and `Z` loses
     /// that direction for this task and every task below), and the task's step is computed
-    /// again; once none is out, a control this task clamped is released if, without its clamp,
-    /// the task's step would keep it inside its box (the release rule of projected Newton).
+    /// again; once none is out, with `Settings::release_clamps`, a control this task clamped is
+    /// released if, without its clamp, the task's step would keep it inside its box (the
+    /// release rule of projected Newton).
     /// Writes the task's whole step, clamps included, into `d`; decrements `free` by the clamps.
     fn bounded_task_step(
         &mut self,
@@ -361,6 +366,9 @@ impl Hierarchical {
             // Release: the first clamp without which the step keeps that control inside.
             let mut released = false;
             for c in 0..self.clamps.len() {
+                if !self.release_clamps {
+                    break;
+                }
                 if budget == 0 {
                     break;
                 }

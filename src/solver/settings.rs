@@ -77,6 +77,12 @@ pub struct Settings {
     /// with tolerances, which the IPOPT references compute, has its higher tasks there. Off by
     /// default: measured in `docs/results.md`.
     pub use_slack: bool,
+    /// Whether the bounded backward pass frees a clamped control when, without its clamp, the
+    /// task's step would keep it inside its box (projected Newton's release rule,
+    /// `docs/hddp-derivation.md` 2.6). It makes the pass exact on linear-quadratic problems
+    /// with bounds; off by default, because on CoMan it can cost the convergence (measured in
+    /// `docs/results.md`). No effect without bounds.
+    pub release_clamps: bool,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
     /// about a millisecond, and on a machine shared with other work extra threads compete for
@@ -109,6 +115,7 @@ impl Default for Settings {
             corrections: 1,
             hold_satisfied: true,
             use_slack: false,
+            release_clamps: false,
             threads: 1,
             verbose: false,
         }
@@ -249,6 +256,8 @@ setters! {
     hold_satisfied: bool,
     /// See [`Settings::use_slack`].
     use_slack: bool,
+    /// See [`Settings::release_clamps`].
+    release_clamps: bool,
     /// See [`Settings::threads`].
     threads: usize,
     /// See [`Settings::verbose`].

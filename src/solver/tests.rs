@@ -393,7 +393,8 @@ fn bounded_hddp_meets_a_task_as_well_as_the_bounds_allow() {
     let reference_free = lq.lexicographic_optimum();
     let largest = reference_free.amax();
     let (lo, hi) = (-0.3 * largest, 0.3 * largest);
-    let settings = Settings::builder().max_iterations(200).tol_abs(0.0).tol_rel(0.0).build().unwrap();
+    let settings =
+        Settings::builder().max_iterations(200).tol_abs(0.0).tol_rel(0.0).release_clamps(true).build().unwrap();
     let solution = Hddp::new(bounded(&lq, lo, hi), settings).unwrap().solve().unwrap();
     let u = stacked(&solution);
     assert!(u.iter().all(|&v| v >= lo && v <= hi), "a control outside [{lo}, {hi}]");

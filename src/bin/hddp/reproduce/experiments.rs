@@ -259,3 +259,71 @@ pub fn loglog_slope(points: &[(f64, f64)]) -> f64 {
     let var: f64 = lx.iter().map(|x| (x - mx) * (x - mx)).sum();
     cov / var
 }
+
+/// One solve of the physical variant of a test ([`paper::physical_problem`]).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct PhysicalResult {
+    pub test: u8,
+    pub horizon: usize,
+    pub status: String,
+    pub iterations: usize,
+    pub time_s: f64,
+    pub task_names: Vec<String>,
+    pub costs: Vec<f64>,
+    /// Largest |torque| of the solution, N m, and the URDF limit it may reach.
+    pub max_torque: f64,
+    pub torque_limit: f64,
+    /// Controls (step, joint) at their limit.
+    pub at_limit: usize,
+    /// Largest distance of a joint position beyond its URDF limit, rad (0: inside).
+    pub position_violation: f64,
+    /// Largest joint speed along the motion, rad/s, and the URDF's (smallest) limit.
+    pub max_speed: f64,
+    pub speed_limit: f64,
+}
+
+/// HDDP on the physical variant of `test` over `horizon` steps.
+pub fn physical_run(
+    robot: Robot,
+    test: &PaperTest,
+    horizon: usize,
+    settings: &Settings,
+) -> Result<(PhysicalResult, Solution)> {
+    let solution = Hddp::new(paper::physical_problem(robot, test, horizon)?, settings.clone())?.solve()?;
+    let model = robot.native_model()?;
+    let joints = model.joints();
+    let nv = robot.nv();
+    let torque_limit = joints.iter().map(|j| j.limits.effort).fold(f64::INFINITY, f64::min);
+    let mut max_torque = 0.0f64;
+    let mut at_limit = 0;
+    for u in &solution.trajectory.controls {
+        for (v, j) in u.iter().zip(joints) {
+            max_torque = max_torque.max(v.abs());
+            at_limit += usize::from(v.abs() >= j.limits.effort * (1.0 - 1e-9));
+        }
+    }
+    let (mut position_violation, mut max_speed) = (0.0f64, 0.0f64);
+    for x in &solution.trajectory.states {
+        for (k, j) in joints.iter().enumerate() {
+            position_violation = position_violation.max(x[k] - j.limits.upper).max(j.limits.lower - x[k]);
+            max_speed = max_speed.max(x[nv + k].abs());
+        }
+    }
+    let speed_limit = joints.iter().map(|j| j.limits.velocity).fold(f64::INFINITY, f64::min);
+    let result = PhysicalResult {
+        test: test.number,
+        horizon,
+        status: solution.status.to_string(),
+        iterations: solution.iterations,
+        time_s: solution.solve_time.as_secs_f64(),
+        task_names: solution.task_names.clone(),
+        costs: solution.costs.clone(),
+        max_torque,
+        torque_limit,
+        at_limit,
+        position_violation,
+        max_speed,
+        speed_limit,
+    };
+    Ok((result, solution))
+}

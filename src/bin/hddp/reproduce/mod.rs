@@ -2,7 +2,9 @@
 //!
 //! Table I (HDDP against dense POC on Tests 1-3 over random target offsets), Table II (one
 //! weighted cost, weighted HDDP and weighted iLQR, against strict HDDP), and the scaling of
-//! the time per iteration with the horizon. Same seed, same numbers (times aside).
+//! the time per iteration with the horizon; with `--limits`, the physical variant of the tests
+//! (the URDF's torque and joint position limits, a longer horizon). Same seed, same numbers
+//! (times aside).
 
 mod experiments;
 mod paper_figures;
@@ -10,7 +12,7 @@ mod plots;
 
 use crate::output::write_atomic;
 use crate::view::{motion::Reach, Solved};
-use experiments::{Config, MethodResult, ScalingRow, TestResult, WeightResult};
+use experiments::{Config, MethodResult, PhysicalResult, ScalingRow, TestResult, WeightResult};
 use hddp::experiments::paper::{self, Ending};
 use hddp::robots::{self, Robot};
 use hddp::solver::Settings;
@@ -82,6 +84,14 @@ pub struct Args {
     /// Write SVG figures, and a 3D motion page (HTML, as `hddp view`) of the first trial of each test, into this folder.
     #[arg(long)]
     plots: Option<PathBuf>,
+    /// The physical variant of the tests (nominal targets): every torque bounded by the URDF's
+    /// effort limit, the joint position limits as a first task, a horizon of
+    /// --limits-horizon steps; alone unless --table or --test ask for more.
+    #[arg(long)]
+    limits: bool,
+    /// Horizon of the physical variant (steps of 5 ms).
+    #[arg(long, default_value_t = paper::PHYSICAL_HORIZON, allow_negative_numbers = true)]
+    limits_horizon: usize,
     /// Print a per-iteration table of every solve (to standard error).
     #[arg(long)]
     verbose: bool,
@@ -96,6 +106,8 @@ struct Report {
     table2_strict_hddp: Option<Vec<f64>>,
     scaling: Vec<ScalingRow>,
     scaling_exponents: Option<(f64, Option<f64>)>,
+    /// The physical variant (`--limits`), one solve per test.
+    limits: Vec<PhysicalResult>,
 }
 
 /// What a run will do, from the arguments: every choice made once, before any solve.
@@ -133,9 +145,13 @@ impl Plan {
         let tests: Vec<u8> = if a.tests.is_empty() { vec![1, 2, 3] } else { a.tests.clone() };
         let tables: Vec<u8> = match (a.tables.is_empty(), a.tests.is_empty()) {
             (false, _) => a.tables.clone(),
+            (true, _) if a.limits => Vec::new(),
             (true, true) => vec![1, 2],
             (true, false) => vec![1],
         };
+        if a.limits && a.limits_horizon == 0 {
+            return Err(Error::invalid("--limits-horizon", "0; give at least one step"));
+        }
         a.scaling |= tables.contains(&3);
         let endings = match a.ending {
             EndingArg::Paper => vec![Ending::Paper],
@@ -157,6 +173,9 @@ impl Plan {
         }
         if self.args.scaling {
             n += self.args.scaling_n.len();
+        }
+        if self.args.limits {
+            n += self.tests.len();
         }
         n
     }
@@ -185,6 +204,8 @@ struct FigureData {
     paths: Option<plots::Paths>,
     /// The first trial of each test (paper ending), for its motion page.
     motions: Vec<(u8, Solved)>,
+    /// The physical variant of each test, for its motion page.
+    limit_motions: Vec<(u8, Solved)>,
 }
 
 pub fn run(args: &Args) -> Result<()> {
@@ -201,6 +222,7 @@ pub fn run(args: &Args) -> Result<()> {
         table2_strict_hddp: None,
         scaling: Vec::new(),
         scaling_exponents: None,
+        limits: Vec::new(),
     };
     let mut figures = FigureData::default();
     if plan.tables.contains(&1) {
@@ -212,8 +234,38 @@ pub fn run(args: &Args) -> Result<()> {
     if plan.args.scaling {
         scaling(&plan, &bar, &mut report)?;
     }
+    if plan.args.limits {
+        physical(&plan, &bar, &mut report, &mut figures)?;
+    }
     bar.finish_and_clear();
     outputs(&plan.args, &report, &figures)
+}
+
+/// Settings of the physical variant: the library's defaults (the floor on lambda that helps
+/// the unbounded Tests 1-2 keeps Test 3's second reach at 1.3e-2 m^2 here).
+fn physical_settings(plan: &Plan) -> Result<Settings> {
+    Settings::builder().max_iterations(plan.args.max_iterations).verbose(plan.args.verbose).build()
+}
+
+/// The physical variant of every test asked for, nominal targets.
+fn physical(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut FigureData) -> Result<()> {
+    let settings = physical_settings(plan)?;
+    for &n in &plan.tests {
+        bar.set_message(format!("limits: Test {n}, N = {}", plan.args.limits_horizon));
+        let test = paper::test(n)?;
+        let (result, solution) = experiments::physical_run(plan.robot, &test, plan.args.limits_horizon, &settings)?;
+        if plan.args.plots.is_some() {
+            let mut solved = motion_of(plan.robot, &test, &[], &solution);
+            solved.title = format!("hddp reproduce --limits: Test {n} ({}), N = {}", test.description, result.horizon);
+            // The limits task is first: the reaches follow it.
+            solved.reaches.iter_mut().for_each(|r| r.priority += 1);
+            solved.reach_tasks = (0..solution.task_names.len()).map(|k| k >= 1 && k <= test.reaches.len()).collect();
+            figures.limit_motions.push((n, solved));
+        }
+        report.limits.push(result);
+        bar.inc(1);
+    }
+    Ok(())
 }
 
 /// Table I: HDDP and dense POC on every test and ending, over the seeded target offsets.
@@ -324,6 +376,11 @@ fn outputs(a: &Args, report: &Report, figures: &FigureData) -> Result<()> {
         let mut written = written;
         for (n, solved) in &figures.motions {
             let name = format!("test{n}_motion.html");
+            crate::view::write(&dir.join(&name), solved)?;
+            written.push(name);
+        }
+        for (n, solved) in &figures.limit_motions {
+            let name = format!("test{n}_limits_motion.html");
             crate::view::write(&dir.join(&name), solved)?;
             written.push(name);
         }
@@ -469,6 +526,45 @@ fn render(r: &Report) -> String {
                 out,
                 "backward pass grows as N^{h:.2} for HDDP{}",
                 p.map(|p| format!(" and N^{p:.2} for dense POC")).unwrap_or_default()
+            );
+        }
+    }
+    if !r.limits.is_empty() {
+        let _ = writeln!(
+            out,
+            "\nPhysical variant: |tau| <= the URDF's effort limits, joint position limits as task 1, nominal targets, default settings"
+        );
+        let _ = writeln!(
+            out,
+            "{:<7} {:>4} {:>16} {:>6} {:>8}  {:<44} {:>14} {:>9} {:>10} {:>12}",
+            "test",
+            "N",
+            "status",
+            "iter.",
+            "time [s]",
+            "costs (limits, reaches.., effort)",
+            "|tau| max",
+            "at limit",
+            "q outside",
+            "|v| max"
+        );
+        for l in &r.limits {
+            let costs = l.costs.iter().map(|c| format!("{c:.2e}")).collect::<Vec<_>>().join(" ");
+            let _ = writeln!(
+                out,
+                "{:<7} {:>4} {:>16} {:>6} {:>8.2}  {:<44} {:>7.1}/{:<4.0}N m {:>9} {:>8.1e} r {:>5.1}/{:<4.0}r/s",
+                format!("Test {}", l.test),
+                l.horizon,
+                l.status,
+                l.iterations,
+                l.time_s,
+                costs,
+                l.max_torque,
+                l.torque_limit,
+                l.at_limit,
+                l.position_violation.max(0.0),
+                l.max_speed,
+                l.speed_limit
             );
         }
     }
