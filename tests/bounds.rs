@@ -133,3 +133,19 @@ fn a_joint_limits_task_on_top_keeps_test1_inside_the_urdf_position_limits() {
     // Below it, the first reach still reaches its target (measured 3.9e-10 m^2).
     assert!(solution.costs[1] < limited.settings.tol_abs, "task 2 (l_wrist) at {:e}", solution.costs[1]);
 }
+
+#[test]
+fn effort_limits_come_from_the_urdf_and_a_joint_without_one_is_named() {
+    let model = robots::robot("coman").unwrap().native_model().unwrap();
+    let bounds = ControlBounds::from_effort_limits(&model).unwrap();
+    let efforts: Vec<f64> = model.joints().iter().map(|j| j.limits.effort).collect();
+    assert_eq!(bounds.upper.as_slice(), &efforts[..]);
+    assert!(bounds.lower.iter().zip(&efforts).all(|(l, e)| *l == -e));
+    // The synthetic test robot has a joint whose URDF limit gives no effort.
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/fixtures/synthetic.urdf")).unwrap();
+    let model = hddp::Model::from_urdf_str(&text, &hddp::LoadOptions::default()).unwrap();
+    let joint =
+        model.joints().iter().find(|j| j.limits.effort.is_infinite()).expect("a joint without effort").name.clone();
+    let err = ControlBounds::from_effort_limits(&model).unwrap_err().to_string();
+    assert!(err.contains(&format!("joint '{joint}' no effort limit")), "{err}");
+}

@@ -132,7 +132,6 @@ pub fn physical_problem(robot: Robot, test: &PaperTest, horizon: usize) -> Resul
     let mut tasks: Vec<Box<dyn Task>> =
         vec![Box::new(crate::tasks::JointLimits::from_model(&model, Timing::Both, 1.0, false, 0.0)?)];
     tasks.extend(hierarchy(robot, test, &[], Ending::Paper)?);
-    let limits: Vec<f64> = model.joints().iter().map(|j| j.limits.effort).collect();
-    let bounds = crate::problem::ControlBounds::new(limits.iter().map(|l| -l).collect(), limits, robot.nv())?;
+    let bounds = crate::problem::ControlBounds::from_effort_limits(&model)?;
     problem_with_horizon(robot, tasks, horizon)?.with_control_bounds(bounds)
 }

@@ -607,18 +607,15 @@ impl ProblemFile {
         let limits = match values {
             Values::Named(n) if n == "urdf" => {
                 let model = robot.native_model().map_err(|e| SpecError::library("torque_limits", e))?;
-                let mut limits = Vec::with_capacity(nv);
-                for joint in model.joints() {
-                    let e = joint.limits.effort;
-                    if !(e > 0.0 && e.is_finite()) {
-                        return Err(SpecError::new(
-                            "torque_limits",
-                            format!("\"urdf\", but the URDF of robot '{name}' gives joint '{}' no effort limit (<limit effort=...>); give torque_limits as a list of nv = {nv} numbers", joint.name),
-                        ));
-                    }
-                    limits.push(e);
-                }
-                limits
+                let bounds = super::ControlBounds::from_effort_limits(&model).map_err(|e| {
+                    SpecError::new(
+                        "torque_limits",
+                        format!(
+                            "\"urdf\", but robot '{name}': {e}; or give torque_limits as a list of nv = {nv} numbers"
+                        ),
+                    )
+                })?;
+                bounds.upper.as_slice().to_vec()
             }
             Values::List(l) => {
                 check_list("torque_limits", l, nv, &format!("nv = {nv} limits (N m) for robot '{name}'"))?;
@@ -903,14 +900,15 @@ impl ProblemSpec {
         }
         let problem =
             Problem::new(self.robot.dynamics(), self.x0.clone(), self.horizon, tasks, self.initial_controls.clone())?;
-        match &self.torque_limits {
-            Some(l) => problem.with_control_bounds(super::ControlBounds::new(
-                l.iter().map(|v| -v).collect(),
-                l.clone(),
-                l.len(),
-            )?),
+        match self.control_bounds()? {
+            Some(bounds) => problem.with_control_bounds(bounds),
             None => Ok(problem),
         }
+    }
+
+    /// The bounds `-torque_limits <= u <= torque_limits`, if the file gives limits.
+    pub fn control_bounds(&self) -> crate::Result<Option<super::ControlBounds>> {
+        self.torque_limits.as_deref().map(super::ControlBounds::symmetric).transpose()
     }
 
     /// Solves the problem with the file's solver, from its initial controls.

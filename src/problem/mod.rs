@@ -8,6 +8,7 @@ pub use file::{ProblemFile, ProblemSpec, SpecError};
 
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{check_vector, Error, Result};
+use crate::model::Model;
 use crate::tasks::Task;
 use nalgebra::DVector;
 
@@ -56,6 +57,33 @@ impl ControlBounds {
         Ok(ControlBounds { lower: DVector::from_vec(lower), upper: DVector::from_vec(upper) })
     }
 
+    /// `-limits <= u <= limits`, from limits that must be finite and > 0 (torque limits).
+    pub fn symmetric(limits: &[f64]) -> Result<Self> {
+        if let Some(j) = limits.iter().position(|&l| !(l > 0.0 && l.is_finite())) {
+            return Err(Error::invalid(
+                format!("control limit of control {j}"),
+                format!("{}; a limit must be finite and > 0 (the bounds are -limit..limit)", limits[j]),
+            ));
+        }
+        Self::new(limits.iter().map(|l| -l).collect(), limits.to_vec(), limits.len())
+    }
+
+    /// The symmetric bounds of `model`'s joint effort limits (the URDF's `<limit effort>`:
+    /// torques, or forces for prismatic joints); an error naming the first joint without one.
+    pub fn from_effort_limits(model: &Model) -> Result<Self> {
+        let joints = model.joints();
+        if let Some(j) = joints.iter().find(|j| !(j.limits.effort > 0.0 && j.limits.effort.is_finite())) {
+            return Err(Error::invalid(
+                "effort limits",
+                format!(
+                    "the URDF gives joint '{}' no effort limit (<limit effort=...>); give the limits as numbers instead",
+                    j.name
+                ),
+            ));
+        }
+        Self::symmetric(&joints.iter().map(|j| j.limits.effort).collect::<Vec<_>>())
+    }
+
     /// `u` clamped into the box, in place; returns how many entries moved.
     pub fn clamp(&self, u: &mut DVector<f64>) -> usize {
         let mut moved = 0;
@@ -69,10 +97,21 @@ impl ControlBounds {
         moved
     }
 
-    /// Whether `u_j` is at one of its bounds (within `1e-9` of the box's width, or of 1).
+    /// Whether `u_j` is at one of its bounds (within `1e-9` of the bound's magnitude, or of 1).
     pub fn active(&self, j: usize, u: f64) -> bool {
-        let tol = 1e-9 * (self.upper[j] - self.lower[j]).max(1.0);
-        u <= self.lower[j] + tol || u >= self.upper[j] - tol
+        let tol = |b: f64| 1e-9 * b.abs().max(1.0);
+        u <= self.lower[j] + tol(self.lower[j]) || u >= self.upper[j] - tol(self.upper[j])
+    }
+
+    /// For each control, at how many of `controls` it is at one of its bounds ([`Self::active`]).
+    pub fn active_counts(&self, controls: &[DVector<f64>]) -> Vec<usize> {
+        let mut counts = vec![0; self.lower.len()];
+        for u in controls {
+            for (j, (count, &v)) in counts.iter_mut().zip(u.iter()).enumerate() {
+                *count += usize::from(self.active(j, v));
+            }
+        }
+        counts
     }
 }
 

@@ -86,8 +86,6 @@ pub struct Hierarchical {
     z_start: DMatrix<f64>,
     /// The current task's clamps at this step, `(control, bound)` (capacity nu).
     clamps: Vec<(usize, f64)>,
-    /// `Settings::release_clamps`.
-    release_clamps: bool,
     #[cfg(test)]
     pub(crate) fault: Fault,
 }
@@ -105,8 +103,7 @@ impl sealed::Pass for Hierarchical {
         settings: &Settings,
         policy: &mut Policy,
     ) -> Result<BackwardOutcome> {
-        self.release_clamps = settings.release_clamps;
-        Hierarchical::run(self, lin, reg, settings.rank_tol, policy)
+        Hierarchical::run(self, lin, reg, settings, policy)
     }
 
     fn stats(&self) -> &[TaskStats] {
@@ -158,19 +155,18 @@ impl Hierarchical {
             b_start: DMatrix::zeros(nu, nx),
             z_start: DMatrix::zeros(nu, nu),
             clamps: Vec::with_capacity(4 * nu),
-            release_clamps: false,
             #[cfg(test)]
             fault: Fault::None,
         }
     }
 
-    /// Runs the pass over the whole horizon, writing the policy. `rank_tol` is the relative
-    /// rank threshold; `reg[k]` the regularisation of task `k`.
+    /// Runs the pass over the whole horizon, writing the policy; `reg[k]` is the
+    /// regularisation of task `k`.
     fn run(
         &mut self,
         lin: &Linearization,
         reg: &[TaskPass],
-        rank_tol: f64,
+        settings: &Settings,
         policy: &mut Policy,
     ) -> Result<BackwardOutcome> {
         let tasks = self.vx.len();
@@ -195,7 +191,7 @@ impl Hierarchical {
             self.vxx[k].copy_from(lxx);
         }
         for i in (0..lin.fx.len()).rev() {
-            if let Some(task) = self.step(lin, i, reg, rank_tol, policy) {
+            if let Some(task) = self.step(lin, i, reg, settings, policy) {
                 return Ok(BackwardOutcome::NotPositive { task, step: i });
             }
         }
@@ -208,10 +204,10 @@ impl Hierarchical {
         lin: &Linearization,
         i: usize,
         reg: &[TaskPass],
-        rank_tol: f64,
+        settings: &Settings,
         policy: &mut Policy,
     ) -> Option<usize> {
-        let nu = self.nu;
+        let (nu, rank_tol) = (self.nu, settings.rank_tol);
         let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
         let tasks = self.vx.len();
         // Eq. (7): the quadratic model of every task, from its value function at i + 1.
@@ -254,7 +250,7 @@ impl Hierarchical {
                     // step is round-off-sized, and a clamp would take the control from the
                     // tasks below (the rollout clamps whatever such a step leaves outside).
                     Some((lo, hi)) if reg[k].pull >= 1.0 => {
-                        self.bounded_task_step(k, &mut free, reg[k], rank_tol, lo, hi)
+                        self.bounded_task_step(k, &mut free, reg[k], settings, lo, hi)
                     }
                     _ => self.task_step(k, free, self.lambda_eff[k], reg[k], rank_tol),
                 };
@@ -338,10 +334,11 @@ impl Hierarchical {
         k: usize,
         free: &mut usize,
         pass: TaskPass,
-        rank_tol: f64,
+        settings: &Settings,
         lo: &DVector<f64>,
         hi: &DVector<f64>,
     ) -> Option<usize> {
+        let rank_tol = settings.rank_tol;
         let stats = self.stats[k];
         self.a_start.copy_from(&self.a);
         self.b_start.copy_from(&self.b);
@@ -363,12 +360,12 @@ impl Hierarchical {
             if self.clamps.is_empty() {
                 return Some(rank); // the unbounded step, bit for bit
             }
+            if !settings.release_clamps {
+                break; // the sweep holds this task's step with every clamp applied
+            }
             // Release: the first clamp without which the step keeps that control inside.
             let mut released = false;
             for c in 0..self.clamps.len() {
-                if !self.release_clamps {
-                    break;
-                }
                 if budget == 0 {
                     break;
                 }

@@ -34,10 +34,8 @@ pub(crate) struct Linearization {
     /// With control bounds, the box of each step's control variation: `[lower - u_i,
     /// upper - u_i]` around the nominal controls.
     pub du_box: Option<StepBoxes>,
-    /// Tolerance slack (`Settings::use_slack`): the target shifts of satisfied tasks, and
-    /// the tolerance they shift onto.
+    /// Tolerance slack (`Settings::use_slack`): the target shifts of satisfied tasks.
     pub(crate) slack: Option<Slack>,
-    pub(crate) tol_abs: f64,
 }
 
 impl Linearization {
@@ -53,7 +51,6 @@ impl Linearization {
                 .collect(),
             final_: vec![Quadratic::zeros(nx, nu); problem.tasks.len()],
             slack: None,
-            tol_abs: 0.0,
             du_box: problem.bounds.as_ref().map(|_| (vec![DVector::zeros(nu); n], vec![DVector::zeros(nu); n])),
         }
     }
@@ -147,7 +144,7 @@ impl Linearization {
             }
         }
         if let Some(slack) = &mut self.slack {
-            slack.apply(&mut problem.tasks, traj.states[problem.horizon].as_slice(), &mut self.final_, self.tol_abs)?;
+            slack.apply(&mut problem.tasks, traj.states[problem.horizon].as_slice(), &mut self.final_)?;
         }
         Ok(())
     }

@@ -127,8 +127,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         if self.settings.use_slack {
             let nx = self.problem.dynamics.nx();
             for lin in [&mut self.lin, self.search.restoration_lin()] {
-                lin.slack = Some(Slack::new(&self.problem.tasks, nx));
-                lin.tol_abs = self.settings.tol_abs;
+                lin.slack = Some(Slack::new(&self.problem.tasks, nx, self.settings.tol_abs));
             }
         }
         self

@@ -38,10 +38,12 @@ pub(crate) struct Slack {
     shifted: DVector<f64>,
     /// Per task: whether its target shifts (set by the solver before each linearization).
     pub(crate) shift: Vec<bool>,
+    /// The tolerance the targets shift onto (`Settings::tol_abs`).
+    tol: f64,
 }
 
 impl Slack {
-    pub(crate) fn new(tasks: &[Box<dyn Task>], nx: usize) -> Self {
+    pub(crate) fn new(tasks: &[Box<dyn Task>], nx: usize, tol: f64) -> Self {
         let squares: Vec<usize> =
             (0..tasks.len()).filter(|&k| tasks[k].timing().final_() && tasks[k].final_residual_len() > 0).collect();
         let m: usize = squares.iter().map(|&k| tasks[k].final_residual_len()).sum();
@@ -55,6 +57,7 @@ impl Slack {
             rhs: DMatrix::zeros(m, 1),
             shifted: DVector::zeros(longest),
             shift: vec![false; tasks.len()],
+            tol,
         }
     }
 
@@ -69,14 +72,8 @@ impl Slack {
     }
 
     /// Moves the final gradient of every shifting task of `final_` to its target on the
-    /// tolerance `tol` (see the module docs), at the final state `x_n`.
-    pub(crate) fn apply(
-        &mut self,
-        tasks: &mut [Box<dyn Task>],
-        x_n: &[f64],
-        final_: &mut [Quadratic],
-        tol: f64,
-    ) -> Result<()> {
+    /// tolerance (see the module docs), at the final state `x_n`.
+    pub(crate) fn apply(&mut self, tasks: &mut [Box<dyn Task>], x_n: &[f64], final_: &mut [Quadratic]) -> Result<()> {
         if !self.shift.iter().any(|&s| s) {
             return Ok(());
         }
@@ -122,7 +119,7 @@ impl Slack {
                 continue;
             }
             // g_j = 2 J_j^T (r_j - rho_j), rho_j = sqrt(LEVEL tol) mu_j / |mu_j|.
-            let radius = (LEVEL * tol).sqrt() / norm;
+            let radius = (LEVEL * self.tol).sqrt() / norm;
             let mut shifted = self.shifted.rows_mut(0, l);
             shifted.copy_from(&self.residuals[j]);
             shifted.axpy(-radius, &mu.column(0), 1.0);

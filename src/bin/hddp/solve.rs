@@ -15,6 +15,7 @@
 use crate::output::write_atomic;
 use crate::view;
 use hddp::problem::file::{self, Overrides, ProblemSpec, SolverKind, SpecError, TaskSpec};
+use hddp::problem::ControlBounds;
 use hddp::solver::Solution;
 use hddp::tasks::FrameReach;
 use hddp::{Error, Result};
@@ -68,11 +69,13 @@ pub fn run(args: &Args) -> Result<()> {
         }
     }
     let warm = args.warm_start.as_deref().map(read_controls).transpose()?;
-    if let Some(limits) = &spec.torque_limits {
-        let outside = match &warm {
-            Some(w) => w.iter().map(|u| outside_limits(u, limits)).sum(),
-            None => outside_limits(&spec.initial_controls, limits) * spec.horizon,
-        };
+    if spec.torque_limits.is_some() {
+        // The problem's own count of the entries its bounds clamped.
+        let mut problem = spec.problem()?;
+        if let Some(w) = &warm {
+            problem = problem.with_initial_controls(w.clone())?;
+        }
+        let outside = problem.clamped_initial_controls();
         if outside > 0 {
             eprintln!(
                 "warning: {outside} initial control entries lie outside torque_limits; they are clamped into them"
@@ -103,8 +106,8 @@ pub fn run(args: &Args) -> Result<()> {
         line.push_str(&format!("; wrote {}", html.display()));
     }
     println!("{line}");
-    if let Some(limits) = &spec.torque_limits {
-        println!("  {}", active_limits(&spec.robot, limits, &solution));
+    if let Some(bounds) = spec.control_bounds()? {
+        println!("  {}", active_limits(&spec.robot, &bounds, &solution));
     }
     if args.out.is_none() {
         details(&spec, &solution, terms.as_ref())?;
@@ -112,29 +115,11 @@ pub fn run(args: &Args) -> Result<()> {
     Ok(())
 }
 
-/// Entries of `u` outside `-limits..limits`.
-fn outside_limits(u: &[f64], limits: &[f64]) -> usize {
-    u.iter().zip(limits).filter(|(v, l)| v.abs() > **l).count()
-}
-
-/// Controls at a torque limit (at or within 1e-9 of it) in the solution, by joint.
-fn active_counts(limits: &[f64], solution: &Solution) -> Vec<usize> {
-    let mut counts = vec![0; limits.len()];
-    for u in &solution.trajectory.controls {
-        for (j, (&v, &l)) in u.iter().zip(limits).enumerate() {
-            if v.abs() >= l * (1.0 - 1e-9) {
-                counts[j] += 1;
-            }
-        }
-    }
-    counts
-}
-
 /// "torque limits: K of N nu controls at a limit (joint: steps, ...)".
-fn active_limits(robot: &hddp::robots::Robot, limits: &[f64], solution: &Solution) -> String {
-    let counts = active_counts(limits, solution);
+fn active_limits(robot: &hddp::robots::Robot, bounds: &ControlBounds, solution: &Solution) -> String {
+    let counts = bounds.active_counts(&solution.trajectory.controls);
     let total: usize = counts.iter().sum();
-    let all = solution.trajectory.controls.len() * limits.len();
+    let all = solution.trajectory.controls.len() * counts.len();
     let mut line = format!("torque limits: {total} of {all} controls at a limit");
     let joints: Vec<String> = robot
         .joints()
@@ -287,8 +272,8 @@ fn to_json(spec: &ProblemSpec, s: &Solution, terms: Option<&Terms>) -> Result<Va
     if let Some(t) = terms {
         out["terms"] = json!({ "task_names": t.names, "costs": t.costs });
     }
-    if let Some(limits) = &spec.torque_limits {
-        out["active_limits"] = json!(active_counts(limits, s));
+    if let Some(bounds) = spec.control_bounds()? {
+        out["active_limits"] = json!(bounds.active_counts(&s.trajectory.controls));
     }
     Ok(out)
 }

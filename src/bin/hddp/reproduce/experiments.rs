@@ -289,19 +289,15 @@ pub fn physical_run(
     horizon: usize,
     settings: &Settings,
 ) -> Result<(PhysicalResult, Solution)> {
-    let solution = Hddp::new(paper::physical_problem(robot, test, horizon)?, settings.clone())?.solve()?;
+    let problem = paper::physical_problem(robot, test, horizon)?;
+    let bounds = problem.control_bounds().cloned().expect("the physical problem has torque bounds");
+    let solution = Hddp::new(problem, settings.clone())?.solve()?;
     let model = robot.native_model()?;
     let joints = model.joints();
     let nv = robot.nv();
-    let torque_limit = joints.iter().map(|j| j.limits.effort).fold(f64::INFINITY, f64::min);
-    let mut max_torque = 0.0f64;
-    let mut at_limit = 0;
-    for u in &solution.trajectory.controls {
-        for (v, j) in u.iter().zip(joints) {
-            max_torque = max_torque.max(v.abs());
-            at_limit += usize::from(v.abs() >= j.limits.effort * (1.0 - 1e-9));
-        }
-    }
+    let torque_limit = bounds.upper.min();
+    let max_torque = solution.trajectory.controls.iter().map(|u| u.amax()).fold(0.0, f64::max);
+    let at_limit = bounds.active_counts(&solution.trajectory.controls).iter().sum();
     let (mut position_violation, mut max_speed) = (0.0f64, 0.0f64);
     for x in &solution.trajectory.states {
         for (k, j) in joints.iter().enumerate() {
