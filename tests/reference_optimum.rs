@@ -144,3 +144,53 @@ fn a_released_floor_lets_test3_converge_to_the_reference() {
     assert_eq!(solution.status.to_string(), "converged", "{:?}", solution.costs);
     assert_at_reference("test 3 with a released floor", &solution, &spec, &reference, 0.01);
 }
+
+#[test]
+fn met_reaches_that_hold_without_pull_let_test2_reach_the_references_higher_tasks() {
+    // The best settings measured from the paper's start (docs/results.md): the released floor,
+    // a met reach not pulled deeper into its tolerance (its pull costs the next reach, through
+    // its multiplier, what the line search then refuses) and restorations that put a broken
+    // reach back just inside its bound. Test 2's reaches end at the reference's optimum within
+    // the solver's resolution after 300 iterations, where with the released floor alone task 2
+    // stays 3e-6 above it; Test 3 still converges to the reference. (The effort is not claimed:
+    // Test 2's ends tens of times the reference's.)
+    let (mut spec, reference) = load("test2");
+    spec.settings.max_iterations = 300;
+    spec.settings.lambda_min = 1e-2;
+    spec.settings.release_floor = true;
+    let floor = spec.solve().unwrap();
+    let optimum = reference["stages"][1]["optimum"].as_f64().unwrap();
+    let bound = optimum * (1.0 + spec.settings.tol_rel) + 2.0 * spec.settings.tol_abs;
+    assert!(floor.costs[1] > bound, "with the floor alone task 2 reached the reference ({:e})", floor.costs[1]);
+    spec.settings.hold_level = 1.0;
+    spec.settings.restore_level = 0.9;
+    let held = spec.solve().unwrap();
+    for (j, stage) in reference["stages"].as_array().unwrap()[..3].iter().enumerate() {
+        let optimum = stage["optimum"].as_f64().unwrap();
+        let bound = optimum * (1.0 + spec.settings.tol_rel) + 2.0 * spec.settings.tol_abs;
+        assert!(held.costs[j] <= bound, "task {} at {:e}, the reference's bound {bound:e}", j + 1, held.costs[j]);
+    }
+    let (mut spec, reference) = load("test3");
+    spec.settings.lambda_min = 1e-2;
+    spec.settings.release_floor = true;
+    spec.settings.hold_level = 1.0;
+    spec.settings.restore_level = 0.9;
+    spec.settings.max_iterations = 150;
+    let solution = spec.solve().unwrap();
+    assert_eq!(solution.status.to_string(), "converged", "{:?}", solution.costs);
+    assert_at_reference("test 3 held without pull", &solution, &spec, &reference, 0.01);
+}
+
+#[test]
+fn the_reference_solver_accepts_every_settings_key_of_hddp_solve() {
+    // The Python loader refuses unknown [settings] keys; it must know each of the library's.
+    let settings = serde_json::to_value(hddp::solver::Settings::default()).unwrap();
+    let mut ours: Vec<String> = settings.as_object().unwrap().keys().cloned().collect();
+    let source = std::fs::read_to_string(root().join("codegen/hddp_codegen/reference.py")).unwrap();
+    let start = source.find("SETTINGS_KEYS = (").expect("SETTINGS_KEYS in reference.py");
+    let tuple = &source[start..start + source[start..].find(')').unwrap()];
+    let mut theirs: Vec<String> = tuple.split('"').skip(1).step_by(2).map(str::to_owned).collect();
+    ours.sort();
+    theirs.sort();
+    assert_eq!(ours, theirs, "Settings fields against reference.py's SETTINGS_KEYS");
+}

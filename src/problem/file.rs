@@ -21,8 +21,8 @@
 //! [settings]                     # optional, any subset; defaults are the library's
 //! max_iterations = 500           # 1..=100000
 //! # tol_abs, tol_rel, rank_tol, lambda_init, lambda_min, mu_init, reg_min, reg_max, reg_factor,
-//! # step_beta, step_min, armijo, state_bound, corrections, hold_satisfied, use_slack,
-//! # release_floor, release_clamps: see
+//! # step_beta, step_min, armijo, state_bound, corrections, hold_satisfied, hold_level,
+//! # restore_level, use_slack, release_floor, release_clamps: see
 //! # hddp::solver::Settings
 //! line_search = "auto"           # "auto" (default), "joint" or "sequential"
 //!

@@ -78,21 +78,30 @@ impl Default for TaskPass {
     }
 }
 
-/// Level, as a fraction of the absolute tolerance, that a task within its tolerance is
-/// brought back to: below it the task holds (pull 0); above it, its pull takes its
-/// Gauss-Newton model there, `(1 - s)^2 c = HOLD_LEVEL tol`.
+/// Default of `Settings::hold_level`: the fraction of the absolute tolerance that a task
+/// within its tolerance is brought back to: below it the task holds (pull 0); above it, its
+/// pull takes its Gauss-Newton model there, `(1 - s)^2 c = level tol`.
 pub(crate) const HOLD_LEVEL: f64 = 0.25;
 
 /// The pull of a task of cost `cost` (see [`TaskPass`]): 1 unless `settings.hold_satisfied`
-/// and the task is within `settings.tol_abs`.
+/// and the task is within `settings.tol_abs`; then 0 below `settings.hold_level` of the
+/// tolerance, and the pull to that level above it.
 pub(crate) fn pull(cost: f64, settings: &Settings) -> f64 {
     let tol = settings.tol_abs;
     if !settings.hold_satisfied || !(cost < tol) {
         1.0
-    } else if cost <= HOLD_LEVEL * tol {
+    } else {
+        pull_to(cost, settings.hold_level * tol)
+    }
+}
+
+/// The pull that takes a Gauss-Newton model of cost `cost` to `aim` (0 if already there):
+/// `(1 - s)^2 cost = aim`.
+pub(crate) fn pull_to(cost: f64, aim: f64) -> f64 {
+    if cost <= aim {
         0.0
     } else {
-        1.0 - (HOLD_LEVEL * tol / cost).sqrt()
+        1.0 - (aim / cost).sqrt()
     }
 }
 

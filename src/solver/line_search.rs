@@ -32,7 +32,7 @@
 //! within `tol_abs` of the lowest cost it has had in this solve: a task is a constraint to keep
 //! within its tolerance of its optimum, as in the cascade (3) with the paper's tolerance.
 
-use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
+use super::backward::{pull, pull_to, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
 use super::linearize::Linearization;
 use super::parallel::Workers;
 use super::settings::{LineSearchKind, Settings};
@@ -250,9 +250,15 @@ impl LineSearch {
             return Ok(false);
         }
         for (k, pass) in r.reg.iter_mut().enumerate() {
+            let (c, tol) = (self.trial_costs[k], settings.tol_abs);
             let own = match k <= j {
                 true if r.lin.shifted(k) => 1.0,
-                true => pull(self.trial_costs[k], settings),
+                // A task near its tolerance, to just inside its bound's slack (tol_abs, or the
+                // lowest cost so far if that is higher: `higher_bound`).
+                true if settings.restore_level > 0.0 && c < NEAR_TOLERANCE * tol => {
+                    pull_to(c, settings.restore_level * tol.max(at.lowest[k]))
+                }
+                true => pull(c, settings),
                 false => 0.0,
             };
             *pass = TaskPass { pull: own, ..at.reg[k] };
@@ -446,6 +452,11 @@ impl ModelChange {
         }
     }
 }
+
+/// With `Settings::restore_level`, a restoration aims a task at its level when the task's cost
+/// is below this multiple of `tol_abs` (met, or about to be); a task further away is restored
+/// with its whole pull, as without the level.
+const NEAR_TOLERANCE: f64 = 1e3;
 
 /// Relative change of a cost that round-off in its evaluation can explain. A rollout's states
 /// can be orders of magnitude larger than a task's residual, which then loses digits to

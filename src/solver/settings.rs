@@ -1,5 +1,6 @@
 //! Solver settings, built with [`SettingsBuilder`] and validated once.
 
+use super::backward::HOLD_LEVEL;
 use crate::error::{Error, Result};
 
 /// Settings shared by HDDP, weighted iLQR and dense POC.
@@ -70,6 +71,18 @@ pub struct Settings {
     /// feedback stay for the tasks below. Without it, a satisfied task keeps driving its cost
     /// towards zero with the full gradient, which the lower tasks pay for.
     pub hold_satisfied: bool,
+    /// With `hold_satisfied`: the fraction of `tol_abs` below which a satisfied task takes no
+    /// step of its own (above it, its pull aims back at this level; `(0, 1]`, default 0.25).
+    /// 1: a satisfied task never pulls itself deeper into its tolerance, so it charges the
+    /// tasks below nothing for progress the hierarchy does not count (a change within the
+    /// tolerance); only a restoration acts, once its bound is broken (`restore_level`).
+    pub hold_level: f64,
+    /// The fraction of its bound's slack (`tol_abs`, or the task's lowest cost so far if
+    /// higher) that a restoration aims a task near its tolerance at (cost below `1e3 tol_abs`;
+    /// `[0, 1)`; default 0: the hold's pull, back towards zero). 0.9 restores the bound with
+    /// little change (a second-order correction, not a new solve of the task), which the tasks
+    /// below pay for through the task's multiplier (`docs/hddp-derivation.md` 6.5).
+    pub restore_level: f64,
     /// Whether a task within `tol_abs` leaves the tasks below the slack of the cascade (3):
     /// once the higher tasks have settled, a satisfied final least-squares task (a reach) aims
     /// at a point on its tolerance instead of at zero, the point where the next such task gains
@@ -114,6 +127,8 @@ impl Default for Settings {
             line_search: LineSearchKind::Auto,
             corrections: 1,
             hold_satisfied: true,
+            hold_level: HOLD_LEVEL,
+            restore_level: 0.0,
             use_slack: false,
             release_clamps: false,
             threads: 1,
@@ -175,6 +190,12 @@ impl Settings {
         }
         if !(self.armijo >= 0.0 && self.armijo < 1.0) {
             return Err(Error::invalid("armijo", format!("{}; must be in [0, 1)", self.armijo)));
+        }
+        if !(self.hold_level > 0.0 && self.hold_level <= 1.0) {
+            return Err(Error::invalid("hold_level", format!("{}; must be in (0, 1]", self.hold_level)));
+        }
+        if !(self.restore_level >= 0.0 && self.restore_level < 1.0) {
+            return Err(Error::invalid("restore_level", format!("{}; must be in [0, 1)", self.restore_level)));
         }
         if !(1..=super::parallel::MAX_THREADS).contains(&self.threads) {
             return Err(Error::invalid(
@@ -254,6 +275,10 @@ setters! {
     corrections: usize,
     /// See [`Settings::hold_satisfied`].
     hold_satisfied: bool,
+    /// See [`Settings::hold_level`].
+    hold_level: f64,
+    /// See [`Settings::restore_level`].
+    restore_level: f64,
     /// See [`Settings::use_slack`].
     use_slack: bool,
     /// See [`Settings::release_clamps`].
@@ -269,5 +294,24 @@ impl SettingsBuilder {
     pub fn build(self) -> Result<Settings> {
         self.settings.validate()?;
         Ok(self.settings)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hold_and_restore_levels_outside_their_ranges_are_refused_by_name() {
+        for bad in [0.0, -0.5, 1.5, f64::NAN] {
+            let err = Settings::builder().hold_level(bad).build().unwrap_err().to_string();
+            assert!(err.contains("hold_level") && err.contains("(0, 1]"), "{err}");
+        }
+        for bad in [1.0, -0.1, f64::INFINITY, f64::NAN] {
+            let err = Settings::builder().restore_level(bad).build().unwrap_err().to_string();
+            assert!(err.contains("restore_level") && err.contains("[0, 1)"), "{err}");
+        }
+        let ok = Settings::builder().hold_level(1.0).restore_level(0.9).build().unwrap();
+        assert_eq!((ok.hold_level, ok.restore_level), (1.0, 0.9));
     }
 }
