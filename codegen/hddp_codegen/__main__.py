@@ -120,7 +120,7 @@ def cmd_reference(args: argparse.Namespace) -> int:
     try:
         starts = reference.RHO_STARTS if args.starts is None else _parse_starts(args.starts)
         failed = reference.run_batch(args.problems, args.out_dir, args.verbose, args.tol_abs, args.max_iter, args.jobs,
-                                     rho_starts=starts)
+                                     rho_starts=starts, start=args.start)
     except reference.ProblemError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -176,6 +176,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--jobs", type=int, default=1, help="problems solved in parallel (one process each)")
     p.add_argument("--starts", help="first penalties of the continuations of each constrained stage, relative to its "
                    "objective, comma-separated (default 1e1,1e4,1e6); the lowest optimum wins")
+    p.add_argument("--start", metavar="SOLUTION.json",
+                   help="start the cascade from the controls of a solution (hddp solve --out, or a reference) instead "
+                   "of the problem's initial controls: the lexicographic optimum nearest to it (one problem only)")
     p.set_defaults(run=cmd_reference)
 
     args = parser.parse_args(argv)

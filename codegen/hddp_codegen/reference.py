@@ -731,6 +731,38 @@ class Cascade:
         return w, Stage(name, optimum, status, iterations, seconds, costs, steps, multipliers, corrected)
 
 
+@dataclass
+class Start:
+    """Initial controls for the cascade, from a solution file (``hddp solve --out`` or a
+    reference): its ``controls``, N rows of nv numbers."""
+    path: Path
+    controls: np.ndarray
+
+
+def load_start(path: Path, problem: Problem) -> Start:
+    """The ``controls`` of the JSON file ``path``, checked against ``problem``'s N and nv."""
+    where = f"--start {path}"
+    try:
+        doc = json.loads(Path(path).read_text())
+    except OSError as e:
+        raise ProblemError(where, f"cannot read it ({e.strerror})") from None
+    except json.JSONDecodeError as e:
+        raise ProblemError(where, f"not JSON ({e.msg} at line {e.lineno}); give an hddp solve --out file or a reference") from None
+    controls = doc.get("controls") if isinstance(doc, dict) else None
+    if not isinstance(controls, list):
+        raise ProblemError(where, "has no \"controls\" list; give an hddp solve --out file or a reference")
+    try:
+        u = np.array(controls, dtype=float)
+    except (TypeError, ValueError):
+        raise ProblemError(where, "\"controls\" must be N lists of nv numbers") from None
+    if u.shape != (problem.horizon, problem.nv):
+        raise ProblemError(where, f"\"controls\" is {'x'.join(map(str, u.shape))}, the problem needs "
+                                  f"{problem.horizon}x{problem.nv} (horizon x nv)")
+    if not np.all(np.isfinite(u)):
+        raise ProblemError(where, "\"controls\" has a non-finite number")
+    return Start(Path(path), u)
+
+
 def stage_objectives(problem: Problem) -> list[tuple[str, list[int]]]:
     """(name, tasks summed) of each stage: one per task in priority order, or one weighted
     sum of every task for ``solver = "ilqr"``."""
@@ -740,11 +772,13 @@ def stage_objectives(problem: Problem) -> list[tuple[str, list[int]]]:
 
 
 def solve(problem: Problem, verbose: bool = False, max_iter: int = MAX_ITER, log=print,
-          rho_starts: tuple[float, ...] = RHO_STARTS) -> dict:
+          rho_starts: tuple[float, ...] = RHO_STARTS, start: Start | None = None) -> dict:
     """Solves the cascade, re-simulates with Pinocchio, and returns the reference (a dict in
-    the JSON layout of :func:`render`)."""
+    the JSON layout of :func:`render`). The first stage starts from the rollout of the
+    problem's initial controls, or of ``start``'s controls (another solver's solution: the
+    cascade then finds the lexicographic optimum nearest to it, a local one)."""
     cascade = Cascade(problem)
-    u0 = np.tile(problem.initial_controls, (problem.horizon, 1))
+    u0 = np.tile(problem.initial_controls, (problem.horizon, 1)) if start is None else start.controls
     w = cascade.pack(cascade.rollout(u0), u0)
     stages: list[Stage] = []
     bounds: dict[int, float] = {}
@@ -759,7 +793,8 @@ def solve(problem: Problem, verbose: bool = False, max_iter: int = MAX_ITER, log
         if len(terms) == 1:
             bounds[terms[0]] = stage.optimum + problem.tol_abs
     states, controls = cascade.unpack(w)
-    return _result(problem, cascade, [stage_record(st) for st in stages], states, controls, tuple(sorted(rho_starts)))
+    return _result(problem, cascade, [stage_record(st) for st in stages], states, controls, tuple(sorted(rho_starts)),
+                   start)
 
 
 def stage_record(st: Stage) -> dict:
@@ -779,7 +814,7 @@ def _candidates_note(stage: Stage) -> str:
 
 
 def _result(problem: Problem, cascade: Cascade, stages: list[dict], nlp_states: np.ndarray, controls: np.ndarray,
-            rho_starts: tuple) -> dict:
+            rho_starts: tuple, start: Start | None = None) -> dict:
     """The reference of a solution. Its states are the rollout of its controls with the
     generated code's model (what a solver simulating these controls gets); the NLP's own states
     differ from them by IPOPT's dynamics defects, amplified along the horizon on fast motions."""
@@ -798,7 +833,8 @@ def _result(problem: Problem, cascade: Cascade, stages: list[dict], nlp_states: 
         "format": REFERENCE_FORMAT,
         "made_by": f"scripts/codegen reference {_display_path(problem.path)}"
         + (f" --tol-abs {problem.tol_abs_override!r}" if problem.tol_abs_override is not None else "")
-        + (f" --starts {','.join(f'{r:g}' for r in rho_starts)}" if rho_starts != tuple(sorted(RHO_STARTS)) else ""),
+        + (f" --starts {','.join(f'{r:g}' for r in rho_starts)}" if rho_starts != tuple(sorted(RHO_STARTS)) else "")
+        + (f" --start {_display_path(start.path)}" if start is not None else ""),
         "problem": problem_record(problem),
         "versions": versions(),
         "solver": problem.solver,
@@ -946,14 +982,18 @@ def problem_files(paths: list[str]) -> list[Path]:
 
 
 def solve_file(path: Path, out: Path, verbose: bool = False, tol_abs: float | None = None,
-               max_iter: int = MAX_ITER, log=print, rho_starts: tuple[float, ...] = RHO_STARTS) -> dict:
-    """Solves one problem file, checks the reference and writes it (atomically) to ``out``."""
+               max_iter: int = MAX_ITER, log=print, rho_starts: tuple[float, ...] = RHO_STARTS,
+               start: Path | None = None) -> dict:
+    """Solves one problem file (from the controls of the solution file ``start``, if given),
+    checks the reference and writes it (atomically) to ``out``."""
     from .io import write_atomic
 
     problem = load_problem(path, tol_abs)
+    initial = None if start is None else load_start(start, problem)
     names = ", ".join(t.name for t in problem.tasks)
-    log(f"{path.name}: {problem.robot}, N = {problem.horizon}, solver {problem.solver}, tasks: {names}")
-    reference = solve(problem, verbose, max_iter, log, rho_starts)
+    log(f"{path.name}: {problem.robot}, N = {problem.horizon}, solver {problem.solver}, tasks: {names}"
+        + (f", from the controls of {start}" if start is not None else ""))
+    reference = solve(problem, verbose, max_iter, log, rho_starts, initial)
     faults = check(reference)
     if faults:
         raise SolveError(f"{path.name}: the solution fails its checks: {'; '.join(faults)}")
@@ -969,10 +1009,11 @@ def summary(reference: dict) -> str:
 
 
 def _worker(job: tuple) -> tuple[str, dict | None, str | None, float]:
-    path, out, verbose, tol_abs, max_iter, rho_starts = job
+    path, out, verbose, tol_abs, max_iter, rho_starts, initial = job
     start = time.perf_counter()
     try:
-        ref = solve_file(path, out, verbose, tol_abs, max_iter, lambda m: print(f"  [{path.name}] {m}", flush=True), rho_starts)
+        ref = solve_file(path, out, verbose, tol_abs, max_iter, lambda m: print(f"  [{path.name}] {m}", flush=True), rho_starts,
+                         initial)
         return str(path), ref, None, time.perf_counter() - start
     except ProblemError as e:
         return str(path), None, f"{path}: {e}", time.perf_counter() - start
@@ -981,18 +1022,25 @@ def _worker(job: tuple) -> tuple[str, dict | None, str | None, float]:
 
 
 def run_batch(paths: list[str], out_dir: str | None = None, verbose: bool = False, tol_abs: float | None = None,
-              max_iter: int = MAX_ITER, jobs: int = 1, log=print, rho_starts: tuple[float, ...] = RHO_STARTS) -> int:
+              max_iter: int = MAX_ITER, jobs: int = 1, log=print, rho_starts: tuple[float, ...] = RHO_STARTS,
+              start: str | None = None) -> int:
     """Solves every problem named (files or folders of ``*.toml``), ``jobs`` at a time, with a
     progress line and a running estimate of the time left after each; returns the number of
-    problems that failed (each reported as one line)."""
+    problems that failed (each reported as one line). ``start``: a solution file whose controls
+    start the cascade (one problem only)."""
     files = problem_files(paths)
+    if start is not None and len(files) != 1:
+        raise ProblemError("--start", f"starts one problem, not {len(files)}; give a single problem file")
+    if start is not None:
+        load_start(Path(start), load_problem(files[0]))  # a bad start fails here, before any solve
     outs = [default_output(f, out_dir) for f in files]
     seen: dict[Path, Path] = {}
     for f, o in zip(files, outs):
         if o in seen:
             raise ProblemError(str(f), f"writes the same output {o} as {seen[o]}; give problems distinct file names")
         seen[o] = f
-    todo = [(f, o, verbose, tol_abs, max_iter, tuple(rho_starts)) for f, o in zip(files, outs)]
+    initial = None if start is None else Path(start)
+    todo = [(f, o, verbose, tol_abs, max_iter, tuple(rho_starts), initial) for f, o in zip(files, outs)]
     start, failed = time.perf_counter(), 0
 
     def report(i: int, result: tuple) -> None:

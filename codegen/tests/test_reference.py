@@ -116,6 +116,49 @@ def test_torque_limits_bound_every_control_of_the_solution(tmp_path):
     assert result["problem"]["torque_limits"] == [4.0] * 11
 
 
+def test_a_start_from_a_solution_finds_that_optimum_again(tmp_path, capsys):
+    # Started from its own solution's controls, the cascade stays at that optimum (a solver's
+    # solution that is a local lexicographic optimum is confirmed as one), and the output says
+    # how it was made.
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    first = ref.solve(ref.load_problem(path), log=lambda m: None, rho_starts=(1e4,))
+    solution = tmp_path / "solution.json"
+    solution.write_text(json.dumps({"controls": first["controls"]}))
+    assert main(["reference", str(path), "--out-dir", str(tmp_path / "out"), "--starts", "1e4", "--start",
+                 str(solution)]) == 0
+    again = _load(tmp_path / "out" / "small.json")
+    assert ref.check(again) == []
+    assert again["made_by"].endswith(f"--start {solution}")
+    assert abs(again["costs"][0] - first["costs"][0]) <= 1e-8 + ref.TOL_HIERARCHY
+    assert abs(again["costs"][1] - first["costs"][1]) <= 1e-6 * first["costs"][1]
+    assert "from the controls of" in capsys.readouterr().out
+
+
+BAD_STARTS = [
+    ("not json", "not JSON"),
+    (json.dumps({"states": []}), 'has no "controls" list'),
+    (json.dumps({"controls": [[0.0] * 11] * 9}), '"controls" is 9x11, the problem needs 10x11'),
+    (json.dumps({"controls": [[0.0] * 10] * 10}), '"controls" is 10x10'),
+    (json.dumps({"controls": [[0.0] * 11] * 9 + [[1e400] * 11]}), "non-finite"),
+    (json.dumps({"controls": [["a"] * 11] * 10}), "N lists of nv numbers"),
+]
+
+
+@pytest.mark.parametrize("text, message", BAD_STARTS, ids=[m for _, m in BAD_STARTS])
+def test_bad_starts_are_one_line_errors(tmp_path, capsys, text, message):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    start = tmp_path / "start.json"
+    start.write_text(text)
+    assert main(["reference", str(path), "--out-dir", str(tmp_path), "--start", str(start)]) == 2
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1, err
+    assert main(["reference", str(path), str(path), "--out-dir", str(tmp_path), "--start", str(start)]) == 2
+    assert "starts one problem, not 2" in capsys.readouterr().err
+    assert not (tmp_path / "small.json").exists()
+
+
 def test_ipopt_failure_is_a_clear_error(tmp_path):
     path = tmp_path / "small.toml"
     path.write_text(SMALL)
