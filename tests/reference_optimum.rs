@@ -39,6 +39,19 @@ fn controls(reference: &Value) -> Vec<Vec<f64>> {
 /// optimum), and round-off that may creep by `COST_ROUNDOFF` per iteration; the lowest task
 /// within `rel` of the reference's.
 fn assert_at_reference(what: &str, solution: &Solution, spec: &ProblemSpec, reference: &Value, rel: f64) {
+    assert_higher_at_reference(what, solution, spec, reference);
+    let stages = reference["stages"].as_array().unwrap();
+    let last = stages.len() - 1;
+    let (ours, theirs) = (solution.costs[last], stages[last]["optimum"].as_f64().unwrap());
+    assert!(
+        (ours - theirs).abs() <= rel * theirs,
+        "{what}: lowest task ({}) at {ours:e}, the reference's is {theirs:e} (more than {rel} apart)",
+        solution.task_names[last]
+    );
+}
+
+/// The higher tasks' part of [`assert_at_reference`].
+fn assert_higher_at_reference(what: &str, solution: &Solution, spec: &ProblemSpec, reference: &Value) {
     let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
     assert_eq!(reference["tol_abs"].as_f64(), Some(tol_abs), "{what}: the reference's tol_abs");
     let stages = reference["stages"].as_array().unwrap();
@@ -55,12 +68,6 @@ fn assert_at_reference(what: &str, solution: &Solution, spec: &ProblemSpec, refe
             solution.costs[j]
         );
     }
-    let (ours, theirs) = (solution.costs[last], stages[last]["optimum"].as_f64().unwrap());
-    assert!(
-        (ours - theirs).abs() <= rel * theirs,
-        "{what}: lowest task ({}) at {ours:e}, the reference's is {theirs:e} (more than {rel} apart)",
-        solution.task_names[last]
-    );
 }
 
 #[test]
@@ -151,9 +158,9 @@ fn met_reaches_that_hold_without_pull_let_test2_reach_the_references_higher_task
     // a met reach not pulled deeper into its tolerance (its pull costs the next reach, through
     // its multiplier, what the line search then refuses) and restorations that put a broken
     // reach back just inside its bound. Test 2's reaches end at the reference's optimum within
-    // the solver's resolution after 300 iterations, where with the released floor alone task 2
-    // stays 3e-6 above it; Test 3 still converges to the reference. (The effort is not claimed:
-    // Test 2's ends tens of times the reference's.)
+    // the solver's resolution after 300 iterations (task 2 4.5e-7 under the bound), where with
+    // the released floor alone task 2 stays 3e-6 above that bound; Test 3 still converges to the
+    // reference. (The effort is not claimed: Test 2's ends tens of times the reference's.)
     let (mut spec, reference) = load("test2");
     spec.settings.max_iterations = 300;
     spec.settings.lambda_min = 1e-2;
@@ -165,11 +172,7 @@ fn met_reaches_that_hold_without_pull_let_test2_reach_the_references_higher_task
     spec.settings.hold_level = 1.0;
     spec.settings.restore_level = 0.9;
     let held = spec.solve().unwrap();
-    for (j, stage) in reference["stages"].as_array().unwrap()[..3].iter().enumerate() {
-        let optimum = stage["optimum"].as_f64().unwrap();
-        let bound = optimum * (1.0 + spec.settings.tol_rel) + 2.0 * spec.settings.tol_abs;
-        assert!(held.costs[j] <= bound, "task {} at {:e}, the reference's bound {bound:e}", j + 1, held.costs[j]);
-    }
+    assert_higher_at_reference("test 2 held without pull", &held, &spec, &reference);
     let (mut spec, reference) = load("test3");
     spec.settings.lambda_min = 1e-2;
     spec.settings.release_floor = true;
@@ -193,4 +196,30 @@ fn the_reference_solver_accepts_every_settings_key_of_hddp_solve() {
     ours.sort();
     theirs.sort();
     assert_eq!(ours, theirs, "Settings fields against reference.py's SETTINGS_KEYS");
+}
+
+#[test]
+fn test3_with_binding_torque_limits_reaches_the_bounded_reference() {
+    // tests/reference/problems/test3_bounded.toml bounds the shoulders and elbows below the
+    // torques of Test 3's unbounded optimum: the bounded reference's effort is 1% higher and
+    // its torques sit on the bounds. With the defaults HDDP stops at a worse point (task 2 at
+    // 2.9e-3 m^2, "converged" by the relative test, docs/results.md); with the release rule of
+    // the bounded pass and the settings of the test above, it reaches the bounded optimum.
+    let (mut spec, reference) = load("test3_bounded");
+    let limits = spec.torque_limits.clone().expect("the problem bounds its torques");
+    let binding =
+        controls(&reference).iter().flatten().zip(limits.iter().cycle()).filter(|(u, l)| u.abs() >= 0.999 * *l).count();
+    assert!(binding > 0, "no torque of the reference at its bound");
+    spec.settings.release_clamps = true;
+    spec.settings.lambda_min = 1e-2;
+    spec.settings.release_floor = true;
+    spec.settings.hold_level = 1.0;
+    spec.settings.restore_level = 0.9;
+    spec.settings.max_iterations = 300;
+    let solution = spec.solve().unwrap();
+    assert_eq!(solution.status.to_string(), "converged", "{:?}", solution.costs);
+    for u in &solution.trajectory.controls {
+        assert!(u.iter().zip(&limits).all(|(v, l)| v.abs() <= *l), "a torque beyond its limit: {u}");
+    }
+    assert_at_reference("test 3 with binding torque limits", &solution, &spec, &reference, 0.02);
 }

@@ -178,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
                    "objective, comma-separated (default 1e1,1e4,1e6); the lowest optimum wins")
     p.add_argument("--start", metavar="SOLUTION.json",
                    help="start the cascade from the controls of a solution (hddp solve --out, or a reference) instead "
-                   "of the problem's initial controls: the lexicographic optimum nearest to it (one problem only)")
+                   "of the problem's initial controls: a local lexicographic optimum near it (one problem only)")
     p.set_defaults(run=cmd_reference)
 
     args = parser.parse_args(argv)

@@ -746,6 +746,8 @@ def load_start(path: Path, problem: Problem) -> Start:
         doc = json.loads(Path(path).read_text())
     except OSError as e:
         raise ProblemError(where, f"cannot read it ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise ProblemError(where, "not a text file; give an hddp solve --out file or a reference") from None
     except json.JSONDecodeError as e:
         raise ProblemError(where, f"not JSON ({e.msg} at line {e.lineno}); give an hddp solve --out file or a reference") from None
     controls = doc.get("controls") if isinstance(doc, dict) else None
@@ -753,7 +755,7 @@ def load_start(path: Path, problem: Problem) -> Start:
         raise ProblemError(where, "has no \"controls\" list; give an hddp solve --out file or a reference")
     try:
         u = np.array(controls, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ProblemError(where, "\"controls\" must be N lists of nv numbers") from None
     if u.shape != (problem.horizon, problem.nv):
         raise ProblemError(where, f"\"controls\" is {'x'.join(map(str, u.shape))}, the problem needs "
@@ -1010,15 +1012,15 @@ def summary(reference: dict) -> str:
 
 def _worker(job: tuple) -> tuple[str, dict | None, str | None, float]:
     path, out, verbose, tol_abs, max_iter, rho_starts, initial = job
-    start = time.perf_counter()
+    t0 = time.perf_counter()
     try:
         ref = solve_file(path, out, verbose, tol_abs, max_iter, lambda m: print(f"  [{path.name}] {m}", flush=True), rho_starts,
                          initial)
-        return str(path), ref, None, time.perf_counter() - start
+        return str(path), ref, None, time.perf_counter() - t0
     except ProblemError as e:
-        return str(path), None, f"{path}: {e}", time.perf_counter() - start
+        return str(path), None, f"{path}: {e}", time.perf_counter() - t0
     except SolveError as e:
-        return str(path), None, str(e), time.perf_counter() - start
+        return str(path), None, str(e), time.perf_counter() - t0
 
 
 def run_batch(paths: list[str], out_dir: str | None = None, verbose: bool = False, tol_abs: float | None = None,
@@ -1032,7 +1034,12 @@ def run_batch(paths: list[str], out_dir: str | None = None, verbose: bool = Fals
     if start is not None and len(files) != 1:
         raise ProblemError("--start", f"starts one problem, not {len(files)}; give a single problem file")
     if start is not None:
-        load_start(Path(start), load_problem(files[0]))  # a bad start fails here, before any solve
+        # A bad start fails here, before any solve (a bad problem file as in a solve: named).
+        try:
+            problem = load_problem(files[0], tol_abs)
+        except ProblemError as e:
+            raise ProblemError(str(files[0]), str(e)) from None
+        load_start(Path(start), problem)
     outs = [default_output(f, out_dir) for f in files]
     seen: dict[Path, Path] = {}
     for f, o in zip(files, outs):

@@ -16,7 +16,7 @@ from hddp_codegen.__main__ import main
 from hddp_codegen.robots import ROOT
 
 COMMITTED = sorted((ROOT / "tests" / "reference").glob("*.json"))
-EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest"}
+EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest", "test3_bounded"}
 
 SMALL = """
 robot = "coman"
@@ -116,7 +116,7 @@ def test_torque_limits_bound_every_control_of_the_solution(tmp_path):
     assert result["problem"]["torque_limits"] == [4.0] * 11
 
 
-def test_a_start_from_a_solution_finds_that_optimum_again(tmp_path, capsys):
+def test_a_start_from_a_solution_finds_that_optimum_again(tmp_path, capsys, monkeypatch):
     # Started from its own solution's controls, the cascade stays at that optimum (a solver's
     # solution that is a local lexicographic optimum is confirmed as one), and the output says
     # how it was made.
@@ -125,8 +125,12 @@ def test_a_start_from_a_solution_finds_that_optimum_again(tmp_path, capsys):
     first = ref.solve(ref.load_problem(path), log=lambda m: None, rho_starts=(1e4,))
     solution = tmp_path / "solution.json"
     solution.write_text(json.dumps({"controls": first["controls"]}))
+    rollouts = []
+    original = ref.Cascade.rollout
+    monkeypatch.setattr(ref.Cascade, "rollout", lambda self, u: rollouts.append(np.array(u)) or original(self, u))
     assert main(["reference", str(path), "--out-dir", str(tmp_path / "out"), "--starts", "1e4", "--start",
                  str(solution)]) == 0
+    assert np.array_equal(rollouts[0], np.array(first["controls"])), "the cascade did not start from the solution"
     again = _load(tmp_path / "out" / "small.json")
     assert ref.check(again) == []
     assert again["made_by"].endswith(f"--start {solution}")
@@ -137,6 +141,8 @@ def test_a_start_from_a_solution_finds_that_optimum_again(tmp_path, capsys):
 
 BAD_STARTS = [
     ("not json", "not JSON"),
+    (b"\xff\xfe\x00", "not a text file"),
+    (None, "cannot read it"),
     (json.dumps({"states": []}), 'has no "controls" list'),
     (json.dumps({"controls": [[0.0] * 11] * 9}), '"controls" is 9x11, the problem needs 10x11'),
     (json.dumps({"controls": [[0.0] * 10] * 10}), '"controls" is 10x10'),
@@ -150,13 +156,28 @@ def test_bad_starts_are_one_line_errors(tmp_path, capsys, text, message):
     path = tmp_path / "small.toml"
     path.write_text(SMALL)
     start = tmp_path / "start.json"
-    start.write_text(text)
+    if isinstance(text, bytes):
+        start.write_bytes(text)
+    elif text is not None:
+        start.write_text(text)
     assert main(["reference", str(path), "--out-dir", str(tmp_path), "--start", str(start)]) == 2
     err = capsys.readouterr().err
-    assert message in err and err.count("\n") == 1, err
+    assert message in err and "--start" in err and err.count("\n") == 1, err
+    assert not (tmp_path / "small.json").exists()
+
+
+def test_a_start_takes_one_good_problem(tmp_path, capsys):
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL)
+    start = tmp_path / "start.json"
+    start.write_text(json.dumps({"controls": [[0.0] * 11] * 10}))
     assert main(["reference", str(path), str(path), "--out-dir", str(tmp_path), "--start", str(start)]) == 2
     assert "starts one problem, not 2" in capsys.readouterr().err
-    assert not (tmp_path / "small.json").exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SMALL.replace("horizon = 10", "horizon = 0"))
+    assert main(["reference", str(bad), "--out-dir", str(tmp_path), "--start", str(start)]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "horizon" in err and err.count("\n") == 1, err
 
 
 def test_ipopt_failure_is_a_clear_error(tmp_path):

@@ -253,8 +253,8 @@ impl LineSearch {
             let (c, tol) = (self.trial_costs[k], settings.tol_abs);
             let own = match k <= j {
                 true if r.lin.shifted(k) => 1.0,
-                // A task near its tolerance, to just inside its bound's slack (tol_abs, or the
-                // lowest cost so far if that is higher: `higher_bound`).
+                // A task near its tolerance, to `restore_level` of the tolerance or of its
+                // lowest cost so far, if higher (`Settings::restore_level`).
                 true if settings.restore_level > 0.0 && c < NEAR_TOLERANCE * tol => {
                     pull_to(c, settings.restore_level * tol.max(at.lowest[k]))
                 }

@@ -66,8 +66,8 @@ pub struct Settings {
     /// linearization, one backward pass and one rollout.
     pub corrections: usize,
     /// Whether a task within `tol_abs` is a constraint to keep rather than an objective to
-    /// chase: its own gradient is scaled so that its Gauss-Newton model aims at a quarter of
-    /// the tolerance (below that, it takes no step of its own), while its null space and
+    /// chase: its own gradient is scaled so that its Gauss-Newton model aims at `hold_level`
+    /// of the tolerance (below that, it takes no step of its own), while its null space and
     /// feedback stay for the tasks below. Without it, a satisfied task keeps driving its cost
     /// towards zero with the full gradient, which the lower tasks pay for.
     pub hold_satisfied: bool,
@@ -77,11 +77,13 @@ pub struct Settings {
     /// tasks below nothing for progress the hierarchy does not count (a change within the
     /// tolerance); only a restoration acts, once its bound is broken (`restore_level`).
     pub hold_level: f64,
-    /// The fraction of its bound's slack (`tol_abs`, or the task's lowest cost so far if
-    /// higher) that a restoration aims a task near its tolerance at (cost below `1e3 tol_abs`;
-    /// `[0, 1)`; default 0: the hold's pull, back towards zero). 0.9 restores the bound with
-    /// little change (a second-order correction, not a new solve of the task), which the tasks
-    /// below pay for through the task's multiplier (`docs/hddp-derivation.md` 6.5).
+    /// With `restore_level = l > 0`, a restoration aims each task it restores whose trial cost is
+    /// below `1e3 tol_abs` at `l max(tol_abs, c*)`, `c*` the task's lowest cost so far: just
+    /// inside the tolerance for a met task, a little below its best so far for one not yet met
+    /// (`[0, 1)`; default 0: every restored task by its hold's pull, `hold_satisfied` or not).
+    /// 0.9 corrects a broken tolerance with little change (a second-order correction, not a new
+    /// solve of the task), which the tasks below pay for through the task's multiplier
+    /// (`docs/hddp-derivation.md` 6.5).
     pub restore_level: f64,
     /// Whether a task within `tol_abs` leaves the tasks below the slack of the cascade (3):
     /// once the higher tasks have settled, a satisfied final least-squares task (a reach) aims
