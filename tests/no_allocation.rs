@@ -123,6 +123,32 @@ fn hddp_iterations_with_the_tolerance_slack_allocate_nothing() {
 }
 
 #[test]
+fn hddp_iterations_with_the_best_measured_settings_allocate_nothing() {
+    // The released floor, hold_level, restore_level and gradient_in_range (docs/results.md),
+    // on Test 2, whose task 2 carries gradient outside its curvature's range.
+    let robot = robots::robot("coman").unwrap();
+    let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test2(), &[], Ending::Paper).unwrap()).unwrap();
+    let settings = Settings::builder()
+        .max_iterations(100)
+        .lambda_min(1e-2)
+        .release_floor(true)
+        .hold_level(1.0)
+        .restore_level(0.9)
+        .gradient_in_range(true)
+        .build()
+        .unwrap();
+    let mut hddp = Hddp::new(problem, settings).unwrap();
+    hddp.reset().unwrap();
+    let iterations = 40;
+    let n = allocations(|| {
+        for _ in 0..iterations {
+            hddp.iterate().unwrap();
+        }
+    });
+    assert_eq!(n, 0, "HDDP with the best measured settings allocated {n} times in {iterations} iterations");
+}
+
+#[test]
 fn hddp_iterations_on_the_native_model_allocate_nothing() {
     // ABA rollouts, finite-difference Jacobians, native frame kinematics.
     let robot = robots::robot("coman").unwrap();

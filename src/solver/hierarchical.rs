@@ -86,6 +86,10 @@ pub struct Hierarchical {
     z_start: DMatrix<f64>,
     /// The current task's clamps at this step, `(control, bound)` (capacity nu).
     clamps: Vec<(usize, f64)>,
+    /// `Settings::gradient_in_range` of the current pass, and per task the largest gradient
+    /// norm in the free directions at the steps processed so far.
+    gradient_in_range: bool,
+    grad_scale: Vec<f64>,
     #[cfg(test)]
     pub(crate) fault: Fault,
 }
@@ -155,6 +159,8 @@ impl Hierarchical {
             b_start: DMatrix::zeros(nu, nx),
             z_start: DMatrix::zeros(nu, nu),
             clamps: Vec::with_capacity(4 * nu),
+            gradient_in_range: false,
+            grad_scale: vec![0.0; tasks],
             #[cfg(test)]
             fault: Fault::None,
         }
@@ -170,6 +176,8 @@ impl Hierarchical {
         policy: &mut Policy,
     ) -> Result<BackwardOutcome> {
         let tasks = self.vx.len();
+        self.gradient_in_range = settings.gradient_in_range;
+        self.grad_scale.fill(0.0);
         for k in 0..tasks {
             self.vx[k].copy_from(&lin.final_[k].x);
             self.stats[k] = TaskStats::default();
@@ -507,22 +515,39 @@ impl Hierarchical {
         } else {
             0
         };
+        // With `gradient_in_range`, an unsatisfied task's gradient outside its curvature's
+        // range is kept from the tasks below too (derivation 4.1).
+        let outside = self.gradient_in_range && pass.pull >= 1.0 && self.gradient_direction(k, free, rank);
+        let kept = rank + usize::from(outside);
         if rank == 0 {
-            return Some(0);
+            if kept > 0 && self.projects() {
+                let z = self.z.columns(0, free);
+                matmul(
+                    1.0,
+                    &z,
+                    &self.basis.view((0, 1), (free, free - 1)),
+                    0.0,
+                    &mut self.z_next.columns_mut(0, free - 1),
+                );
+                let (z, z_next) = (&mut self.z, &mut self.z_next);
+                z.columns_mut(0, free - 1).copy_from(&z_next.columns(0, free - 1));
+            }
+            return Some(kept);
         }
         // Directions used by task k (P) and those left below (the new Z).
         let z = self.z.columns(0, free);
         matmul(1.0, &z, &self.basis.view((0, 0), (free, rank)), 0.0, &mut self.p.columns_mut(0, rank));
-        if rank < free {
+        if kept < free {
             matmul(
                 1.0,
                 &z,
-                &self.basis.view((0, rank), (free, free - rank)),
+                &self.basis.view((0, kept), (free, free - kept)),
                 0.0,
-                &mut self.z_next.columns_mut(0, free - rank),
+                &mut self.z_next.columns_mut(0, free - kept),
             );
         }
         // Regularised model: Quu + lambda fu^T fu, Qux + lambda fu^T fx (Levenberg on x_{i+1}).
+        let q = &self.q[k];
         self.quu_reg.copy_from(&q.uu);
         self.qux_reg.copy_from(&q.ux);
         if lambda > 0.0 {
@@ -567,12 +592,52 @@ impl Hierarchical {
         self.tmp_u.gemv(1.0, &q.uu, &self.d, 0.0);
         self.stats[k].dv_quadratic += self.d.dot(&self.tmp_u);
         self.a += &self.d;
-        if rank < free && self.projects() {
+        if kept < free && self.projects() {
             let (z, z_next) = (&mut self.z, &mut self.z_next);
-            z.columns_mut(0, free - rank).copy_from(&z_next.columns(0, free - rank));
+            z.columns_mut(0, free - kept).copy_from(&z_next.columns(0, free - kept));
         }
         debug_assert!(nu >= free);
-        Some(rank)
+        Some(kept)
+    }
+
+    /// Whether task `k`'s gradient at the higher tasks' step, `Z^T (Q_u + Q_uu a)`, has a part
+    /// outside its curvature's range (the first `rank` columns of `basis`) above
+    /// `GRADIENT_RANGE_TOL` of the task's gradient scale; if so, that part's direction becomes column `rank` of
+    /// `basis` (a Householder reflection of the null columns, which stay orthonormal and span
+    /// the rest), for the tasks below to leave alone. Derivation 4.1.
+    fn gradient_direction(&mut self, k: usize, free: usize, rank: usize) -> bool {
+        let q = &self.q[k];
+        self.grad.copy_from(&q.u);
+        self.grad.gemv(1.0, &q.uu, &self.a, 1.0);
+        let z = self.z.columns(0, free);
+        let mut gz = self.hv.rows_mut(0, free);
+        gz.gemv_tr(1.0, &z, &self.grad, 0.0);
+        let total = gz.norm();
+        // Relative to the largest gradient the task showed at this or a later step (as the rank
+        // threshold, `step`): where later steps correct the task, its gradient is round-off.
+        self.grad_scale[k] = self.grad_scale[k].max(total);
+        if rank >= free {
+            return false;
+        }
+        let m = free - rank;
+        let null = self.basis.view((0, rank), (free, m));
+        let mut c = self.zv.rows_mut(0, m);
+        c.gemv_tr(1.0, &null, &gz, 0.0);
+        let outside = c.norm();
+        if !(outside > GRADIENT_RANGE_TOL * self.grad_scale[k]) {
+            return false;
+        }
+        // Householder: null * (I - 2 v v^T / v^T v) has c / |c| as its first column.
+        c /= outside;
+        let sign = if c[0] >= 0.0 { 1.0 } else { -1.0 };
+        c[0] += sign;
+        let v2 = c.norm_squared();
+        let v = self.zv.rows(0, m);
+        let mut w = self.tmp_u.rows_mut(0, free);
+        w.gemv(1.0, &self.basis.view((0, rank), (free, m)), &v, 0.0);
+        let mut null = self.basis.view_mut((0, rank), (free, m));
+        null.ger(-2.0 / v2, &self.tmp_u.rows(0, free), &v, 1.0);
+        true
     }
 }
 
@@ -597,6 +662,10 @@ fn worst_violation(a: &DVector<f64>, lo: &DVector<f64>, hi: &DVector<f64>, clamp
     }
     worst
 }
+
+/// A task's gradient outside its curvature's range counts when above this fraction of the
+/// largest gradient the task showed at this or a later step (below it: round-off).
+const GRADIENT_RANGE_TOL: f64 = 1e-6;
 
 /// Relative threshold of the factorisation of a final Hessian: what remains is round-off.
 const FACTOR_TOL: f64 = 1e-13;

@@ -98,6 +98,14 @@ pub struct Settings {
     /// with bounds; off by default, because on CoMan it can cost the convergence (measured in
     /// `docs/results.md`). No effect without bounds.
     pub release_clamps: bool,
+    /// Whether an unsatisfied task's range, which the tasks below must leave alone, also holds
+    /// its gradient's part outside its curvature's range (`docs/hddp-derivation.md` 4.1). A
+    /// direction whose curvature falls below `rank_tol` is otherwise handed down while it still
+    /// carries gradient (a large residual along an arm's near-singular direction), and the
+    /// lower tasks' steps along it raise the task at first order: measured on Test 2, task 3's
+    /// step raised task 2 by 4.6e-9 per step. Off by default: it keeps the priorities better,
+    /// and the effort pays for it (Test 2: 71.6 against 45.5, `docs/results.md`).
+    pub gradient_in_range: bool,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
     /// about a millisecond, and on a machine shared with other work extra threads compete for
@@ -133,6 +141,7 @@ impl Default for Settings {
             restore_level: 0.0,
             use_slack: false,
             release_clamps: false,
+            gradient_in_range: false,
             threads: 1,
             verbose: false,
         }
@@ -285,6 +294,8 @@ setters! {
     use_slack: bool,
     /// See [`Settings::release_clamps`].
     release_clamps: bool,
+    /// See [`Settings::gradient_in_range`].
+    gradient_in_range: bool,
     /// See [`Settings::threads`].
     threads: usize,
     /// See [`Settings::verbose`].

@@ -290,6 +290,26 @@ fn robot_scaled_problem_keeps_the_lexicographic_optimum() {
 }
 
 #[test]
+fn holding_the_gradient_outside_the_range_keeps_every_lq_step_exact() {
+    // Settings::gradient_in_range: on LQ problems each task's gradient lies in its curvature's
+    // range (to round-off), so the one step is still the lexicographic optimum.
+    let cases = [
+        ("conflicting", robot_like(4, 12, 0.05, false, 1)),
+        ("running", robot_like(5, 10, 0.05, true, 3)),
+        ("under-actuated", underactuated(7)),
+        ("robot-scaled", robot_like(6, 50, 0.005, true, 4)),
+    ];
+    for (what, lq) in cases {
+        let mut settings = one_step_settings();
+        settings.gradient_in_range = true;
+        let solution = Hddp::new(lq.problem(), settings).unwrap().solve().unwrap();
+        assert!(solution.log[0].accepted, "{what}: first step rejected");
+        let gap = relative_gap(&stacked(&solution), &lq.lexicographic_optimum());
+        assert!(gap < 1e-9, "{what}: with gradient_in_range HDDP differs from the lexicographic optimum by {gap:e}");
+    }
+}
+
+#[test]
 fn the_comparison_detects_a_missing_projector_or_a_wrong_value_update() {
     let lq = underactuated(5);
     let reference = lq.lexicographic_optimum();
