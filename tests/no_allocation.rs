@@ -103,19 +103,24 @@ fn bounded_hddp_iterations_allocate_nothing() {
     assert_eq!(n, 0, "bounded HDDP allocated {n} times in {ITERATIONS} iterations");
 }
 
+/// Allocations of `iterations` iterations of `hddp` after a reset.
+fn allocations_of_iterations<D: hddp::dynamics::DiscreteDynamics>(hddp: &mut Hddp<D>, iterations: usize) -> usize {
+    hddp.reset().unwrap();
+    allocations(|| {
+        for _ in 0..iterations {
+            hddp.iterate().unwrap();
+        }
+    })
+}
+
 #[test]
 fn hddp_iterations_with_the_tolerance_slack_allocate_nothing() {
     let robot = robots::robot("coman").unwrap();
     let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
     let settings = Settings::builder().max_iterations(100).use_slack(true).build().unwrap();
     let mut hddp = Hddp::new(problem, settings).unwrap();
-    hddp.reset().unwrap();
     let iterations = 40;
-    let n = allocations(|| {
-        for _ in 0..iterations {
-            hddp.iterate().unwrap();
-        }
-    });
+    let n = allocations_of_iterations(&mut hddp, iterations);
     // Task 1 on its tolerance, not at a quarter of it: the shifts ran.
     let task1 = hddp.current().1[0];
     assert!(task1 > 0.5 * 1e-8 && task1 <= 1e-8, "task 1 at {task1:e}: no target shift ran");
@@ -138,13 +143,8 @@ fn hddp_iterations_with_the_best_measured_settings_allocate_nothing() {
         .build()
         .unwrap();
     let mut hddp = Hddp::new(problem, settings).unwrap();
-    hddp.reset().unwrap();
     let iterations = 40;
-    let n = allocations(|| {
-        for _ in 0..iterations {
-            hddp.iterate().unwrap();
-        }
-    });
+    let n = allocations_of_iterations(&mut hddp, iterations);
     assert_eq!(n, 0, "HDDP with the best measured settings allocated {n} times in {iterations} iterations");
 }
 

@@ -152,6 +152,15 @@ fn a_released_floor_lets_test3_converge_to_the_reference() {
     assert_at_reference("test 3 with a released floor", &solution, &spec, &reference, 0.01);
 }
 
+/// The best settings measured from the paper's start (docs/results.md): the released floor,
+/// reaches that hold without pull and restorations just inside their bound.
+fn best_settings(spec: &mut ProblemSpec) {
+    spec.settings.lambda_min = 1e-2;
+    spec.settings.release_floor = true;
+    spec.settings.hold_level = 1.0;
+    spec.settings.restore_level = 0.9;
+}
+
 #[test]
 fn met_reaches_that_hold_without_pull_let_test2_reach_the_references_higher_tasks() {
     // The best settings measured from the paper's start (docs/results.md): the released floor,
@@ -169,15 +178,11 @@ fn met_reaches_that_hold_without_pull_let_test2_reach_the_references_higher_task
     let optimum = reference["stages"][1]["optimum"].as_f64().unwrap();
     let bound = optimum * (1.0 + spec.settings.tol_rel) + 2.0 * spec.settings.tol_abs;
     assert!(floor.costs[1] > bound, "with the floor alone task 2 reached the reference ({:e})", floor.costs[1]);
-    spec.settings.hold_level = 1.0;
-    spec.settings.restore_level = 0.9;
+    best_settings(&mut spec);
     let held = spec.solve().unwrap();
     assert_higher_at_reference("test 2 held without pull", &held, &spec, &reference);
     let (mut spec, reference) = load("test3");
-    spec.settings.lambda_min = 1e-2;
-    spec.settings.release_floor = true;
-    spec.settings.hold_level = 1.0;
-    spec.settings.restore_level = 0.9;
+    best_settings(&mut spec);
     spec.settings.max_iterations = 150;
     let solution = spec.solve().unwrap();
     assert_eq!(solution.status.to_string(), "converged", "{:?}", solution.costs);
@@ -211,10 +216,7 @@ fn test3_with_binding_torque_limits_reaches_the_bounded_reference() {
         controls(&reference).iter().flatten().zip(limits.iter().cycle()).filter(|(u, l)| u.abs() >= 0.999 * *l).count();
     assert!(binding > 0, "no torque of the reference at its bound");
     spec.settings.release_clamps = true;
-    spec.settings.lambda_min = 1e-2;
-    spec.settings.release_floor = true;
-    spec.settings.hold_level = 1.0;
-    spec.settings.restore_level = 0.9;
+    best_settings(&mut spec);
     spec.settings.max_iterations = 300;
     let solution = spec.solve().unwrap();
     assert_eq!(solution.status.to_string(), "converged", "{:?}", solution.costs);
