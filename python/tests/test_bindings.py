@@ -134,10 +134,18 @@ def test_a_solve_releases_the_gil_and_stops_on_ctrl_c():
 
     worker = threading.Thread(target=other)
     worker.start()
-    with pytest.raises(KeyboardInterrupt):
+    interrupted, during = False, None
+    try:
         started.set()
-        p.solve()
+        solution = p.solve()
+        during = len(ticks)  # how far the other thread got while the solve ran
+    except KeyboardInterrupt:
+        interrupted = True
     worker.join()
+    # On a failure, say which part failed: the other thread never ran during the solve (the
+    # GIL was held), or it sent Ctrl-C and the solve did not stop on it.
+    assert interrupted, (f"the solve ended without KeyboardInterrupt after {solution.iterations} iterations "
+                         f"({solution.status}); the other thread ticked {during} of 20 times while it ran")
     assert len(ticks) == 20
 
 
