@@ -7,6 +7,7 @@ from __future__ import annotations
 import _thread
 import json
 import os
+import signal
 import subprocess
 import threading
 import time
@@ -132,6 +133,9 @@ def test_a_solve_releases_the_gil_and_stops_on_ctrl_c():
             time.sleep(0.001)
         _thread.interrupt_main()
 
+    # Ctrl-C must reach Python's handler: a process started in the background by a
+    # non-interactive shell inherits SIGINT ignored, and then interrupt_main does nothing.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     worker = threading.Thread(target=other)
     worker.start()
     interrupted, during = False, None
@@ -141,7 +145,9 @@ def test_a_solve_releases_the_gil_and_stops_on_ctrl_c():
         during = len(ticks)  # how far the other thread got while the solve ran
     except KeyboardInterrupt:
         interrupted = True
-    worker.join()
+    finally:
+        worker.join()
+        signal.signal(signal.SIGINT, previous)
     # On a failure, say which part failed: the other thread never ran during the solve (the
     # GIL was held), or it sent Ctrl-C and the solve did not stop on it.
     assert interrupted, (f"the solve ended without KeyboardInterrupt after {solution.iterations} iterations "
