@@ -1,6 +1,6 @@
 //! The solvers on the paper's Test 2 (CoMan, N = 50, K = 4: three reaches and effort):
-//! one linearization (on one and two threads), one backward pass (also with torque bounds),
-//! one forward pass, and whole solves.
+//! one linearization (on one and two threads), one backward pass (also with torque bounds,
+//! and with `gradient_in_range`), one forward pass, and whole solves.
 //! `cargo bench --bench solver`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -74,6 +74,19 @@ fn bench(c: &mut Criterion) {
         let mut solver = Hddp::new(p, settings.clone()).unwrap();
         solver.reset().unwrap();
         solver.linearize().unwrap();
+        g.bench_function(name, |b| b.iter(|| solver.backward_pass().unwrap()));
+    }
+    g.finish();
+
+    // The backward pass with and without Settings::gradient_in_range, at the same nominal
+    // (the start), in the same run.
+    let mut g = c.benchmark_group("test2_gradient_in_range");
+    for on in [false, true] {
+        let st = Settings::builder().gradient_in_range(on).build().unwrap();
+        let mut solver = Hddp::new(problem(), st).unwrap();
+        solver.reset().unwrap();
+        solver.linearize().unwrap();
+        let name = if on { "with_backward_pass" } else { "without_backward_pass" };
         g.bench_function(name, |b| b.iter(|| solver.backward_pass().unwrap()));
     }
     g.finish();
