@@ -985,17 +985,16 @@ def problem_files(paths: list[str]) -> list[Path]:
 
 def solve_file(path: Path, out: Path, verbose: bool = False, tol_abs: float | None = None,
                max_iter: int = MAX_ITER, log=print, rho_starts: tuple[float, ...] = RHO_STARTS,
-               start: Path | None = None) -> dict:
-    """Solves one problem file (from the controls of the solution file ``start``, if given),
-    checks the reference and writes it (atomically) to ``out``."""
+               start: Start | None = None) -> dict:
+    """Solves one problem file (from the controls of ``start``, a loaded solution file, if
+    given), checks the reference and writes it (atomically) to ``out``."""
     from .io import write_atomic
 
     problem = load_problem(path, tol_abs)
-    initial = None if start is None else load_start(start, problem)
     names = ", ".join(t.name for t in problem.tasks)
     log(f"{path.name}: {problem.robot}, N = {problem.horizon}, solver {problem.solver}, tasks: {names}"
-        + (f", from the controls of {start}" if start is not None else ""))
-    reference = solve(problem, verbose, max_iter, log, rho_starts, initial)
+        + (f", from the controls of {start.path}" if start is not None else ""))
+    reference = solve(problem, verbose, max_iter, log, rho_starts, start)
     faults = check(reference)
     if faults:
         raise SolveError(f"{path.name}: the solution fails its checks: {'; '.join(faults)}")
@@ -1033,20 +1032,20 @@ def run_batch(paths: list[str], out_dir: str | None = None, verbose: bool = Fals
     files = problem_files(paths)
     if start is not None and len(files) != 1:
         raise ProblemError("--start", f"starts one problem, not {len(files)}; give a single problem file")
+    initial = None
     if start is not None:
-        # A bad start fails here, before any solve (a bad problem file as in a solve: named).
+        # Read and checked once, here, before any solve (a bad problem file named as in a solve).
         try:
             problem = load_problem(files[0], tol_abs)
         except ProblemError as e:
             raise ProblemError(str(files[0]), str(e)) from None
-        load_start(Path(start), problem)
+        initial = load_start(Path(start), problem)
     outs = [default_output(f, out_dir) for f in files]
     seen: dict[Path, Path] = {}
     for f, o in zip(files, outs):
         if o in seen:
             raise ProblemError(str(f), f"writes the same output {o} as {seen[o]}; give problems distinct file names")
         seen[o] = f
-    initial = None if start is None else Path(start)
     todo = [(f, o, verbose, tol_abs, max_iter, tuple(rho_starts), initial) for f, o in zip(files, outs)]
     start, failed = time.perf_counter(), 0
 

@@ -13,7 +13,9 @@
 //! curvature (lambda, section IV.A) and the damped pseudoinverse (mu).
 
 use super::backward::{sealed, BackwardOutcome, TaskPass, TaskStats};
-use super::linalg::{cholesky_in_place, cholesky_solve, gemm_tr, matmul, outer_products, range_basis, RangeWorkspace};
+use super::linalg::{
+    cholesky_in_place, cholesky_solve, gemm_tr, matmul, outer_products, range_basis, reflect_onto_first, RangeWorkspace,
+};
 use super::linearize::Linearization;
 use super::qfunction::{levenberg_scale, q_terms, value_update, Scratch};
 use super::settings::Settings;
@@ -472,21 +474,12 @@ impl Hierarchical {
         }
         self.a[j] = target;
         self.b.row_mut(j).fill(0.0);
-        // The free directions orthogonal to z: columns 2.. of Z H, with the Householder
-        // reflection H = I - 2 v v^T / |v|^2, v = z / |z| + sign(z_0) e_0, which maps z to e_0.
-        let norm = n2.sqrt();
+        // The free directions orthogonal to z: the columns after the first of Z H, H the
+        // reflection that puts Z's direction along z first.
         let mut v = self.hv.rows_mut(0, free); // still row j of Z
-        v /= norm;
-        let sign = if v[0] >= 0.0 { 1.0 } else { -1.0 };
-        v[0] += sign;
-        let v2 = v.norm_squared();
-        let v = self.hv.rows(0, free);
-        self.zv.gemv(1.0, &self.z.columns(0, free), &v, 0.0);
-        let mut zn = self.z_next.columns_mut(0, free);
-        zn.copy_from(&self.z.columns(0, free));
-        zn.ger(-2.0 / v2, &self.zv, &v, 1.0);
+        reflect_onto_first(&mut self.z.columns_mut(0, free), &mut v, n2.sqrt(), &mut self.zv);
         for c in 1..free {
-            self.z.column_mut(c - 1).copy_from(&self.z_next.column(c));
+            self.z.swap_columns(c - 1, c);
         }
         true
     }
@@ -520,32 +513,12 @@ impl Hierarchical {
         let outside = self.gradient_in_range && pass.pull >= 1.0 && self.gradient_direction(k, free, rank);
         let kept = rank + usize::from(outside);
         if rank == 0 {
-            if kept > 0 && self.projects() {
-                let z = self.z.columns(0, free);
-                matmul(
-                    1.0,
-                    &z,
-                    &self.basis.view((0, 1), (free, free - 1)),
-                    0.0,
-                    &mut self.z_next.columns_mut(0, free - 1),
-                );
-                let (z, z_next) = (&mut self.z, &mut self.z_next);
-                z.columns_mut(0, free - 1).copy_from(&z_next.columns(0, free - 1));
-            }
+            self.pass_down(free, kept);
             return Some(kept);
         }
-        // Directions used by task k (P) and those left below (the new Z).
+        // Directions used by task k (P); those left below become the new Z at the end.
         let z = self.z.columns(0, free);
         matmul(1.0, &z, &self.basis.view((0, 0), (free, rank)), 0.0, &mut self.p.columns_mut(0, rank));
-        if kept < free {
-            matmul(
-                1.0,
-                &z,
-                &self.basis.view((0, kept), (free, free - kept)),
-                0.0,
-                &mut self.z_next.columns_mut(0, free - kept),
-            );
-        }
         // Regularised model: Quu + lambda fu^T fu, Qux + lambda fu^T fx (Levenberg on x_{i+1}).
         let q = &self.q[k];
         self.quu_reg.copy_from(&q.uu);
@@ -592,12 +565,22 @@ impl Hierarchical {
         self.tmp_u.gemv(1.0, &q.uu, &self.d, 0.0);
         self.stats[k].dv_quadratic += self.d.dot(&self.tmp_u);
         self.a += &self.d;
-        if kept < free && self.projects() {
-            let (z, z_next) = (&mut self.z, &mut self.z_next);
-            z.columns_mut(0, free - kept).copy_from(&z_next.columns(0, free - kept));
-        }
+        self.pass_down(free, kept);
         debug_assert!(nu >= free);
         Some(kept)
+    }
+
+    /// `Z <- Z W_0`, `W_0` the columns of `basis` after the first `kept` (of `free`): the
+    /// directions a task leaves to the tasks below (unless a test fault keeps them all).
+    fn pass_down(&mut self, free: usize, kept: usize) {
+        if kept == 0 || kept >= free || !self.projects() {
+            return;
+        }
+        let left = free - kept;
+        let z = self.z.columns(0, free);
+        matmul(1.0, &z, &self.basis.view((0, kept), (free, left)), 0.0, &mut self.z_next.columns_mut(0, left));
+        let (z, z_next) = (&mut self.z, &mut self.z_next);
+        z.columns_mut(0, left).copy_from(&z_next.columns(0, left));
     }
 
     /// Whether task `k`'s gradient at the higher tasks' step, `Z^T (Q_u + Q_uu a)`, has a part
@@ -627,16 +610,8 @@ impl Hierarchical {
         if !(outside > GRADIENT_RANGE_TOL * self.grad_scale[k]) {
             return false;
         }
-        // Householder: null * (I - 2 v v^T / v^T v) has c / |c| as its first column.
-        c /= outside;
-        let sign = if c[0] >= 0.0 { 1.0 } else { -1.0 };
-        c[0] += sign;
-        let v2 = c.norm_squared();
-        let v = self.zv.rows(0, m);
-        let mut w = self.tmp_u.rows_mut(0, free);
-        w.gemv(1.0, &self.basis.view((0, rank), (free, m)), &v, 0.0);
         let mut null = self.basis.view_mut((0, rank), (free, m));
-        null.ger(-2.0 / v2, &self.tmp_u.rows(0, free), &v, 1.0);
+        reflect_onto_first(&mut null, &mut c, outside, &mut self.tmp_u.rows_mut(0, free));
         true
     }
 }

@@ -230,6 +230,30 @@ impl RangeWorkspace {
     }
 }
 
+/// `m <- m H` in place, `H = I - 2 v v^T / |v|^2` the Householder reflection with
+/// `v = c / |c| + sign(c_0) e_0`, which maps `c / |c|` to `-sign(c_0) e_0`: afterwards the first
+/// column of `m` lies along (the old) `m c`, and if the columns of `m` were orthonormal, the
+/// others are an orthonormal basis of the rest of their span. `c` (`norm` = `|c| > 0`) becomes
+/// `v`; `w` (one entry per row of `m`) is scratch. Used to split one direction off a basis
+/// (a clamped control, a gradient outside a task's range).
+pub(crate) fn reflect_onto_first<R: Dim, C: Dim, S1, S2, S3>(
+    m: &mut Matrix<f64, R, C, S1>,
+    c: &mut Matrix<f64, C, U1, S2>,
+    norm: f64,
+    w: &mut Matrix<f64, R, U1, S3>,
+) where
+    S1: StorageMut<f64, R, C>,
+    S2: StorageMut<f64, C, U1>,
+    S3: StorageMut<f64, R, U1>,
+{
+    *c /= norm;
+    let sign = if c[0] >= 0.0 { 1.0 } else { -1.0 };
+    c[0] += sign;
+    let v2 = c.norm_squared();
+    w.gemv(1.0, m, c, 0.0);
+    m.ger(-2.0 / v2, w, c, 1.0);
+}
+
 /// Orthonormal basis of the range and null space of the symmetric positive-semidefinite
 /// `h[..n, ..n]`: writes an orthogonal `basis[..n, ..n]` whose first `r` columns span the
 /// range, the others the null space, and returns `r`. Directions of curvature at or below
