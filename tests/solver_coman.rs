@@ -67,6 +67,28 @@ fn with_one_task_hddp_and_ilqr_give_the_same_iterates() {
 }
 
 #[test]
+fn a_lone_tasks_line_search_only_backtracks() {
+    // iLQR's line search (Tassa et al.): a trial that does not decrease the cost enough is
+    // halved, nothing else. A restoration (a linearization, a pass and one more rollout at the
+    // trial) is for the tasks above the lowest; a lone task has none, so an iteration that
+    // accepted step size beta^m ran exactly m + 1 rollouts. Table II's Test 2 at w = 10, where
+    // the steps are cut to 2^-3 and below.
+    let robot = coman();
+    let paper = hddp::experiments::paper::test2();
+    let weighted = hddp::experiments::paper::weighted(robot, &paper, &[], 10.0).unwrap();
+    let settings = Settings::builder().max_iterations(40).build().unwrap();
+    let beta = settings.step_beta;
+    let solution = Ilqr::new(problem(robot, weighted), settings).unwrap().solve().unwrap();
+    let mut backtracked = 0;
+    for entry in solution.log.iter().filter(|e| e.accepted) {
+        let cuts = (entry.steps[0].ln() / beta.ln()).round() as usize;
+        assert_eq!(entry.rollouts, cuts + 1, "iteration {}: step {}", entry.iteration, entry.steps[0]);
+        backtracked += usize::from(cuts > 0);
+    }
+    assert!(backtracked > 5, "the line search was exercised: {backtracked} iterations backtracked");
+}
+
+#[test]
 fn test2_reaches_task_one_and_never_trades_a_higher_task_for_a_lower_one() {
     let robot = coman();
     // The bottom (effort) task of the paper's final-cost formulation converges slowly (the

@@ -14,7 +14,8 @@
 
 use super::backward::{sealed, BackwardOutcome, TaskPass, TaskStats};
 use super::linalg::{
-    cholesky_in_place, cholesky_solve, gemm_tr, matmul, outer_products, range_basis, reflect_onto_first, RangeWorkspace,
+    cholesky_in_place, cholesky_solve_wide, gemm_tr, matmul, outer_products, range_basis, reflect_onto_first,
+    RangeWorkspace,
 };
 use super::linearize::Linearization;
 use super::qfunction::{levenberg_scale, q_terms, value_update, Scratch};
@@ -66,6 +67,8 @@ pub struct Hierarchical {
     grad: DVector<f64>,
     gx: DMatrix<f64>,
     rhs: DMatrix<f64>,
+    /// Transposed right-hand sides of the solve with `hr` ([`cholesky_solve_wide`]).
+    solve_work: DMatrix<f64>,
     d: DVector<f64>,
     tmp_u: DVector<f64>,
     lambda_eff: Vec<f64>,
@@ -145,6 +148,7 @@ impl Hierarchical {
             grad: DVector::zeros(nu),
             gx: DMatrix::zeros(nu, nx),
             rhs: DMatrix::zeros(nu, nx + 1),
+            solve_work: DMatrix::zeros(nx + 1, nu),
             d: DVector::zeros(nu),
             tmp_u: DVector::zeros(nu),
             lambda_eff: vec![0.0; tasks],
@@ -553,7 +557,7 @@ impl Hierarchical {
         if !cholesky_in_place(&mut self.hr, rank) {
             return None;
         }
-        cholesky_solve(&self.hr, rank, &mut self.rhs, nx + 1);
+        cholesky_solve_wide(&self.hr, rank, &mut self.rhs, nx + 1, &mut self.solve_work);
         // d = -P y (eq. 8, feed-forward), B -= P Y (feedback), a += d.
         self.d.gemv(-1.0, &p, &self.rhs.view((0, 0), (rank, 1)).column(0), 0.0);
         matmul(-1.0, &p, &self.rhs.view((0, 1), (rank, nx)), 1.0, &mut self.b);

@@ -438,6 +438,61 @@ pub(crate) fn cholesky_solve(l: &DMatrix<f64>, n: usize, b: &mut DMatrix<f64>, c
     }
 }
 
+/// [`cholesky_solve`] for many right-hand sides at once, bit for bit the same: `b[..n, ..cols]`
+/// is transposed into `work` (at least `cols x n`), so that each substitution step updates one
+/// contiguous column over every right-hand side (independent operations the CPU overlaps and
+/// vectorises, where one column at a time is a chain of dependent ones), then copied back.
+pub(crate) fn cholesky_solve_wide(
+    l: &DMatrix<f64>,
+    n: usize,
+    b: &mut DMatrix<f64>,
+    cols: usize,
+    work: &mut DMatrix<f64>,
+) {
+    assert!(work.nrows() >= cols && work.ncols() >= n, "cholesky_solve_wide: work is smaller than cols x n");
+    let rows = work.nrows();
+    for c in 0..cols {
+        for (i, v) in b.column(c).iter().take(n).enumerate() {
+            work[(c, i)] = *v;
+        }
+    }
+    let y = work.as_mut_slice();
+    let col = |k: usize| k * rows..k * rows + cols;
+    // Forward: x_k /= l_kk, then x_i -= l_ik x_k for i > k (each x_i sees the k in increasing order).
+    for k in 0..n {
+        let lk = l.column(k);
+        let lk = &lk.as_slice()[..n];
+        let (head, tail) = y.split_at_mut((k + 1) * rows);
+        let yk = &mut head[col(k)];
+        yk.iter_mut().for_each(|v| *v /= lk[k]);
+        for i in k + 1..n {
+            let off = (i - k - 1) * rows;
+            let yi = &mut tail[off..off + cols];
+            let lik = lk[i];
+            yi.iter_mut().zip(yk.iter()).for_each(|(v, xk)| *v -= lik * xk);
+        }
+    }
+    // Backward: x_i = (x_i - sum_{k > i} l_ki x_k) / l_ii, the sum subtracted in increasing k.
+    for i in (0..n).rev() {
+        let li = l.column(i);
+        let li = &li.as_slice()[..n];
+        let (head, tail) = y.split_at_mut((i + 1) * rows);
+        let yi = &mut head[col(i)];
+        for k in i + 1..n {
+            let off = (k - i - 1) * rows;
+            let yk = &tail[off..off + cols];
+            let lki = li[k];
+            yi.iter_mut().zip(yk).for_each(|(v, xk)| *v -= lki * xk);
+        }
+        yi.iter_mut().for_each(|v| *v /= li[i]);
+    }
+    for c in 0..cols {
+        for (i, v) in b.column_mut(c).iter_mut().take(n).enumerate() {
+            *v = work[(c, i)];
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -716,6 +771,23 @@ mod tests {
             }
         }
         assert_eq!(x, expected);
+    }
+
+    /// Many right-hand sides at once give the column-by-column solve bit for bit.
+    #[test]
+    fn cholesky_solve_wide_keeps_its_rounding() {
+        for (n, cols) in [(1, 1), (5, 2), (11, 23), (7, 9)] {
+            let a = psd_of_rank(n, n, 9) + DMatrix::identity(n, n) * 0.1;
+            let mut l = a.clone();
+            assert!(cholesky_in_place(&mut l, n));
+            // Larger buffers than needed, as the passes keep them, with stale entries.
+            let b = DMatrix::from_fn(n + 2, cols + 1, |i, j| (1.3 * i as f64 - 2.5 * j as f64).sin());
+            let (mut x, mut expected) = (b.clone(), b.clone());
+            let mut work = DMatrix::from_element(cols + 3, n + 1, 7.0);
+            cholesky_solve_wide(&l, n, &mut x, cols, &mut work);
+            cholesky_solve(&l, n, &mut expected, cols);
+            assert_eq!(x, expected, "n {n}, cols {cols}");
+        }
     }
 
     #[test]

@@ -207,10 +207,12 @@ impl LineSearch {
                 verdict(costs, at.nominal_costs, at.lowest, model, alpha, settings)
             };
             let mut judged = judge(&self.trial_costs, &self.model);
-            // Every task above the lowest is restored (the lowest holds).
+            // Every task above the lowest is restored (the lowest holds); a lone task has
+            // none above it, so its trial is only backtracked, as in plain iLQR.
             for _ in 0..settings.corrections {
                 if judged != Verdict::Worse
-                    || !self.restore(problem, workers, &mut at, tasks.saturating_sub(2), settings)?
+                    || tasks < 2
+                    || !self.restore(problem, workers, &mut at, tasks - 2, settings)?
                 {
                     break;
                 }

@@ -4,7 +4,7 @@
 //! the two differ only in the backward pass: Cholesky here, the hierarchical pseudoinverse there.
 
 use super::backward::{sealed, BackwardOutcome, TaskPass, TaskStats};
-use super::linalg::{cholesky_in_place, cholesky_solve, matmul};
+use super::linalg::{cholesky_in_place, cholesky_solve_wide, matmul};
 use super::linearize::Linearization;
 use super::qfunction::{levenberg_scale, q_terms, value_update, Scratch};
 use super::settings::Settings;
@@ -27,6 +27,8 @@ pub struct Riccati {
     quu_reg: DMatrix<f64>,
     qux_reg: DMatrix<f64>,
     rhs: DMatrix<f64>,
+    /// Transposed right-hand sides of the solve ([`cholesky_solve_wide`]).
+    solve_work: DMatrix<f64>,
     a: DVector<f64>,
     b: DMatrix<f64>,
     tmp_u: DVector<f64>,
@@ -45,6 +47,7 @@ impl Riccati {
             quu_reg: DMatrix::zeros(nu, nu),
             qux_reg: DMatrix::zeros(nu, nx),
             rhs: DMatrix::zeros(nu, nx + 1),
+            solve_work: DMatrix::zeros(nx + 1, nu),
             a: DVector::zeros(nu),
             b: DMatrix::zeros(nu, nx),
             tmp_u: DVector::zeros(nu),
@@ -113,7 +116,7 @@ impl sealed::Pass for Riccati {
             if !cholesky_in_place(&mut self.quu_reg, nu) {
                 return Ok(BackwardOutcome::NotPositive { task: 0, step: i });
             }
-            cholesky_solve(&self.quu_reg, nu, &mut self.rhs, nx + 1);
+            cholesky_solve_wide(&self.quu_reg, nu, &mut self.rhs, nx + 1, &mut self.solve_work);
             self.a.copy_from(&self.rhs.column(0));
             self.a.neg_mut();
             self.b.copy_from(&self.rhs.columns(1, nx));
