@@ -100,6 +100,42 @@ fn bad_torque_limits_are_one_line_errors_naming_the_field() {
 }
 
 #[test]
+fn limits_urdf_is_the_torque_limits_and_a_joint_limits_task_first() {
+    // tests/reference/problems/test3_limits.toml spells the physical limits out; the switch
+    // must give the same problem, and its resolved file (which spells them out too) reads back.
+    let explicit =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reference/problems/test3_limits.toml"))
+            .unwrap();
+    let (head, tasks) = explicit.split_once("[[tasks]]").unwrap();
+    let (_, reaches) = tasks.split_once("[[tasks]]").unwrap();
+    let switched = format!("{}\nlimits = \"urdf\"\n[[tasks]]{reaches}", head.replace("torque_limits = \"urdf\"", ""));
+    assert!(!switched.contains("joint_limits") && !switched.contains("torque_limits"), "{switched}");
+    let a = parse(&explicit).unwrap().resolve(Overrides::default()).unwrap();
+    let b = parse(&switched).unwrap().resolve(Overrides::default()).unwrap();
+    assert_eq!(b.torque_limits, Some(vec![50.0; 11]));
+    assert_eq!(a.tasks, b.tasks);
+    assert_eq!(a.resolved, b.resolved);
+    let again = parse(&toml::to_string(&b.resolved).unwrap()).unwrap().resolve(Overrides::default()).unwrap();
+    assert_eq!((again.tasks, again.torque_limits), (b.tasks, b.torque_limits));
+}
+
+#[test]
+fn bad_limits_are_one_line_errors_naming_the_field() {
+    for (line, expect) in [
+        ("limits = \"physical\"", "'physical'; give \"urdf\""),
+        ("limits = \"urdf\"\ntorque_limits = \"urdf\"", "give either limits or torque_limits"),
+        ("limits = \"urdf\"\nsolver = \"ilqr\"", "only \"hddp\""),
+    ] {
+        let err = parse(&format!("{line}\n{FILE}")).unwrap().resolve(Overrides::default()).unwrap_err().to_string();
+        assert!(err.starts_with("limits: ") && err.contains(expect), "{line}: {err}");
+        assert!(!err.contains('\n'), "{err}");
+    }
+    let twice = format!("limits = \"urdf\"\n{FILE}\n[[tasks]]\nkind = \"joint_limits\"\n");
+    let err = parse(&twice).unwrap().resolve(Overrides::default()).unwrap_err().to_string();
+    assert!(err.starts_with("limits: ") && err.contains("is a joint_limits task too"), "{err}");
+}
+
+#[test]
 fn a_joint_limits_task_on_top_keeps_test1_inside_the_urdf_position_limits() {
     // Unbounded, Test 1 bends both elbows past their URDF limits (by 0.3-0.4 rad); with the
     // hinge task first, every position along the solution stays within the limits up to the

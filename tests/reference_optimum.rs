@@ -71,6 +71,38 @@ fn assert_higher_at_reference(what: &str, solution: &Solution, spec: &ProblemSpe
 }
 
 #[test]
+fn the_rust_tasks_give_every_references_costs() {
+    // reference.py defines every task kind again, in CasADi and numpy, and records the costs of
+    // its controls re-simulated by Pinocchio. The same controls rolled out by the generated
+    // dynamics and costed by the Rust tasks must give the same values: the two sides solve
+    // the same problem (task definitions, timings, weights, joint limits, torque limits).
+    let dir = root().join("tests/reference");
+    let mut names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok()?.path().file_stem()?.to_str().map(str::to_owned))
+        .filter(|n| dir.join(format!("{n}.json")).exists())
+        .collect();
+    names.sort();
+    assert!(names.len() >= 8, "references: {names:?}");
+    for name in &names {
+        let (mut spec, reference) = load(name);
+        spec.settings.max_iterations = 1;
+        let solution = spec.solve_from(Some(controls(&reference))).unwrap();
+        let ours = &solution.log[0].costs_before;
+        let theirs = numbers(&reference["costs"]);
+        assert_eq!(ours.len(), theirs.len(), "{name}: tasks");
+        for (k, (a, b)) in ours.iter().zip(&theirs).enumerate() {
+            assert!(
+                (a - b).abs() <= 1e-9 * b.abs() + 1e-15,
+                "{name}: task {} ({}): Rust {a:e}, reference {b:e}",
+                k + 1,
+                solution.task_names[k]
+            );
+        }
+    }
+}
+
+#[test]
 fn test3_converges_to_the_reference_optimum_from_the_papers_start() {
     let (spec, reference) = load("test3");
     let solution = spec.solve().unwrap();
@@ -81,7 +113,7 @@ fn test3_converges_to_the_reference_optimum_from_the_papers_start() {
 
 #[test]
 fn the_reference_optimum_is_a_fixed_point_of_every_test() {
-    for name in ["test1", "test2", "test3"] {
+    for name in ["test1", "test2", "test3", "test3_limits"] {
         let (mut spec, reference) = load(name);
         spec.settings.max_iterations = 100;
         let solution = spec.solve_from(Some(controls(&reference))).unwrap();

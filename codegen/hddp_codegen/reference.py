@@ -24,6 +24,7 @@ numbers do not rest on our symbolic model alone.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -61,12 +62,13 @@ SETTINGS_KEYS = (
     "corrections", "hold_satisfied", "hold_level", "restore_level", "use_slack", "release_floor", "release_clamps",
     "gradient_in_range", "threads",
 )
-TOP_KEYS = ("robot", "horizon", "dt", "x0", "initial_controls", "solver", "torque_limits", "settings", "tasks")
+TOP_KEYS = ("robot", "horizon", "dt", "x0", "initial_controls", "solver", "torque_limits", "limits", "settings", "tasks")
 TASK_FIELDS = {
     "reach": ("frame", "target", "timing", "weight"),
     "effort": ("weight", "reference"),
     "posture": ("reference", "weights", "timing"),
     "final_velocity": ("weight",),
+    "joint_limits": ("weight", "velocity", "margin", "timing"),
 }
 TIMINGS = ("final", "running", "both")
 SOLVERS = ("hddp", "ilqr", "poc")
@@ -109,6 +111,12 @@ class Task:
     target: tuple[float, ...] | None = None
     reference: tuple[float, ...] | None = None
     weights: tuple[float, ...] | None = None
+    #: The joint limits' hinge bounds per state coordinate (q then v; infinite: none), and
+    #: the file's ``velocity`` and ``margin``.
+    lower: tuple[float, ...] | None = None
+    upper: tuple[float, ...] | None = None
+    velocity: bool | None = None
+    margin: float | None = None
 
     @property
     def running(self) -> bool:
@@ -130,6 +138,8 @@ class Task:
             out["reference"] = list(self.reference)
         if self.weights is not None:
             out["weights"] = list(self.weights)
+        if self.kind == "joint_limits":
+            out["velocity"], out["margin"] = self.velocity, self.margin
         return out
 
 
@@ -277,7 +287,9 @@ def load_problem(path: Path, tol_abs: float | None = None) -> Problem:
             raise ProblemError("--tol-abs", f"{tol_abs}; must be finite and >= 0")
         tol = tol_abs
 
-    limits = _torque_limits(doc, urdf, nv, robot, solver)
+    urdf_limits = _urdf_limits(doc)
+    limits = _torque_limits({"torque_limits": "urdf"} if urdf_limits else doc, urdf, nv, robot, solver,
+                            "limits" if urdf_limits else "torque_limits")
     if limits is not None:
         u_init = np.clip(u_init, -limits, limits)
 
@@ -286,21 +298,40 @@ def load_problem(path: Path, tol_abs: float | None = None) -> Problem:
         raise ProblemError("tasks", "no task; give at least one [[tasks]] table, highest priority first")
     if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
         raise ProblemError("tasks", "give [[tasks]] tables")
-    tasks = [_task(i, t, robot, nv, frames, x0, g0) for i, t in enumerate(tables)]
+    tasks = [_task(i, t, robot, nv, frames, x0, g0, urdf) for i, t in enumerate(tables)]
+    if urdf_limits:
+        tasks.insert(0, _task(0, {"kind": "joint_limits"}, robot, nv, frames, x0, g0, urdf))
     return Problem(path, robot, urdf, nv, horizon, float(dt), x0, np.asarray(u_init, float),
                    solver, float(tol), tasks, frames, tol_abs, limits)
 
 
-def _torque_limits(doc: dict, urdf: Path, nv: int, robot: str, solver: str) -> np.ndarray | None:
+def _urdf_limits(doc: dict) -> bool:
+    """``limits = "urdf"``, as ``hddp solve`` reads it: ``torque_limits = "urdf"`` and a
+    ``joint_limits`` task with its defaults above the file's tasks (velocity limits left out)."""
+    if "limits" not in doc:
+        return False
+    if doc["limits"] != "urdf":
+        raise ProblemError("limits", f"{doc['limits']!r}; give \"urdf\" (the robot's effort and position limits), or torque_limits and a joint_limits task")
+    if "torque_limits" in doc:
+        raise ProblemError("limits", "\"urdf\" sets the torque limits too; give either limits or torque_limits")
+    tables = doc.get("tasks") or []
+    for i, t in enumerate(tables if isinstance(tables, list) else []):
+        if isinstance(t, dict) and t.get("kind") == "joint_limits":
+            raise ProblemError("limits", f"\"urdf\" puts the joint limits first, and tasks[{i}] is a joint_limits task too; remove one of them")
+    return True
+
+
+def _torque_limits(doc: dict, urdf: Path, nv: int, robot: str, solver: str, at: str = "torque_limits") -> np.ndarray | None:
     """``torque_limits``: "urdf" (every joint's effort limit in the robot's URDF) or nv numbers
-    > 0, as ``hddp solve`` reads them; only the strict hierarchy (``hddp``) takes them."""
+    > 0, as ``hddp solve`` reads them; only the strict hierarchy (``hddp``) takes them. Errors
+    name the field ``at``."""
     if "torque_limits" not in doc:
         return None
     value = doc["torque_limits"]
     if value == "urdf":
         limits = np.asarray(pin.buildModelFromUrdf(str(urdf)).effortLimit, float)
         if limits.shape != (nv,) or not np.all((limits > 0) & np.isfinite(limits)):
-            raise ProblemError("torque_limits", f"\"urdf\", but the URDF of robot '{robot}' lacks an effort limit; give a list of nv = {nv} numbers")
+            raise ProblemError(at, f"\"urdf\", but the URDF of robot '{robot}' lacks an effort limit; give a list of nv = {nv} numbers")
     elif isinstance(value, list):
         limits = _numbers("torque_limits", value, nv, f"nv = {nv} limits (N m) for robot '{robot}'")
         if not np.all(limits > 0):
@@ -308,11 +339,34 @@ def _torque_limits(doc: dict, urdf: Path, nv: int, robot: str, solver: str) -> n
     else:
         raise ProblemError("torque_limits", f"{value!r}; give \"urdf\" (the URDF's effort limits) or a list of nv = {nv} numbers > 0")
     if solver != "hddp":
-        raise ProblemError("torque_limits", f"given with solver = {solver!r}; only \"hddp\" takes control bounds")
+        raise ProblemError(at, f"given with solver = {solver!r}; only \"hddp\" takes control bounds")
     return limits
 
 
-def _task(i: int, t: dict, robot: str, nv: int, frames: list[str], x0: np.ndarray, g0) -> Task:
+def joint_limit_bounds(urdf: Path, velocity: bool, margin: float) -> tuple[np.ndarray, np.ndarray]:
+    """Where the joint limits' hinge starts, per state coordinate (q then v), as the Rust
+    ``JointLimits::from_model``: a joint's position limits where both are finite, and with
+    ``velocity`` ``|v_j| <= velocity_j`` where that is finite and > 0, each moved inwards by
+    ``margin`` (at most half the range); infinite where a coordinate is free."""
+    model = pin.buildModelFromUrdf(str(urdf))
+    nv = model.nv
+    lower, upper = np.full(2 * nv, -np.inf), np.full(2 * nv, np.inf)
+    for joint in model.joints[1:]:
+        if joint.nq != 1 or joint.nv != 1:
+            continue  # a continuous joint, (cos, sin): no position limit
+        iq, iv = joint.idx_q, joint.idx_v
+        lo, up = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
+        if math.isfinite(lo) and math.isfinite(up) and abs(lo) < 1e300 and abs(up) < 1e300:
+            m = min(margin, 0.5 * (up - lo))
+            lower[iv], upper[iv] = lo + m, up - m
+        vel = float(model.velocityLimit[iv])
+        if velocity and math.isfinite(vel) and 0 < vel < 1e300:
+            m = min(margin, vel)
+            lower[nv + iv], upper[nv + iv] = -(vel - m), vel - m
+    return lower, upper
+
+
+def _task(i: int, t: dict, robot: str, nv: int, frames: list[str], x0: np.ndarray, g0, urdf: Path) -> Task:
     at = lambda f: f"tasks[{i}].{f}"  # noqa: E731
     nx = 2 * nv
     kind = t.get("kind")
@@ -323,7 +377,7 @@ def _task(i: int, t: dict, robot: str, nv: int, frames: list[str], x0: np.ndarra
     for key in t:
         if key != "kind" and key not in TASK_FIELDS[kind]:
             raise ProblemError(at(key), f"not a field of a {kind} task (it takes kind, {', '.join(TASK_FIELDS[kind])})")
-    timing = t.get("timing", "final")
+    timing = t.get("timing", "both" if kind == "joint_limits" else "final")
     if timing not in TIMINGS:
         raise ProblemError(at("timing"), f"{timing!r}; give one of {', '.join(TIMINGS)}")
     if kind == "reach":
@@ -366,6 +420,18 @@ def _task(i: int, t: dict, robot: str, nv: int, frames: list[str], x0: np.ndarra
         if not weights.any():
             raise ProblemError(at("weights"), "all zero; give at least one positive weight")
         return Task("posture", "posture", timing, 1.0, reference=tuple(float(r) for r in reference), weights=tuple(float(w) for w in weights))
+    if kind == "joint_limits":
+        velocity = t.get("velocity", False)
+        if not isinstance(velocity, bool):
+            raise ProblemError(at("velocity"), f"{velocity!r}; give true or false")
+        margin = t.get("margin", 0.0)
+        if not _is_number(margin) or not (margin >= 0 and math.isfinite(margin)):
+            raise ProblemError(at("margin"), f"{margin!r}; must be finite and >= 0 (rad, rad/s)")
+        lower, upper = joint_limit_bounds(urdf, velocity, float(margin))
+        if not (np.isfinite(lower).any() or np.isfinite(upper).any()):
+            raise ProblemError(at("kind"), f"joint_limits, but the URDF of robot '{robot}' has no finite limit")
+        return Task("joint_limits", "joint limits", timing, _weight(at("weight"), t), lower=tuple(lower), upper=tuple(upper),
+                    velocity=velocity, margin=float(margin))
     w = _weight(at("weight"), t)
     return Task("final_velocity", "final velocity", "final", w, reference=tuple([0.0] * nx), weights=tuple([0.0] * nv + [w] * nv))
 
@@ -384,8 +450,28 @@ def _phi(task: Task, x, u, position):
     if task.kind == "effort":
         d = u - np.array(task.reference)
         return task.weight * _dot(d, d)
+    if task.kind == "joint_limits":
+        return task.weight * _hinge_squares(x, task.lower, task.upper)
     d = x - np.array(task.reference)
     return _dot(np.array(task.weights) * d if isinstance(d, np.ndarray) else ca.DM(task.weights) * d, d)
+
+
+def _hinge_squares(x, lower, upper):
+    """``sum_k h_k^2``, ``h(s) = max(0, s - upper) + min(0, s - lower)`` over the coordinates
+    with a bound (the Rust ``JointLimits`` cost, C1)."""
+    numeric = isinstance(x, np.ndarray)
+    fmax, fmin = (max, min) if numeric else (ca.fmax, ca.fmin)
+    total = 0.0
+    for k, (lo, up) in enumerate(zip(lower, upper)):
+        if not (math.isfinite(lo) or math.isfinite(up)):
+            continue
+        h = 0.0
+        if math.isfinite(up):
+            h = h + fmax(0.0, x[k] - up)
+        if math.isfinite(lo):
+            h = h + fmin(0.0, x[k] - lo)
+        total = total + h * h
+    return float(total) if numeric else total
 
 
 def _dot(a, b):
@@ -933,6 +1019,16 @@ TOL_RESIMULATION = 1e-10
 TOL_HIERARCHY = 1e-11
 
 
+def task_from_json(t: dict, urdf: Path) -> Task:
+    """A task as a reference records it ([`Task.as_json`]); joint limits get their bounds from
+    the robot's URDF again (the record keeps ``velocity`` and ``margin``: JSON has no infinity)."""
+    task = Task(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in t.items()})
+    if task.kind == "joint_limits":
+        lower, upper = joint_limit_bounds(urdf, task.velocity, task.margin)
+        task = dataclasses.replace(task, lower=tuple(lower), upper=tuple(upper))
+    return task
+
+
 def check(reference: dict) -> list[str]:
     """What is wrong with a reference (empty if nothing): its states against Pinocchio's
     re-simulation of its controls (TOL_RESIMULATION), its recorded costs against those
@@ -948,7 +1044,7 @@ def check(reference: dict) -> list[str]:
     scale = max(1.0, float(np.max(np.abs(states))))
     if not err <= TOL_RESIMULATION * scale:
         problems.append(f"states differ from Pinocchio's re-simulation by {err:.3g} (largest state {scale:.3g})")
-    tasks = [Task(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in t.items()}) for t in p["tasks"]]
+    tasks = [task_from_json(t, urdf) for t in p["tasks"]]
     costs = [task_cost(t, resim, controls, robot.position) for t in tasks]
     for name, got, want in zip(reference["task_names"], costs, reference["costs"]):
         if not abs(got - want) <= 1e-12 + 1e-10 * abs(want):

@@ -16,7 +16,7 @@ from hddp_codegen.__main__ import main
 from hddp_codegen.robots import ROOT
 
 COMMITTED = sorted((ROOT / "tests" / "reference").glob("*.json"))
-EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest", "test3_bounded"}
+EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest", "test3_bounded", "test3_limits"}
 
 SMALL = """
 robot = "coman"
@@ -114,6 +114,75 @@ def test_torque_limits_bound_every_control_of_the_solution(tmp_path):
     assert tau.max() <= 4.0 * (1 + 1e-9)
     assert np.sum(tau >= 4.0 * (1 - 1e-6)) > 0, "no bound is active"
     assert result["problem"]["torque_limits"] == [4.0] * 11
+
+
+def test_joint_limits_are_the_urdfs_and_their_hinge_is_the_rust_tasks():
+    # The bounds, read by Pinocchio, against the URDF's own <limit> tags; the cost, in numpy and
+    # in CasADi, against the hinge written out, on a state past some bounds.
+    import xml.etree.ElementTree as ET
+
+    urdf = ref._robot_dir("coman") / "model.urdf"
+    lower, upper = ref.joint_limit_bounds(urdf, velocity=True, margin=0.1)
+    joints = [j for j in ET.parse(urdf).getroot().iter("joint") if j.get("type") in ("revolute", "prismatic")]
+    nv = len(joints)
+    assert lower.shape == (2 * nv,)
+    for i, j in enumerate(joints):
+        limit = j.find("limit")
+        lo, up, vel = (float(limit.get(k)) for k in ("lower", "upper", "velocity"))
+        m = min(0.1, 0.5 * (up - lo))
+        assert (lower[i], upper[i]) == pytest.approx((lo + m, up - m), abs=1e-15), j.get("name")
+        assert (lower[nv + i], upper[nv + i]) == pytest.approx((-(vel - 0.1), vel - 0.1), abs=1e-15)
+    no_velocity = ref.joint_limit_bounds(urdf, velocity=False, margin=0.0)
+    assert np.all(np.isinf(no_velocity[0][nv:])) and np.all(np.isfinite(no_velocity[0][:nv]))
+    rng = np.random.default_rng(3)
+    x = rng.uniform(-5.0, 5.0, 2 * nv)
+    hinge = np.maximum(0.0, x - upper) + np.minimum(0.0, x - lower)
+    expected = 2.0 * float(np.sum(hinge**2))
+    assert expected > 1.0  # some coordinates are past their bounds
+    task = ref.Task("joint_limits", "joint limits", "both", 2.0, lower=tuple(lower), upper=tuple(upper), velocity=True, margin=0.1)
+    assert ref._phi(task, x, None, None) == pytest.approx(expected, rel=1e-14)
+    xs = ref.ca.SX.sym("x", 2 * nv)
+    symbolic = ref.ca.Function("phi", [xs], [ref._phi(task, xs, None, None)])
+    assert float(symbolic(x)) == pytest.approx(expected, rel=1e-14)
+    assert ref._phi(task, 0.5 * (np.nan_to_num(lower, neginf=-1.0) + np.nan_to_num(upper, posinf=1.0)), None, None) == 0.0
+
+
+def test_joint_limits_first_keep_the_solution_within_them(tmp_path):
+    # The left elbow cannot extend past 0 rad (its URDF upper limit); the reach below needs it
+    # to unless the limits come first, and then every position stays within them.
+    text = SMALL.replace("target = [0.25, 0.20, 0.10]", "target = [0.0, 0.45, 0.20]")
+    free, limited = tmp_path / "free.toml", tmp_path / "limited.toml"
+    free.write_text(text)
+    limited.write_text(text.replace("[[tasks]]", "[[tasks]]\nkind = \"joint_limits\"\n\n[[tasks]]", 1))
+    urdf = ref._robot_dir("coman") / "model.urdf"
+    lower, upper = ref.joint_limit_bounds(urdf, velocity=False, margin=0.0)
+    nv = len(lower) // 2
+
+    def violation(result):
+        q = np.asarray(result["states"])[:, :nv]
+        return float(np.max(np.maximum(q - upper[:nv], lower[:nv] - q)))
+
+    unlimited = ref.solve(ref.load_problem(free), log=lambda m: None, rho_starts=(1e4,))
+    assert violation(unlimited) > 0.05
+    problem = ref.load_problem(limited)
+    assert [t.kind for t in problem.tasks] == ["joint_limits", "reach", "effort"] and problem.tasks[0].timing == "both"
+    result = ref.solve(problem, log=lambda m: None, rho_starts=(1e4,))
+    assert ref.check(result) == []
+    assert result["costs"][0] <= 1e-8 and violation(result) <= 1e-4
+    assert result["problem"]["tasks"][0] == {"kind": "joint_limits", "name": "joint limits", "timing": "both", "weight": 1.0,
+                                             "velocity": False, "margin": 0.0}
+
+
+def test_limits_urdf_is_the_torque_limits_and_a_joint_limits_task_first(tmp_path):
+    # As hddp solve reads the switch (tests/bounds.rs): the same problem as the explicit file.
+    explicit = ROOT / "tests" / "reference" / "problems" / "test3_limits.toml"
+    head, tasks = explicit.read_text().split("[[tasks]]", 1)
+    reaches = tasks.split("[[tasks]]", 1)[1]
+    switched = tmp_path / "switched.toml"
+    switched.write_text(head.replace('torque_limits = "urdf"', "") + '\nlimits = "urdf"\n[[tasks]]' + reaches)
+    a, b = ref.load_problem(explicit), ref.load_problem(switched)
+    assert a.tasks == b.tasks and [t.kind for t in b.tasks] == ["joint_limits", "reach", "reach", "effort"]
+    assert np.array_equal(a.torque_limits, b.torque_limits) and np.all(b.torque_limits == 50.0)
 
 
 def test_a_start_from_a_solution_finds_that_optimum_again(tmp_path, capsys, monkeypatch):
@@ -229,6 +298,12 @@ BAD = [
     ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'posture'\nreference = 'x0'\nweights = " + str([0.0] * 22) + "\n",
      "tasks[0].weights: all zero"),
     ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'final_velocity'\ntiming = 'running'\n", "tasks[0].timing: not a field of a final_velocity task"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'joint_limits'\nvelocity = 1\n", "tasks[0].velocity: 1; give true or false"),
+    ("robot = 'coman'\nhorizon = 10\nlimits = 'physical'\n", "limits: 'physical'; give \"urdf\""),
+    ("robot = 'coman'\nhorizon = 10\nlimits = 'urdf'\ntorque_limits = 'urdf'\n", "limits: \"urdf\" sets the torque limits too"),
+    ("robot = 'coman'\nhorizon = 10\nlimits = 'urdf'\n[[tasks]]\nkind = 'joint_limits'\n", "limits: \"urdf\" puts the joint limits first"),
+    ("robot = 'coman'\nhorizon = 10\nsolver = 'ilqr'\nlimits = 'urdf'\n[[tasks]]\nkind = 'effort'\n", "limits: given with solver = 'ilqr'"),
+    ("robot = 'coman'\nhorizon = 10\n[[tasks]]\nkind = 'joint_limits'\nmargin = -0.1\n", "tasks[0].margin: -0.1; must be finite and >= 0"),
     ("robot = 'coman'\nhorizon = = 10\n", "file: invalid TOML"),
     ("robot = 'coman'\nhorizon = 10\ntorque_limits = 'none'\n", "torque_limits: 'none'; give \"urdf\""),
     ("robot = 'coman'\nhorizon = 10\ntorque_limits = [1.0, 2.0]\n", "torque_limits: 2 numbers; give 11"),

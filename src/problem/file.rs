@@ -17,6 +17,9 @@
 //! torque_limits = "urdf"         # optional: |u_j| <= limit_j at every step, hard at every
 //!                                # priority level (HDDP only): "urdf" (the effort limits of the
 //!                                # robot's URDF) or nv numbers > 0 (N m or N); default none
+//! limits = "urdf"                # optional: the robot's physical limits in one switch, HDDP
+//!                                # only: torque_limits = "urdf" and a joint_limits task (position
+//!                                # limits, its defaults) above the tasks below; not with either
 //!
 //! [settings]                     # optional, any subset; defaults are the library's
 //! max_iterations = 500           # 1..=100000
@@ -325,6 +328,9 @@ pub struct ProblemFile {
     pub solver: Option<SolverKind>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub torque_limits: Option<Values>,
+    /// `"urdf"`: the robot's physical limits in one switch ([`ProblemFile::resolve`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub limits: Option<String>,
     #[serde(skip_serializing_if = "Option::is_none")]
     /// Any subset of the solver settings; the others keep the library's defaults.
     pub settings: Option<Settings>,
@@ -557,7 +563,11 @@ impl ProblemFile {
         };
 
         let solver = self.solver.unwrap_or_default();
-        let torque_limits = self.torque_limits(robot, solver)?;
+        let urdf_limits = self.urdf_limits()?;
+        let torque_limits = match urdf_limits {
+            true => self.effort_limits(robot, solver, "limits")?,
+            false => self.torque_limits(robot, solver)?,
+        };
 
         let settings = self.settings(overrides)?;
 
@@ -565,8 +575,14 @@ impl ProblemFile {
         if files.is_empty() {
             return Err(SpecError::new("tasks", "no task; give at least one [[tasks]] table, highest priority first"));
         }
-        let mut tasks = Vec::with_capacity(files.len());
-        let mut resolved_tasks = Vec::with_capacity(files.len());
+        let mut tasks = Vec::with_capacity(files.len() + 1);
+        let mut resolved_tasks = Vec::with_capacity(files.len() + 1);
+        if urdf_limits {
+            let first = TaskFile { kind: Some(TaskKind::JointLimits), ..TaskFile::default() };
+            let (spec, resolved) = resolve_task(robot, &x0, &gravity, "limits", &first, true)?;
+            tasks.push(spec);
+            resolved_tasks.push(resolved);
+        }
         for (i, t) in files.iter().enumerate() {
             let (spec, resolved) = resolve_task(robot, &x0, &gravity, &format!("tasks[{i}]"), t, true)?;
             tasks.push(spec);
@@ -591,10 +607,69 @@ impl ProblemFile {
             initial_controls: Some(initial),
             solver: Some(solver),
             torque_limits: torque_limits.clone().map(Values::List),
+            limits: None,
             settings: Some(settings.clone()),
             tasks: Some(resolved_tasks),
         };
         Ok(ProblemSpec { robot, horizon, x0, initial_controls, solver, torque_limits, settings, tasks, resolved })
+    }
+
+    /// `limits = "urdf"`: the robot's URDF limits in one switch, the physical variant of
+    /// `hddp reproduce --limits`: every torque within its effort limit (as `torque_limits =
+    /// "urdf"`) and the position limits as a first task (a `joint_limits` task with its
+    /// defaults) above the file's tasks. The velocity limits are left out: as a task at its
+    /// tolerance they stall the reaches (docs/results.md, "Torque limits"); a `joint_limits`
+    /// task with `velocity = true` adds them. `false` without the field.
+    fn urdf_limits(&self) -> Result<bool, SpecError> {
+        match self.limits.as_deref() {
+            None => Ok(false),
+            Some("urdf") => {
+                if self.torque_limits.is_some() {
+                    return Err(SpecError::new(
+                        "limits",
+                        "\"urdf\" sets the torque limits too; give either limits or torque_limits",
+                    ));
+                }
+                let tasks = self.tasks.as_deref().unwrap_or_default();
+                if let Some(i) = tasks.iter().position(|t| t.kind == Some(TaskKind::JointLimits)) {
+                    return Err(SpecError::new(
+                        "limits",
+                        format!("\"urdf\" puts the joint limits first, and tasks[{i}] is a joint_limits task too; remove one of them"),
+                    ));
+                }
+                Ok(true)
+            }
+            Some(other) => Err(SpecError::new(
+                "limits",
+                format!("'{other}'; give \"urdf\" (the robot's effort and position limits), or torque_limits and a joint_limits task"),
+            )),
+        }
+    }
+
+    /// Every joint's URDF effort limit (which must be given), for the field `at`; only HDDP
+    /// takes control bounds.
+    fn effort_limits(&self, robot: Robot, solver: SolverKind, at: &str) -> Result<Option<Vec<f64>>, SpecError> {
+        let (nv, name) = (robot.nv(), robot.name());
+        let model = robot.native_model().map_err(|e| SpecError::library(at, e))?;
+        let bounds = super::ControlBounds::from_effort_limits(&model).map_err(|e| {
+            SpecError::new(
+                at,
+                format!("\"urdf\", but robot '{name}': {e}; or give torque_limits as a list of nv = {nv} numbers"),
+            )
+        })?;
+        Self::hddp_only(solver, at)?;
+        Ok(Some(bounds.upper.as_slice().to_vec()))
+    }
+
+    /// Control bounds are HDDP's alone.
+    fn hddp_only(solver: SolverKind, at: &str) -> Result<(), SpecError> {
+        if solver != SolverKind::Hddp {
+            return Err(SpecError::new(
+                at,
+                format!("given with solver = \"{}\"; only \"hddp\" takes control bounds (with one task it is a box-constrained iLQR)", solver.name()),
+            ));
+        }
+        Ok(())
     }
 
     /// `torque_limits`: "urdf" (every joint's URDF effort limit, which must be given) or nv
@@ -605,18 +680,7 @@ impl ProblemFile {
         };
         let (nv, name) = (robot.nv(), robot.name());
         let limits = match values {
-            Values::Named(n) if n == "urdf" => {
-                let model = robot.native_model().map_err(|e| SpecError::library("torque_limits", e))?;
-                let bounds = super::ControlBounds::from_effort_limits(&model).map_err(|e| {
-                    SpecError::new(
-                        "torque_limits",
-                        format!(
-                            "\"urdf\", but robot '{name}': {e}; or give torque_limits as a list of nv = {nv} numbers"
-                        ),
-                    )
-                })?;
-                bounds.upper.as_slice().to_vec()
-            }
+            Values::Named(n) if n == "urdf" => return self.effort_limits(robot, solver, "torque_limits"),
             Values::List(l) => {
                 check_list("torque_limits", l, nv, &format!("nv = {nv} limits (N m) for robot '{name}'"))?;
                 if let Some(j) = l.iter().position(|&v| !(v > 0.0)) {
@@ -634,12 +698,7 @@ impl ProblemFile {
                 ))
             }
         };
-        if solver != SolverKind::Hddp {
-            return Err(SpecError::new(
-                "torque_limits",
-                format!("given with solver = \"{}\"; only \"hddp\" takes control bounds (with one task it is a box-constrained iLQR)", solver.name()),
-            ));
-        }
+        Self::hddp_only(solver, "torque_limits")?;
         Ok(Some(limits))
     }
 
