@@ -226,4 +226,10 @@ fn the_physical_variant_keeps_torques_and_positions_within_the_urdf_limits() {
     assert!(numbers(&l["costs"])[0] <= tol, "the limits task above its tolerance: {l}");
     assert!(l["position_violation"].as_f64().unwrap() <= (tol).sqrt(), "{l}");
     assert!(plots.join("test3_limits_motion.html").exists());
+    // The torque figure: a legend entry and a line per joint.
+    let svg = std::fs::read_to_string(plots.join("test3_limits_torques.svg")).unwrap();
+    for joint in ["WaistLat", "LShSag", "LElbj", "RShYaw", "RElbj"] {
+        assert!(svg.contains(&format!("\n{joint}\n")), "{joint} missing from the torque figure");
+    }
+    assert!(svg.contains("torque [N m]") && svg.matches("<polyline").count() >= 11, "one line per joint");
 }

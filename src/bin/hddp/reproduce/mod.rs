@@ -383,6 +383,14 @@ fn outputs(a: &Args, report: &Report, figures: &FigureData) -> Result<()> {
             let name = format!("test{n}_limits_motion.html");
             crate::view::write(&dir.join(&name), solved)?;
             written.push(name);
+            let model = solved.robot.native_model()?;
+            let joints: Vec<String> = model.joints().iter().map(|j| j.name.clone()).collect();
+            let limits: Vec<f64> = model.joints().iter().map(|j| j.limits.effort).collect();
+            let title = format!("Test {n} with the URDF's limits: torques (limits dashed)");
+            let svg = plots::torques(&title, &joints, &solved.controls, &limits, solved.robot.dt())?;
+            let name = format!("test{n}_limits_torques.svg");
+            write_atomic(&dir.join(&name), svg.as_bytes())?;
+            written.push(name);
         }
         if written.is_empty() {
             println!("no figure to draw: the figures need Table I (paper ending), Table II or --scaling");

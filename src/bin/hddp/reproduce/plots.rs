@@ -1,6 +1,7 @@
 //! SVG figures of a reproduce run (plotters): convergence of the task errors for HDDP and
-//! weighted iLQR, the Table II weight sweep, the time per iteration against N, and the
-//! end-effector paths of one Test 2 solution.
+//! weighted iLQR, the Table II weight sweep, the time per iteration against N, the
+//! end-effector paths of one Test 2 solution, and the torques of a bounded solve against their
+//! limits.
 
 use super::Report;
 use hddp::experiments::paper::PaperTest;
@@ -279,6 +280,58 @@ fn end_effector_paths(paths: &[Vec<[f64; 3]>], test: &PaperTest, offsets: &[[f64
                 .draw()
                 .map_err(plot_error)?;
         }
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// Every joint's torque against time (one line per joint), with its limits dashed: the
+/// torques of a bounded solve (`reproduce --limits`), `controls[i][j]` over `dt` steps.
+pub fn torques(title: &str, joints: &[String], controls: &[Vec<f64>], limits: &[f64], dt: f64) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (900, 520)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let finite = limits.iter().copied().filter(|l| l.is_finite());
+        let largest = controls.iter().flatten().fold(0.0f64, |m, u| m.max(u.abs())).max(finite.fold(0.0, f64::max));
+        let y = 1.1 * largest.max(1e-3);
+        let end = (controls.len().max(1)) as f64 * dt;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 18))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..end, -y..y)
+            .map_err(plot_error)?;
+        chart.configure_mesh().x_desc("time [s]").y_desc("torque [N m]").draw().map_err(plot_error)?;
+        let mut drawn: Vec<f64> = Vec::new();
+        for &l in limits.iter().filter(|l| l.is_finite()) {
+            if drawn.iter().any(|d| (d - l).abs() <= 1e-12 * l) {
+                continue;
+            }
+            drawn.push(l);
+            for sign in [-1.0, 1.0] {
+                let line = vec![(0.0, sign * l), (end, sign * l)];
+                chart.draw_series(DashedLineSeries::new(line, 6, 4, BLACK.stroke_width(1))).map_err(plot_error)?;
+            }
+        }
+        for (j, name) in joints.iter().enumerate() {
+            let color = Palette99::pick(j).to_rgba();
+            let series: Vec<(f64, f64)> =
+                controls.iter().enumerate().filter_map(|(i, u)| u.get(j).map(|v| (i as f64 * dt, *v))).collect();
+            chart
+                .draw_series(LineSeries::new(series, color.stroke_width(2)))
+                .map_err(plot_error)?
+                .label(name.clone())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_error)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
