@@ -356,3 +356,47 @@ fn torque_limits_clamp_the_initial_controls_with_a_warning_and_the_solution_repo
     assert!(line.contains(&format!("{at_limit} of 550")), "{line}");
     assert_eq!(json["problem"]["torque_limits"].as_array().unwrap().len(), 11, "the resolved problem records them");
 }
+
+#[test]
+fn limits_urdf_solves_with_both_limits_and_reports_the_joint_limits_in_use() {
+    let dir = scratch("limits_urdf");
+    let file = dir.join("problem.toml");
+    std::fs::write(&file, example(3).replace("solver = \"hddp\"", "solver = \"hddp\"\nlimits = \"urdf\"")).unwrap();
+    let out = dir.join("solution.json");
+    let run = hddp(&["solve", s(&file), "--max-iterations", "15", "--out", s(&out)]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let stdout = text(&run.stdout);
+    assert!(stdout.contains("torque limits:"), "{stdout}");
+    let line = stdout.lines().find(|l| l.contains("joint limits:")).expect("a joint limits line");
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    assert_eq!(json["task_names"][0], "joint limits", "the limits come first");
+    assert_eq!(json["problem"]["torque_limits"].as_array().unwrap().len(), 11);
+    // The counts, recomputed from the states and the URDF's position limits.
+    let model = hddp::robots::robot("coman").unwrap().native_model().unwrap();
+    let states: Vec<Vec<f64>> = json["states"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect())
+        .collect();
+    let band = hddp::tasks::HOLD_ZONE;
+    let (mut expected, mut outside) = (vec![0u64; 22], 0.0f64);
+    for x in &states {
+        for (j, joint) in model.joints().iter().enumerate() {
+            let (lo, up) = (joint.limits.lower, joint.limits.upper);
+            expected[j] += u64::from(x[j] > up - band || x[j] < lo + band);
+            outside = outside.max(x[j] - up).max(lo - x[j]);
+        }
+    }
+    let counts: Vec<u64> =
+        json["active_joint_limits"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+    assert_eq!(counts, expected);
+    assert!(counts.iter().any(|&c| c > 0), "the elbows start at their limit");
+    let violation = json["joint_limit_violation"].as_f64().unwrap();
+    assert!((violation - outside.max(0.0)).abs() <= 1e-15, "{violation} vs {outside}");
+    let held = expected.iter().filter(|&&c| c > 0).count();
+    assert!(
+        line.contains(&format!("joint limits: {held} of 11 bounded coordinates")) && line.contains("LElbj"),
+        "{line}"
+    );
+}

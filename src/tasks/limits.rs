@@ -82,6 +82,34 @@ impl JointLimits {
         Self::new(timing, weight, lower, upper)
     }
 
+    /// How many of `states` have each state coordinate within `band` of one of its bounds or
+    /// beyond it (0 for a coordinate without bounds): where the limits are active along a
+    /// trajectory (with `band` = [`HOLD_ZONE`], where the task holds the coordinate).
+    pub fn near_bound_counts<S: AsRef<[f64]>>(&self, states: &[S], band: f64) -> Vec<usize> {
+        let mut counts = vec![0; self.lower.len()];
+        for x in states {
+            for (k, (&s, c)) in x.as_ref().iter().zip(counts.iter_mut()).enumerate() {
+                if s > self.upper[k] - band || s < self.lower[k] + band {
+                    *c += 1;
+                }
+            }
+        }
+        counts
+    }
+
+    /// How many state coordinates have a finite bound.
+    pub fn bounded_coordinates(&self) -> usize {
+        self.lower.iter().zip(&self.upper).filter(|(l, u)| l.is_finite() || u.is_finite()).count()
+    }
+
+    /// The farthest any coordinate of `states` lies outside its bounds (0 if none does).
+    pub fn largest_violation<S: AsRef<[f64]>>(&self, states: &[S]) -> f64 {
+        states
+            .iter()
+            .flat_map(|x| x.as_ref().iter().enumerate().map(|(k, &s)| self.hinge(k, s).abs()))
+            .fold(0.0, f64::max)
+    }
+
     /// How far `s` is outside `[lower, upper]` (signed), 0 inside.
     fn hinge(&self, k: usize, s: f64) -> f64 {
         (s - self.upper[k]).max(0.0) + (s - self.lower[k]).min(0.0)

@@ -89,7 +89,7 @@ mod residual;
 mod weighted;
 
 pub use effort::Effort;
-pub use limits::JointLimits;
+pub use limits::{JointLimits, HOLD_ZONE};
 pub use posture::StatePosture;
 pub use reach::FrameReach;
 pub use residual::LinearResidual;

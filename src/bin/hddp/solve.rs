@@ -8,8 +8,10 @@
 //! "gains": [[[nx] x nu] x N], "gain_convention", "log": [{"iteration", "accepted", "costs",
 //! "steps", "lambda", "mu", "predicted", "rollouts", "time_s", "phases": {"linearize_s",
 //! "backward_s", "line_search_s"}}]}`, for `solver = "ilqr"` also `"terms"`: the cost of
-//! each task of the weighted sum, and with `torque_limits` also `"active_limits"`: for each
-//! joint, the number of steps whose control is at its limit. Gains are row-major `nu x nx` with the library's sign:
+//! each task of the weighted sum, with `torque_limits` also `"active_limits"`: for each
+//! joint, the number of steps whose control is at its limit, and with a `joint_limits` task
+//! `"active_joint_limits"` (for each state coordinate, the number of states within
+//! `tasks::HOLD_ZONE` of a limit or beyond) and `"joint_limit_violation"` (the farthest outside). Gains are row-major `nu x nx` with the library's sign:
 //! `u = u_bar - K (x - x_bar)`.
 
 use crate::output::write_atomic;
@@ -17,7 +19,7 @@ use crate::view;
 use hddp::problem::file::{self, Overrides, ProblemSpec, SolverKind, SpecError, TaskSpec};
 use hddp::problem::ControlBounds;
 use hddp::solver::Solution;
-use hddp::tasks::FrameReach;
+use hddp::tasks::{FrameReach, JointLimits, HOLD_ZONE};
 use hddp::{Error, Result};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -109,6 +111,9 @@ pub fn run(args: &Args) -> Result<()> {
     if let Some(bounds) = spec.control_bounds()? {
         println!("  {}", active_limits(&spec.robot, &bounds, &solution));
     }
+    if let Some(limits) = joint_limits(&spec)? {
+        println!("  {}", active_joint_limits(&spec.robot, &limits, &solution));
+    }
     if args.out.is_none() {
         details(&spec, &solution, terms.as_ref())?;
     }
@@ -131,6 +136,50 @@ fn active_limits(robot: &hddp::robots::Robot, bounds: &ControlBounds, solution: 
     if !joints.is_empty() {
         line.push_str(&format!(" ({})", joints.join(", ")));
     }
+    line
+}
+
+/// The problem's first joint-limits task (a top-level one), built again to read its bounds.
+fn joint_limits(spec: &ProblemSpec) -> Result<Option<JointLimits>> {
+    for t in &spec.tasks {
+        if let TaskSpec::JointLimits { weight, velocity, margin, timing } = t {
+            return Ok(Some(JointLimits::from_model(
+                &spec.robot.native_model()?,
+                *timing,
+                *weight,
+                *velocity,
+                *margin,
+            )?));
+        }
+    }
+    Ok(None)
+}
+
+/// "joint limits: K of M states within 0.01 of a limit (joint: states, ...); farthest outside D".
+fn active_joint_limits(robot: &hddp::robots::Robot, limits: &JointLimits, solution: &Solution) -> String {
+    let states = &solution.trajectory.states;
+    let counts = limits.near_bound_counts(states, HOLD_ZONE);
+    let nv = robot.nv();
+    let names = robot.joints();
+    let named: Vec<String> = counts
+        .iter()
+        .enumerate()
+        .filter(|(_, &c)| c > 0)
+        .map(|(k, c)| match k < nv {
+            true => format!("{} {c}", names[k]),
+            false => format!("{} velocity {c}", names[k - nv]),
+        })
+        .collect();
+    let held = counts.iter().filter(|&&c| c > 0).count();
+    let mut line = format!(
+        "joint limits: {held} of {} bounded coordinates within {HOLD_ZONE} of a limit along the {} states",
+        limits.bounded_coordinates(),
+        states.len()
+    );
+    if !named.is_empty() {
+        line.push_str(&format!(" ({} states)", named.join(", ")));
+    }
+    line.push_str(&format!("; farthest outside {:.2e}", limits.largest_violation(states)));
     line
 }
 
@@ -274,6 +323,10 @@ fn to_json(spec: &ProblemSpec, s: &Solution, terms: Option<&Terms>) -> Result<Va
     }
     if let Some(bounds) = spec.control_bounds()? {
         out["active_limits"] = json!(bounds.active_counts(&s.trajectory.controls));
+    }
+    if let Some(limits) = joint_limits(spec)? {
+        out["active_joint_limits"] = json!(limits.near_bound_counts(&s.trajectory.states, HOLD_ZONE));
+        out["joint_limit_violation"] = json!(limits.largest_violation(&s.trajectory.states));
     }
     Ok(out)
 }
