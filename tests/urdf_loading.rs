@@ -201,3 +201,34 @@ fn a_joint_moving_nothing_is_rejected_when_loading() {
     let e = urdf_error(text, &LoadOptions::default());
     assert!(e.contains("revolute joint 'j' moves link 'b', but nothing it moves has mass"), "{e}");
 }
+
+#[test]
+fn every_manifest_records_the_limits_of_its_model() {
+    // generated/<robot>/manifest.json lists each joint's URDF limits (from Pinocchio, at
+    // generation); the native model reads them from the lumped model.urdf: the two agree,
+    // a limit the URDF does not give being null there and infinite here.
+    let mut robots = 0;
+    for robot in hddp::robots::all() {
+        let text = std::fs::read_to_string(repo(&format!("generated/{}/manifest.json", robot.name()))).unwrap();
+        let manifest: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let limits =
+            manifest["limits"].as_array().unwrap_or_else(|| panic!("{}: no limits in the manifest", robot.name()));
+        let model = robot.native_model().unwrap();
+        assert_eq!(limits.len(), model.joints().len(), "{}", robot.name());
+        for (entry, joint) in limits.iter().zip(model.joints()) {
+            assert_eq!(entry["joint"].as_str(), Some(joint.name.as_str()));
+            let l = &joint.limits;
+            for (key, ours, infinite) in [
+                ("effort", l.effort, f64::INFINITY),
+                ("velocity", l.velocity, f64::INFINITY),
+                ("lower", l.lower, f64::NEG_INFINITY),
+                ("upper", l.upper, f64::INFINITY),
+            ] {
+                let theirs = entry[key].as_f64().unwrap_or(infinite);
+                assert_eq!(theirs, ours, "{} {}: {key}", robot.name(), joint.name);
+            }
+        }
+        robots += 1;
+    }
+    assert!(robots >= 2);
+}

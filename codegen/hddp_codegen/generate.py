@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -166,6 +167,27 @@ def armature_values(spec: RobotSpec, nv: int) -> np.ndarray:
     return np.zeros(nv) if values.size == 0 else np.broadcast_to(values, (nv,)).copy()
 
 
+def joint_limits(model: pin.Model) -> list[dict]:
+    """Every joint's URDF limits as the model holds them, for the manifest: effort (N m or N),
+    velocity (rad/s or m/s), position (rad or m; none for a continuous joint); ``None`` where the
+    URDF gives none (Pinocchio's infinite or largest-float defaults)."""
+    def finite(v: float) -> float | None:
+        return float(v) if math.isfinite(v) and abs(v) < 1e300 else None
+
+    out = []
+    for name, joint in zip(list(model.names)[1:], list(model.joints)[1:]):
+        iq, iv = joint.idx_q, joint.idx_v
+        one = joint.nq == 1
+        out.append({
+            "joint": name,
+            "effort": finite(model.effortLimit[iv]),
+            "velocity": finite(model.velocityLimit[iv]),
+            "lower": finite(model.lowerPositionLimit[iq]) if one else None,
+            "upper": finite(model.upperPositionLimit[iq]) if one else None,
+        })
+    return out
+
+
 def generate_files(spec: RobotSpec, root: Path = ROOT) -> dict[str, str]:
     """Every file of ``generated/<name>/``, by file name."""
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", spec.name):
@@ -211,6 +233,7 @@ def generate_files(spec: RobotSpec, root: Path = ROOT) -> dict[str, str]:
         "gravity": [float(g) for g in model.gravity.linear],
         **({"armature": [float(a) for a in model.armature]} if np.any(model.armature) else {}),
         "joints": list(model.names)[1:],
+        "limits": joint_limits(model),
         "frames": [{"name": f, "position": f"{p}_{c_identifier(f)}_position", "jacobian": f"{p}_{c_identifier(f)}_jacobian"} for f in spec.frames],
         "conventions": {
             "state": "x = (q, v); u = tau; matrices dense, column-major",
