@@ -16,6 +16,20 @@ fn plot_error(e: impl std::fmt::Display) -> Error {
     Error::invalid("plot", e.to_string())
 }
 
+/// Draws the series' labels of `chart` in a framed box at `position` (every figure's legend).
+fn legend<'a, DB: DrawingBackend + 'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(plot_error)
+}
+
 /// The task frames' paths of one solve of a test, with the target offsets of that trial.
 pub struct Paths {
     /// One path per reaching frame, priority order: the frame origin at every step, m.
@@ -116,12 +130,7 @@ fn convergence(hddp: &[Vec<f64>], ilqr: &[Vec<f64>]) -> Result<String> {
                 .label(format!("task {} iLQR", k + 1))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 8, y)], color.stroke_width(1)));
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_error)?;
+        legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
@@ -175,12 +184,7 @@ fn weights(report: &Report) -> Result<String> {
                 chart.draw_series(DashedLineSeries::new(line, 2, 4, color.stroke_width(1))).map_err(plot_error)?;
             }
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_error)?;
+        legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
@@ -227,13 +231,7 @@ fn scaling(report: &Report) -> Result<String> {
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
             chart.draw_series(pts.iter().map(|p| Circle::new(*p, 4, color.filled()))).map_err(plot_error)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_error)?;
+        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
@@ -273,12 +271,7 @@ fn end_effector_paths(paths: &[Vec<[f64; 3]>], test: &PaperTest, offsets: &[[f64
                     .draw_series(std::iter::once(Cross::new((t[a], t[b]), 7, color.stroke_width(3))))
                     .map_err(plot_error)?;
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .draw()
-                .map_err(plot_error)?;
+            legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
         }
         root.present().map_err(plot_error)?;
     }
@@ -325,13 +318,7 @@ pub fn torques(title: &str, joints: &[String], controls: &[Vec<f64>], limits: &[
                 .label(name.clone())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_error)?;
+        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
