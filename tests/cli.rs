@@ -192,3 +192,20 @@ fn bad_inputs_are_one_line_errors_naming_the_problem() {
     let err = error_line(&hddp(&["eval", "--robot", "panda", "--q", &q.replacen(',', ",x,", 1), "--v", &q, "--u", &u]));
     assert!(err.contains("--q") && err.contains("'x' is not a number"), "{err}");
 }
+
+#[test]
+fn a_closed_standard_output_ends_the_command_quietly() {
+    // `hddp robots | head -0`: the reader is gone before the first line is written (the read
+    // end of the pipe is closed before the command starts, so every write fails).
+    let (reader, writer) = std::io::pipe().expect("a pipe");
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_hddp"))
+        .arg("robots")
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .expect("run the hddp binary");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "a panic on a broken pipe: {err}");
+    assert_eq!(out.status.code(), Some(141), "{err}");
+}

@@ -55,7 +55,28 @@ fn split_negative_lists(args: impl IntoIterator<Item = OsString>) -> Vec<OsStrin
     out
 }
 
+/// Exit status of a command whose standard output was closed (128 + SIGPIPE, as a shell
+/// reports a Unix tool stopped by a broken pipe).
+const BROKEN_PIPE_EXIT: i32 = 141;
+
+/// A closed standard output (`hddp solve P.toml | head -1`) ends the command quietly, as Unix
+/// tools do, instead of with a panic's backtrace: Rust ignores SIGPIPE, so `println!` panics on
+/// a broken pipe.
+fn quiet_on_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let message =
+            payload.downcast_ref::<String>().map(String::as_str).or_else(|| payload.downcast_ref::<&str>().copied());
+        if message.is_some_and(|m| m.starts_with("failed printing to stdout") && m.contains("Broken pipe")) {
+            std::process::exit(BROKEN_PIPE_EXIT);
+        }
+        default(info)
+    }));
+}
+
 fn main() -> ExitCode {
+    quiet_on_broken_pipe();
     let cli = Cli::parse_from(split_negative_lists(std::env::args_os()));
     let result = match cli.command {
         Command::Model(args) => model_info::run(&args),
