@@ -224,6 +224,7 @@ fn every_manifest_records_the_limits_of_its_model() {
                 ("lower", l.lower, f64::NEG_INFINITY),
                 ("upper", l.upper, f64::INFINITY),
             ] {
+                assert!(entry.get(key).is_some(), "{} {}: no {key} in the manifest", robot.name(), joint.name);
                 let theirs = entry[key].as_f64().unwrap_or(infinite);
                 assert_eq!(theirs, ours, "{} {}: {key}", robot.name(), joint.name);
             }

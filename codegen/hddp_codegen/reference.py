@@ -300,7 +300,7 @@ def load_problem(path: Path, tol_abs: float | None = None) -> Problem:
         raise ProblemError("tasks", "give [[tasks]] tables")
     tasks = [_task(i, t, robot, nv, frames, x0, g0, urdf) for i, t in enumerate(tables)]
     if urdf_limits:
-        tasks.insert(0, _task(0, {"kind": "joint_limits"}, robot, nv, frames, x0, g0, urdf))
+        tasks.insert(0, _task(0, {"kind": "joint_limits"}, robot, nv, frames, x0, g0, urdf, where="limits"))
     return Problem(path, robot, urdf, nv, horizon, float(dt), x0, np.asarray(u_init, float),
                    solver, float(tol), tasks, frames, tol_abs, limits)
 
@@ -352,13 +352,12 @@ def joint_limit_bounds(urdf: Path, velocity: bool, margin: float) -> tuple[np.nd
     nv = model.nv
     lower, upper = np.full(2 * nv, -np.inf), np.full(2 * nv, np.inf)
     for joint in model.joints[1:]:
-        if joint.nq != 1 or joint.nv != 1:
-            continue  # a continuous joint, (cos, sin): no position limit
         iq, iv = joint.idx_q, joint.idx_v
-        lo, up = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
-        if math.isfinite(lo) and math.isfinite(up) and abs(lo) < 1e300 and abs(up) < 1e300:
-            m = min(margin, 0.5 * (up - lo))
-            lower[iv], upper[iv] = lo + m, up - m
+        if joint.nq == 1:  # a continuous joint, (cos, sin), has no position limit
+            lo, up = float(model.lowerPositionLimit[iq]), float(model.upperPositionLimit[iq])
+            if math.isfinite(lo) and math.isfinite(up) and abs(lo) < 1e300 and abs(up) < 1e300:
+                m = min(margin, 0.5 * (up - lo))
+                lower[iv], upper[iv] = lo + m, up - m
         vel = float(model.velocityLimit[iv])
         if velocity and math.isfinite(vel) and 0 < vel < 1e300:
             m = min(margin, vel)
@@ -366,8 +365,11 @@ def joint_limit_bounds(urdf: Path, velocity: bool, margin: float) -> tuple[np.nd
     return lower, upper
 
 
-def _task(i: int, t: dict, robot: str, nv: int, frames: list[str], x0: np.ndarray, g0, urdf: Path) -> Task:
-    at = lambda f: f"tasks[{i}].{f}"  # noqa: E731
+def _task(i: int, t: dict, robot: str, nv: int, frames: list[str], x0: np.ndarray, g0, urdf: Path,
+          where: str | None = None) -> Task:
+    """Task ``i`` of the file, its errors naming ``tasks[i]`` (or ``where``: the task that
+    ``limits = "urdf"`` adds is named ``limits``)."""
+    at = lambda f: f"{where or f'tasks[{i}]'}.{f}"  # noqa: E731
     nx = 2 * nv
     kind = t.get("kind")
     if kind is None:

@@ -147,6 +147,21 @@ def test_joint_limits_are_the_urdfs_and_their_hinge_is_the_rust_tasks():
     assert ref._phi(task, 0.5 * (np.nan_to_num(lower, neginf=-1.0) + np.nan_to_num(upper, posinf=1.0)), None, None) == 0.0
 
 
+def test_a_continuous_joint_has_a_velocity_bound_and_no_position_bound(tmp_path):
+    # As the Rust JointLimits::from_model: a continuous joint's angle is free, its velocity not.
+    link = '<link name="{0}"><inertial><mass value="1"/><inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+    urdf = tmp_path / "two.urdf"
+    urdf.write_text(
+        '<robot name="two"><link name="base"/>'
+        '<joint name="spin" type="continuous"><parent link="base"/><child link="a"/><axis xyz="0 0 1"/>'
+        '<limit effort="5" velocity="3"/></joint>' + link.format("a") +
+        '<joint name="bend" type="revolute"><parent link="a"/><child link="b"/><axis xyz="0 1 0"/>'
+        '<limit lower="-1" upper="0.5" effort="5" velocity="2"/></joint>' + link.format("b") + "</robot>")
+    lower, upper = ref.joint_limit_bounds(urdf, velocity=True, margin=0.0)
+    # Pinocchio's order: spin, bend; state (q_spin, q_bend, v_spin, v_bend).
+    assert list(lower) == [-np.inf, -1.0, -3.0, -2.0] and list(upper) == [np.inf, 0.5, 3.0, 2.0]
+
+
 def test_joint_limits_first_keep_the_solution_within_them(tmp_path):
     # The left elbow cannot extend past 0 rad (its URDF upper limit); the reach below needs it
     # to unless the limits come first, and then every position stays within them.

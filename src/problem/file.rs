@@ -651,12 +651,14 @@ impl ProblemFile {
     fn effort_limits(&self, robot: Robot, solver: SolverKind, at: &str) -> Result<Option<Vec<f64>>, SpecError> {
         let (nv, name) = (robot.nv(), robot.name());
         let model = robot.native_model().map_err(|e| SpecError::library(at, e))?;
-        let bounds = super::ControlBounds::from_effort_limits(&model).map_err(|e| {
-            SpecError::new(
-                at,
-                format!("\"urdf\", but robot '{name}': {e}; or give torque_limits as a list of nv = {nv} numbers"),
-            )
-        })?;
+        let instead = match at {
+            "limits" => {
+                format!("drop limits and give torque_limits as a list of nv = {nv} numbers (and a joint_limits task)")
+            }
+            _ => format!("or give torque_limits as a list of nv = {nv} numbers"),
+        };
+        let bounds = super::ControlBounds::from_effort_limits(&model)
+            .map_err(|e| SpecError::new(at, format!("\"urdf\", but robot '{name}': {e}; {instead}")))?;
         Self::hddp_only(solver, at)?;
         Ok(Some(bounds.upper.as_slice().to_vec()))
     }
@@ -664,9 +666,11 @@ impl ProblemFile {
     /// Control bounds are HDDP's alone.
     fn hddp_only(solver: SolverKind, at: &str) -> Result<(), SpecError> {
         if solver != SolverKind::Hddp {
+            // `limits` always adds a task, so the one-task remark is for torque_limits alone.
+            let hint = if at == "limits" { "" } else { " (with one task it is a box-constrained iLQR)" };
             return Err(SpecError::new(
                 at,
-                format!("given with solver = \"{}\"; only \"hddp\" takes control bounds (with one task it is a box-constrained iLQR)", solver.name()),
+                format!("given with solver = \"{}\"; only \"hddp\" takes control bounds{hint}", solver.name()),
             ));
         }
         Ok(())
