@@ -431,7 +431,7 @@ fn report(settings: &Settings, e: &IterationLog) {
         return;
     }
     let tasks = e.costs.len();
-    if (e.iteration - 1) % HEADER_EVERY == 0 {
+    if (e.iteration - 1).is_multiple_of(HEADER_EVERY) {
         let columns = |name: &str, width: usize| {
             (1..=tasks).map(|k| format!("{:>width$}", format!("{name} {k}"))).collect::<Vec<_>>().join(" ")
         };
