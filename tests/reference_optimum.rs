@@ -83,7 +83,7 @@ fn the_rust_tasks_give_every_references_costs() {
         .filter(|n| dir.join(format!("{n}.json")).exists())
         .collect();
     names.sort();
-    assert!(names.len() >= 8, "references: {names:?}");
+    assert!(names.len() >= 10, "references: {names:?}");
     for name in &names {
         let (mut spec, reference) = load(name);
         spec.settings.max_iterations = 1;
@@ -113,7 +113,7 @@ fn test3_converges_to_the_reference_optimum_from_the_papers_start() {
 
 #[test]
 fn the_reference_optimum_is_a_fixed_point_of_every_test() {
-    for name in ["test1", "test2", "test3", "test3_limits"] {
+    for name in ["test1", "test2", "test3", "test1_limits", "test2_limits", "test3_limits"] {
         let (mut spec, reference) = load(name);
         spec.settings.max_iterations = 100;
         let solution = spec.solve_from(Some(controls(&reference))).unwrap();

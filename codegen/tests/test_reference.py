@@ -16,7 +16,8 @@ from hddp_codegen.__main__ import main
 from hddp_codegen.robots import ROOT
 
 COMMITTED = sorted((ROOT / "tests" / "reference").glob("*.json"))
-EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest", "test3_bounded", "test3_limits"}
+EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest", "test3_bounded",
+            "test1_limits", "test2_limits", "test3_limits"}
 
 SMALL = """
 robot = "coman"
