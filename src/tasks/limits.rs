@@ -89,9 +89,7 @@ impl JointLimits {
         let mut counts = vec![0; self.lower.len()];
         for x in states {
             for (k, (&s, c)) in x.as_ref().iter().zip(counts.iter_mut()).enumerate() {
-                if s > self.upper[k] - band || s < self.lower[k] + band {
-                    *c += 1;
-                }
+                *c += usize::from(self.in_band(k, s, band));
             }
         }
         counts
@@ -110,6 +108,11 @@ impl JointLimits {
             .fold(0.0, f64::max)
     }
 
+    /// Whether coordinate `k` at `s` is within `band` of one of its bounds, or beyond it.
+    fn in_band(&self, k: usize, s: f64, band: f64) -> bool {
+        s > self.upper[k] - band || s < self.lower[k] + band
+    }
+
     /// How far `s` is outside `[lower, upper]` (signed), 0 inside.
     fn hinge(&self, k: usize, s: f64) -> f64 {
         (s - self.upper[k]).max(0.0) + (s - self.lower[k]).min(0.0)
@@ -124,7 +127,7 @@ impl JointLimits {
         check_vector("x", x, self.lower.len())?;
         for (k, &s) in x.iter().enumerate() {
             let h = self.hinge(k, s);
-            if h != 0.0 || s > self.upper[k] - HOLD_ZONE || s < self.lower[k] + HOLD_ZONE {
+            if h != 0.0 || self.in_band(k, s, HOLD_ZONE) {
                 out.x[k] += 2.0 * scale * self.weight * h;
                 out.xx[(k, k)] += 2.0 * scale * self.weight;
             }
