@@ -215,3 +215,20 @@ fn the_counter_sees_an_allocation_inside_an_iteration() {
     });
     assert!(n >= paper::HORIZON, "one allocation per running-derivative evaluation: counted {n}");
 }
+
+#[test]
+fn hddp_iterations_that_set_and_lift_the_final_state_lock_allocate_nothing() {
+    // Test 1 settles after about 20 iterations; with no minimum free phase the lock is set
+    // then, and lifted when the locked phase stops about 30 iterations later.
+    let robot = robots::robot("coman").unwrap();
+    let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
+    let settings = Settings::builder().max_iterations(100).lock_final_state(true).lock_free_phase(0).build().unwrap();
+    let mut hddp = Hddp::new(problem, settings).unwrap();
+    let iterations = 70;
+    let n = allocations_of_iterations(&mut hddp, iterations);
+    let log = hddp.log();
+    let set = log.windows(2).any(|w| !w[0].locked && w[1].locked);
+    let lifted = log.windows(2).any(|w| w[0].locked && !w[1].locked);
+    assert!(set && lifted, "the lock was not both set and lifted in {} iterations", log.len());
+    assert_eq!(n, 0, "HDDP with the final-state lock allocated {n} times in {iterations} iterations");
+}

@@ -257,3 +257,70 @@ fn test3_with_binding_torque_limits_reaches_the_bounded_reference() {
     }
     assert_at_reference("test 3 with binding torque limits", &solution, &spec, &reference, 0.02);
 }
+
+#[test]
+fn the_final_state_lock_keeps_test3_bit_for_bit_and_the_references_fixed() {
+    // Test 3's reaches are met when they settle, so the lock is never set: the solve is the
+    // same bit for bit. Warm-started at the references of the conflicting tests, the lock keeps
+    // them (the effort with the final state fixed cannot fall below the lexicographic optimum's).
+    let (mut spec, _) = load("test3");
+    let free = spec.solve().unwrap();
+    spec.settings.lock_final_state = true;
+    let locked = spec.solve().unwrap();
+    assert!(locked.log.iter().all(|e| !e.locked), "the lock was set on Test 3");
+    assert_eq!((free.iterations, &free.costs), (locked.iterations, &locked.costs));
+    assert_eq!(free.trajectory.controls, locked.trajectory.controls);
+    for name in ["test1", "test2"] {
+        let (mut spec, reference) = load(name);
+        spec.settings.max_iterations = 100;
+        spec.settings.lock_final_state = true;
+        let solution = spec.solve_from(Some(controls(&reference))).unwrap();
+        assert!(solution.log.iter().any(|e| e.locked), "{name}: the lock was never set");
+        assert_at_reference(&format!("{name} locked, from the reference"), &solution, &spec, &reference, 0.01);
+    }
+}
+
+#[test]
+fn the_final_state_lock_takes_the_conflicting_tests_effort_from_thousands_to_near_the_reference() {
+    // From the paper's start, 300 iterations: without the lock the effort of Tests 1 and 2 ends
+    // at 1751 and 1141, 2600 and 1500 times the reference's; with it at 0.885 and 1.159
+    // (docs/results.md). While locked, the locked reaches keep their costs (their final posture
+    // is held) and every accepted step lowers the effort. The effort is held to within 1.6
+    // times the reference's, and task 2 to the reference within 1% (not within the solver's
+    // resolution of 1e-4: the free phases leave it 3e-4 and 3e-3 above; Test 2's task 3 then
+    // ends 6% below the reference's, which it may, task 2 being above).
+    for name in ["test1", "test2"] {
+        let (mut spec, reference) = load(name);
+        spec.settings.max_iterations = 300;
+        spec.settings.lock_final_state = true;
+        let solution = spec.solve().unwrap();
+        let last = solution.costs.len() - 1;
+        let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
+        for e in solution.log.iter().filter(|e| e.locked && e.accepted) {
+            assert!(e.costs[last] < e.costs_before[last], "{name}: locked iteration {} raised the effort", e.iteration);
+            for k in 0..last {
+                let (before, after) = (e.costs_before[k], e.costs[k]);
+                assert!(
+                    (after - before).abs() <= tol_abs + tol_rel * before,
+                    "{name}: locked iteration {} moved task {} from {before:e} to {after:e}",
+                    e.iteration,
+                    k + 1
+                );
+            }
+        }
+        let stages = reference["stages"].as_array().unwrap();
+        assert!(solution.costs[0] <= tol_abs, "{name}: task 1 at {:e}", solution.costs[0]);
+        let optimum = stages[1]["optimum"].as_f64().unwrap();
+        assert!(
+            (solution.costs[1] - optimum).abs() <= 0.01 * optimum,
+            "{name}: task 2 at {:e}, the reference's {optimum:e}",
+            solution.costs[1]
+        );
+        let effort = stages[last]["optimum"].as_f64().unwrap();
+        assert!(
+            solution.costs[last] <= 1.6 * effort,
+            "{name}: effort {:e}, the reference's {effort:e}",
+            solution.costs[last]
+        );
+    }
+}

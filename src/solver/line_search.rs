@@ -254,7 +254,7 @@ impl LineSearch {
         for (k, pass) in r.reg.iter_mut().enumerate() {
             let (c, tol) = (self.trial_costs[k], settings.tol_abs);
             let own = match k <= j {
-                true if r.lin.shifted(k) => 1.0,
+                true if r.lin.full_pull(k) => 1.0,
                 // A task near its tolerance, to `restore_level` of the tolerance or of its
                 // lowest cost so far, if higher (`Settings::restore_level`).
                 true if settings.restore_level > 0.0 && c < NEAR_TOLERANCE * tol => {

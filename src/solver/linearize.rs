@@ -1,6 +1,7 @@
 //! Problem approximation (phase 1 of an iteration): dynamics Jacobians and the quadratic
 //! model of every task along the nominal trajectory.
 
+use super::final_lock::FinalLock;
 use super::parallel::{lock, Slot, Workers};
 use super::slack::Slack;
 use super::trajectory::Trajectory;
@@ -36,6 +37,8 @@ pub(crate) struct Linearization {
     pub du_box: Option<StepBoxes>,
     /// Tolerance slack (`Settings::use_slack`): the target shifts of satisfied tasks.
     pub(crate) slack: Option<Slack>,
+    /// Final-state lock (`Settings::lock_final_state`): replaces the settled final tasks' models.
+    pub(crate) lock: Option<FinalLock>,
 }
 
 impl Linearization {
@@ -51,6 +54,7 @@ impl Linearization {
                 .collect(),
             final_: vec![Quadratic::zeros(nx, nu); problem.tasks.len()],
             slack: None,
+            lock: None,
             du_box: problem.bounds.as_ref().map(|_| (vec![DVector::zeros(nu); n], vec![DVector::zeros(nu); n])),
         }
     }
@@ -146,13 +150,21 @@ impl Linearization {
         if let Some(slack) = &mut self.slack {
             slack.apply(&mut problem.tasks, traj.states[problem.horizon].as_slice(), &mut self.final_)?;
         }
+        if let Some(lock) = &self.lock {
+            lock.apply(traj.states[problem.horizon].as_slice(), &mut self.final_);
+        }
         Ok(())
     }
 
-    /// Whether task `k`'s target shifts onto its tolerance in this linearization; such a task
-    /// steps with its whole gradient (pull 1) towards the shifted target.
-    pub(crate) fn shifted(&self, k: usize) -> bool {
-        self.slack.as_ref().is_some_and(|s| s.shift[k])
+    /// Whether task `k` steps with its whole gradient (pull 1) in this linearization: its
+    /// target shifts onto its tolerance, or its model is the final-state lock's.
+    pub(crate) fn full_pull(&self, k: usize) -> bool {
+        self.slack.as_ref().is_some_and(|s| s.shift[k]) || self.lock.as_ref().is_some_and(|l| l.leads(k))
+    }
+
+    /// Whether task `k` is locked by the final-state lock (its regularization is off).
+    pub(crate) fn locked(&self, k: usize) -> bool {
+        self.lock.as_ref().is_some_and(|l| l.holds(k))
     }
 }
 

@@ -15,6 +15,7 @@
 //! says why the solve stopped.
 
 mod backward;
+mod final_lock;
 mod hierarchical;
 mod linalg;
 mod line_search;

@@ -2,6 +2,7 @@
 //! run a backward pass, line search, update the per-task regularization, test convergence.
 
 use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
+use super::final_lock::FinalLock;
 use super::line_search::{negligible, predicted_decrease, Around, LineSearch};
 use super::linearize::Linearization;
 use super::parallel::Workers;
@@ -82,7 +83,20 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     log: Vec<IterationLog>,
     /// Preallocated log entries, so that an iteration allocates nothing while they last.
     spare: Vec<IterationLog>,
+    /// The best end of a locked phase (`Settings::lock_final_state`).
+    cycle: Cycle,
+    /// Iterations since the final-state lock was last lifted (or since the start).
+    free_iterations: usize,
     start: Instant,
+}
+
+/// The best end of a locked phase so far, lexicographically: where a lock cycle that no longer
+/// improves returns to.
+struct Cycle {
+    found: bool,
+    trajectory: Trajectory,
+    costs: Vec<f64>,
+    gains: Vec<nalgebra::DMatrix<f64>>,
 }
 
 impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
@@ -114,11 +128,117 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             linearized: false,
             log: Vec::with_capacity(settings.max_iterations.min(LOG_PREALLOCATED)),
             spare: (0..settings.max_iterations.min(LOG_PREALLOCATED)).map(|_| IterationLog::zeros(tasks)).collect(),
+            free_iterations: 0,
+            cycle: Cycle {
+                found: false,
+                trajectory: Trajectory::zeros(nx, nu, horizon),
+                costs: vec![0.0; tasks],
+                gains: policy_gains(horizon, nx, nu),
+            },
             start: Instant::now(),
             problem,
             settings,
         }
-        .with_slack())
+        .with_slack()
+        .with_lock())
+    }
+
+    /// Gives both linearizations the final-state lock when the settings ask for it and the
+    /// hierarchy has final-only tasks right above the lowest.
+    fn with_lock(mut self) -> Self {
+        if self.settings.lock_final_state {
+            let (nx, nu) = (self.problem.dynamics.nx(), self.problem.dynamics.nu());
+            let lock = FinalLock::new(&self.problem.tasks, nx, nu);
+            self.search.restoration_lin().lock = lock.clone();
+            self.lin.lock = lock;
+        }
+        self
+    }
+
+    /// Sets (at the nominal's final state) or lifts the final-state lock, in both
+    /// linearizations, and restarts the regularization: a new phase is a new hierarchy.
+    fn set_lock(&mut self, on: bool) -> Result<()> {
+        let Some(lock) = &mut self.lin.lock else {
+            return Ok(());
+        };
+        if on {
+            lock.activate(&mut self.problem.tasks, &self.nominal.states[self.problem.horizon])?;
+        } else {
+            lock.active = false;
+            self.settled = false;
+            self.free_iterations = 0;
+        }
+        if let Some(follower) = &mut self.search.restoration_lin().lock {
+            follower.follow(lock);
+        }
+        // A locked phase starts undamped: with Levenberg damping the lock's feedback no longer
+        // cancels the final state's deviation within the last step, so its model keeps rank at
+        // the earlier steps and takes the controls the lowest task needs (measured: the effort
+        // of Test 2 stalls at 1e3 from lambda = 1, and falls to 2 from lambda = 0).
+        let settings = &self.settings;
+        let lambda = if on { 0.0 } else { settings.lambda_init };
+        self.lambda.iter_mut().for_each(|s| *s = Schedule::new(lambda, settings.lambda_min));
+        self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
+        self.linearized = false;
+        Ok(())
+    }
+
+    /// The final-state lock's cycle after an iteration whose verdict is `status` (see
+    /// `Settings::lock_final_state`): a free phase is locked once the higher tasks have settled
+    /// (or when it can go no further), a locked phase is lifted when it stops; the cycle ends
+    /// when a locked phase ends no better, lexicographically, than the best one so far, which
+    /// the solve then returns to. Returns the verdict for the whole solve.
+    fn cycle_lock(&mut self, status: Option<Status>) -> Result<Option<Status>> {
+        let tol = self.settings.tol_abs;
+        let Some((active, worth_it)) = self.lin.lock.as_ref().map(|l| (l.active, l.worth_it(&self.costs, tol))) else {
+            return Ok(status);
+        };
+        let room = self.log.len() < self.settings.max_iterations;
+        if !active {
+            self.free_iterations += 1;
+            let lock_now = match status {
+                None => self.settled && self.free_iterations >= self.settings.lock_free_phase,
+                Some(Status::NoProgress | Status::Diverged) => true,
+                Some(_) => false,
+            };
+            if lock_now && worth_it && room {
+                self.set_lock(true)?;
+                return Ok(None);
+            }
+            if status.is_some() {
+                self.return_to_best();
+            }
+            return Ok(status);
+        }
+        let Some(ended) = status else {
+            return Ok(None);
+        };
+        self.set_lock(false)?;
+        if !self.cycle.found || lexicographically_better(&self.costs, &self.cycle.costs, &self.settings) {
+            self.cycle.found = true;
+            self.cycle.trajectory.copy_from(&self.nominal);
+            self.cycle.costs.copy_from_slice(&self.costs);
+            for (g, p) in self.cycle.gains.iter_mut().zip(&self.gains) {
+                g.copy_from(p);
+            }
+            if room && ended != Status::IterationLimit {
+                return Ok(None); // another free phase
+            }
+            return Ok(Some(ended));
+        }
+        self.return_to_best();
+        Ok(Some(if ended == Status::IterationLimit { ended } else { Status::Converged }))
+    }
+
+    /// Makes the best end of a locked phase the nominal, if it is lexicographically better.
+    fn return_to_best(&mut self) {
+        if self.cycle.found && lexicographically_better(&self.cycle.costs, &self.costs, &self.settings) {
+            self.nominal.copy_from(&self.cycle.trajectory);
+            self.costs.copy_from_slice(&self.cycle.costs);
+            for (g, p) in self.gains.iter_mut().zip(&self.cycle.gains) {
+                g.copy_from(p);
+            }
+        }
     }
 
     /// Gives both linearizations (the iteration's and the restorations') the buffers of the
@@ -185,6 +305,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.start = Instant::now();
         self.spare.append(&mut self.log);
         self.settled = false;
+        self.cycle.found = false;
+        self.free_iterations = 0;
+        for lock in [&mut self.lin.lock, &mut self.search.restoration_lin().lock].into_iter().flatten() {
+            lock.active = false;
+        }
         self.linearized = false;
         self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init, settings.lambda_min));
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
@@ -225,6 +350,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         Ok(())
     }
 
+    /// The log of the iterations since the last [`Self::reset`].
+    pub fn log(&self) -> &[IterationLog] {
+        &self.log
+    }
+
     /// The nominal trajectory and its task costs (after [`Self::reset`] or an iteration).
     pub fn current(&self) -> (&Trajectory, &[f64]) {
         (&self.nominal, &self.costs)
@@ -241,8 +371,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// Phase 2 alone, on the last linearization, with the current regularization.
     pub fn backward_pass(&mut self) -> Result<BackwardOutcome> {
         for k in 0..self.reg.len() {
-            let pull = if self.lin.shifted(k) { 1.0 } else { pull(self.costs[k], &self.settings) };
-            self.reg[k] = TaskPass { lambda: self.lambda[k].value, mu: self.mu[k].value, pull };
+            let pull = if self.lin.full_pull(k) { 1.0 } else { pull(self.costs[k], &self.settings) };
+            self.reg[k] = match self.lin.locked(k) {
+                true => TaskPass { lambda: 0.0, mu: 0.0, pull },
+                false => TaskPass { lambda: self.lambda[k].value, mu: self.mu[k].value, pull },
+            };
         }
         self.backward.run(&self.lin, &self.reg, &self.settings, &mut self.policy)
     }
@@ -333,9 +466,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             BackwardOutcome::Solved => self.after_backward(&mut entry)?,
         };
         entry.time = t0.elapsed();
+        entry.locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
         report(&self.settings, &entry);
         self.log.push(entry);
-        Ok(status.or((self.log.len() >= self.settings.max_iterations).then_some(Status::IterationLimit)))
+        let status = status.or((self.log.len() >= self.settings.max_iterations).then_some(Status::IterationLimit));
+        self.cycle_lock(status)
     }
 
     /// Line search and acceptance after a solved backward pass.
@@ -423,6 +558,29 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     }
 }
 
+/// The policy gains' buffers: `N` matrices of nu x nx.
+fn policy_gains(horizon: usize, nx: usize, nu: usize) -> Vec<nalgebra::DMatrix<f64>> {
+    vec![nalgebra::DMatrix::zeros(nu, nx); horizon]
+}
+
+/// Whether `a` is lexicographically better than `b`: at the first task where they differ by
+/// more than `tol_rel` (relative; two costs within `tol_abs` do not differ), `a` is lower.
+fn lexicographically_better(a: &[f64], b: &[f64], settings: &Settings) -> bool {
+    for (&x, &y) in a.iter().zip(b) {
+        if x < settings.tol_abs && y < settings.tol_abs {
+            continue;
+        }
+        let margin = settings.tol_rel * x.max(y);
+        if x < y - margin {
+            return true;
+        }
+        if x > y + margin {
+            return false;
+        }
+    }
+    false
+}
+
 /// Rows of the verbose table between two repetitions of its header.
 const HEADER_EVERY: usize = 40;
 
@@ -450,7 +608,12 @@ fn report(settings: &Settings, e: &IterationLog) {
     eprintln!(
         "{:4} {:>3} | {} | {} | {} | {} | {:>8} {:>9.2}",
         e.iteration,
-        if e.accepted { "+" } else { "-" },
+        match (e.accepted, e.locked) {
+            (true, false) => "+",
+            (false, false) => "-",
+            (true, true) => "L+",
+            (false, true) => "L-",
+        },
         list(&e.costs),
         list(&e.lambda),
         list(&e.mu),

@@ -106,6 +106,19 @@ pub struct Settings {
     /// step raised task 2 by 4.6e-9 per step. Off by default: it keeps the priorities better,
     /// and the effort pays for it (Test 2: 71.6 against 45.5, `docs/results.md`).
     pub gradient_in_range: bool,
+    /// Whether the final-only tasks right above the lowest are locked once the higher tasks
+    /// have settled (`docs/hddp-derivation.md` section 6.6): the backward pass then holds the
+    /// final-state coordinates they depend on where they settled, instead of their own
+    /// degenerate constraints, and the lowest task takes Newton steps to the trajectory of
+    /// least cost that ends there. The solve alternates such locked phases with free ones
+    /// (the hierarchy as given, so the locked tasks can still improve) until a cycle improves
+    /// nothing lexicographically. Every task's real cost is judged all along.
+    pub lock_final_state: bool,
+    /// With `lock_final_state`: the fewest iterations of a free phase before the lock may be
+    /// set (default 20). The higher tasks settle by a relative change below `tol_rel` in one
+    /// iteration, which a stalled line search meets long before they stop improving; a free
+    /// phase of a few tens of iterations lets them improve (measured in `docs/results.md`).
+    pub lock_free_phase: usize,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
     /// about a millisecond, and on a machine shared with other work extra threads compete for
@@ -142,6 +155,8 @@ impl Default for Settings {
             use_slack: false,
             release_clamps: false,
             gradient_in_range: false,
+            lock_final_state: false,
+            lock_free_phase: 20,
             threads: 1,
             verbose: false,
         }
@@ -296,6 +311,10 @@ setters! {
     release_clamps: bool,
     /// See [`Settings::gradient_in_range`].
     gradient_in_range: bool,
+    /// See [`Settings::lock_final_state`].
+    lock_final_state: bool,
+    /// See [`Settings::lock_free_phase`].
+    lock_free_phase: usize,
     /// See [`Settings::threads`].
     threads: usize,
     /// See [`Settings::verbose`].

@@ -68,6 +68,9 @@ pub struct IterationLog {
     pub time: Duration,
     /// Where that time went.
     pub phases: PhaseTimes,
+    /// Whether the final-state lock replaced the settled final tasks in this iteration's
+    /// backward pass (`Settings::lock_final_state`).
+    pub locked: bool,
 }
 
 impl IterationLog {
@@ -86,6 +89,7 @@ impl IterationLog {
             rollouts: 0,
             time: Duration::ZERO,
             phases: PhaseTimes::default(),
+            locked: false,
         }
     }
 }
