@@ -282,16 +282,18 @@ fn the_final_state_lock_keeps_test3_bit_for_bit_and_the_references_fixed() {
 
 #[test]
 fn the_final_state_lock_takes_the_conflicting_tests_effort_from_thousands_to_near_the_reference() {
-    // From the paper's start, 300 iterations: without the lock the effort of Tests 1 and 2 ends
-    // at 1751 and 1141, 2600 and 1500 times the reference's; with it at 0.885 and 1.159
-    // (docs/results.md). While locked, the locked reaches keep their costs (their final posture
-    // is held) and every accepted step lowers the effort. The effort is held to within 1.6
-    // times the reference's, and task 2 to the reference within 1% (not within the solver's
-    // resolution of 1e-4: the free phases leave it 3e-4 and 3e-3 above; Test 2's task 3 then
-    // ends 6% below the reference's, which it may, task 2 being above).
+    // From the paper's start with the best settings measured (docs/results.md), 300
+    // iterations: without the lock the effort of Tests 1 and 2 ends at 1.44 and 45.5, with it
+    // at 0.880 and 0.904 (references 0.684 and 0.750; IPOPT started from the locked Test 1
+    // finds the optimum of its basin at 0.749). While locked, the locked reaches keep their
+    // costs (their final posture is held) and every accepted step lowers the effort. Held
+    // here: task 1 met, task 2 within 1% of the reference (it ends 6.5e-4 and 1e-5 above it),
+    // the effort within 1.4 times the reference's, and without the lock not.
     for name in ["test1", "test2"] {
         let (mut spec, reference) = load(name);
         spec.settings.max_iterations = 300;
+        best_settings(&mut spec);
+        let free = spec.solve().unwrap();
         spec.settings.lock_final_state = true;
         let solution = spec.solve().unwrap();
         let last = solution.costs.len() - 1;
@@ -301,8 +303,8 @@ fn the_final_state_lock_takes_the_conflicting_tests_effort_from_thousands_to_nea
             for k in 0..last {
                 let (before, after) = (e.costs_before[k], e.costs[k]);
                 assert!(
-                    (after - before).abs() <= tol_abs + tol_rel * before,
-                    "{name}: locked iteration {} moved task {} from {before:e} to {after:e}",
+                    after <= before.max(tol_abs) + tol_rel * before,
+                    "{name}: locked iteration {} raised task {} from {before:e} to {after:e}",
                     e.iteration,
                     k + 1
                 );
@@ -318,9 +320,10 @@ fn the_final_state_lock_takes_the_conflicting_tests_effort_from_thousands_to_nea
         );
         let effort = stages[last]["optimum"].as_f64().unwrap();
         assert!(
-            solution.costs[last] <= 1.6 * effort,
+            solution.costs[last] <= 1.4 * effort,
             "{name}: effort {:e}, the reference's {effort:e}",
             solution.costs[last]
         );
+        assert!(free.costs[last] > 1.4 * effort, "{name}: without the lock the effort reached {:e}", free.costs[last]);
     }
 }

@@ -77,6 +77,16 @@ impl FinalLock {
         Ok(())
     }
 
+    /// Holds the final state `x_n` from now on (the nominal's, at each linearization): the
+    /// lock keeps the final state where the last accepted iterate left it, so its model has
+    /// no step of its own at the nominal and only its feedback acts. Holding the state where
+    /// the lock was set instead would pull every iterate back there, against the line search,
+    /// which refuses an unmet locked task any rise beyond round-off (measured on Test 2: every
+    /// trial of a locked phase rejected for a rise of 2e-11 in task 2).
+    pub(crate) fn hold_at(&mut self, x_n: &DVector<f64>) {
+        self.target.copy_from(x_n);
+    }
+
     /// Takes the state of `other` (the restorations' linearization follows the iteration's).
     pub(crate) fn follow(&mut self, other: &FinalLock) {
         self.coords.copy_from_slice(&other.coords);

@@ -363,6 +363,12 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// Phase 1 alone: dynamics Jacobians and task models along the nominal trajectory.
     pub fn linearize(&mut self) -> Result<()> {
         self.mark_shifts();
+        if let Some(lock) = self.lin.lock.as_mut().filter(|l| l.active) {
+            lock.hold_at(&self.nominal.states[self.problem.horizon]);
+            if let Some(follower) = &mut self.search.restoration_lin().lock {
+                follower.follow(lock);
+            }
+        }
         self.lin.compute(&mut self.problem, &self.workers, &self.nominal)?;
         self.linearized = true;
         Ok(())
