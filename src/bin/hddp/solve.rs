@@ -6,8 +6,8 @@
 //! `{"problem": <the problem file with every default filled in>, "status", "iterations",
 //! "solve_time_s", "task_names", "costs", "states": [[nx] x (N+1)], "controls": [[nu] x N],
 //! "gains": [[[nx] x nu] x N], "gain_convention", "log": [{"iteration", "accepted", "costs",
-//! "steps", "lambda", "mu", "predicted", "rollouts", "time_s", "phases": {"linearize_s",
-//! "backward_s", "line_search_s"}}]}`, for `solver = "ilqr"` also `"terms"`: the cost of
+//! "steps", "lambda", "mu", "predicted", "rollouts", "locked" (the final-state lock was set),
+//! "time_s", "phases": {"linearize_s", "backward_s", "line_search_s"}}]}`, for `solver = "ilqr"` also `"terms"`: the cost of
 //! each task of the weighted sum, with `torque_limits` also `"active_limits"`: for each
 //! joint, the number of steps whose control is at its limit, and with a `joint_limits` task
 //! `"active_joint_limits"` (for each state coordinate, the number of states within
@@ -296,6 +296,7 @@ fn to_json(spec: &ProblemSpec, s: &Solution, terms: Option<&Terms>) -> Result<Va
                 "mu": e.mu,
                 "predicted": e.predicted,
                 "rollouts": e.rollouts,
+                "locked": e.locked,
                 "time_s": e.time.as_secs_f64(),
                 "phases": {
                     "linearize_s": e.phases.linearize.as_secs_f64(),
