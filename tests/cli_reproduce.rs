@@ -233,3 +233,42 @@ fn the_physical_variant_keeps_torques_and_positions_within_the_urdf_limits() {
     }
     assert!(svg.contains("torque [N m]") && svg.matches("<polyline").count() >= 11, "one line per joint");
 }
+
+#[test]
+fn a_settings_file_reaches_every_solve_and_is_echoed() {
+    // One Test 1 trial with the final-state lock from --settings: the JSON records the
+    // settings, and the lock changes the solve (after 150 iterations the trial's effort is
+    // 143 with it, 6318 without) while task 1 stays met. A key that is not a setting is refused by name.
+    let dir = tempdir("settings");
+    let file = dir.join("lock.toml");
+    std::fs::write(&file, "lock_final_state = true\n").unwrap();
+    let run = |settings: Option<&Path>, out: &Path| {
+        let mut args = vec!["--test", "1", "--trials", "1", "--poc-trials", "0", "--max-iterations", "150"];
+        if let Some(s) = settings {
+            args.extend(["--settings", s.to_str().unwrap()]);
+        }
+        args.extend(["--json", out.to_str().unwrap()]);
+        let o = reproduce(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        json(out)
+    };
+    let free = run(None, &dir.join("free.json"));
+    let locked = run(Some(&file), &dir.join("locked.json"));
+    assert_eq!(free["config"]["settings"]["lock_final_state"], false);
+    assert_eq!(locked["config"]["settings"]["lock_final_state"], true);
+    assert_eq!(locked["config"]["settings"]["max_iterations"], 150);
+    let effort = |r: &Value| *numbers(&r["table1"][0]["hddp"]["runs"][0]["costs"]).last().unwrap();
+    assert!(
+        effort(&locked) < 0.1 * effort(&free),
+        "effort {} with the lock, {} without",
+        effort(&locked),
+        effort(&free)
+    );
+    let task1 = numbers(&locked["table1"][0]["hddp"]["runs"][0]["errors"])[0];
+    assert!(task1 < locked["config"]["tol_abs"].as_f64().unwrap(), "task 1 at {task1:e}");
+    std::fs::write(&file, "lock_final_state = true\nlock_final = 3\n").unwrap();
+    let o = reproduce(&["--test", "1", "--trials", "1", "--settings", file.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--settings") && err.contains("lock_final"), "{err}");
+}

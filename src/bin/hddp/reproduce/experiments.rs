@@ -125,6 +125,8 @@ pub struct Config {
     pub tol_abs: f64,
     /// Solver tolerances.
     pub tol_rel: f64,
+    /// Every setting of the HDDP and weighted solves (`--settings`, or the library's).
+    pub settings: Settings,
     /// Horizon and step.
     pub horizon: usize,
     /// Time step, s.

@@ -92,9 +92,32 @@ pub struct Args {
     /// Horizon of the physical variant (steps of 5 ms).
     #[arg(long, default_value_t = paper::PHYSICAL_HORIZON, allow_negative_numbers = true)]
     limits_horizon: usize,
+    /// Solver settings for every solve: a TOML file whose keys are those of a problem file's
+    /// [settings] table (for instance `lock_final_state = true`); --max-iterations and
+    /// --poc-max-iterations still set the iteration limits. Default: the library's settings.
+    #[arg(long, value_name = "FILE.toml")]
+    settings: Option<PathBuf>,
     /// Print a per-iteration table of every solve (to standard error).
     #[arg(long)]
     verbose: bool,
+}
+
+/// The settings of `--settings FILE` (the library's defaults without it), with the iteration
+/// limit `max_iterations`.
+fn settings_from(file: Option<&std::path::Path>, max_iterations: usize, verbose: bool) -> Result<Settings> {
+    let mut settings = match file {
+        None => Settings::default(),
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .map_err(|e| Error::invalid("--settings", format!("cannot read {}: {e}", path.display())))?;
+            toml::from_str::<Settings>(&text)
+                .map_err(|e| Error::invalid("--settings", format!("{}: {}", path.display(), e.message().trim_end())))?
+        }
+    };
+    settings.max_iterations = max_iterations;
+    settings.verbose = verbose;
+    settings.validate()?;
+    Ok(settings)
 }
 
 /// Everything a run measured (the JSON document).
@@ -140,8 +163,8 @@ impl Plan {
             return Err(Error::invalid("--trials", "0; run at least one trial"));
         }
         let robot = robots::robot("coman")?;
-        let settings = Settings::builder().max_iterations(a.max_iterations).verbose(a.verbose).build()?;
-        let poc_settings = Settings::builder().max_iterations(a.poc_max_iterations).verbose(a.verbose).build()?;
+        let settings = settings_from(a.settings.as_deref(), a.max_iterations, a.verbose)?;
+        let poc_settings = settings_from(a.settings.as_deref(), a.poc_max_iterations, a.verbose)?;
         let tests: Vec<u8> = if a.tests.is_empty() { vec![1, 2, 3] } else { a.tests.clone() };
         let tables: Vec<u8> = match (a.tables.is_empty(), a.tests.is_empty()) {
             (false, _) => a.tables.clone(),
@@ -189,6 +212,7 @@ impl Plan {
             poc_max_iterations: self.args.poc_max_iterations,
             tol_abs: self.settings.tol_abs,
             tol_rel: self.settings.tol_rel,
+            settings: self.settings.clone(),
             horizon: paper::HORIZON,
             dt: self.robot.dt(),
         }
@@ -241,10 +265,11 @@ pub fn run(args: &Args) -> Result<()> {
     outputs(&plan.args, &report, &figures)
 }
 
-/// Settings of the physical variant: the library's defaults (the floor on lambda that helps
-/// the unbounded Tests 1-2 keeps Test 3's second reach at 1.3e-2 m^2 here).
+/// Settings of the physical variant: those of every solve, by default the library's (the
+/// floor on lambda that helps the unbounded Tests 1-2 keeps Test 3's second reach at 1.3e-2
+/// m^2 here).
 fn physical_settings(plan: &Plan) -> Result<Settings> {
-    Settings::builder().max_iterations(plan.args.max_iterations).verbose(plan.args.verbose).build()
+    Ok(plan.settings.clone())
 }
 
 /// The physical variant of every test asked for, nominal targets.
