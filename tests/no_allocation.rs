@@ -217,18 +217,18 @@ fn the_counter_sees_an_allocation_inside_an_iteration() {
 }
 
 #[test]
-fn hddp_iterations_that_set_and_lift_the_final_state_lock_allocate_nothing() {
-    // Test 1 settles after about 20 iterations; with no minimum free phase the lock is set
-    // then, and lifted when the locked phase stops about 30 iterations later.
+fn hddp_iterations_that_set_the_final_state_lock_allocate_nothing() {
+    // Test 1, 100 iterations of which the last 60 are locked: 70 iterations set the lock at
+    // the 40th and run 30 locked ones.
     let robot = robots::robot("coman").unwrap();
     let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
-    let settings = Settings::builder().max_iterations(100).lock_final_state(true).lock_free_phase(0).build().unwrap();
+    let settings = Settings::builder().max_iterations(100).lock_final_state(true).lock_iterations(60).build().unwrap();
     let mut hddp = Hddp::new(problem, settings).unwrap();
     let iterations = 70;
     let n = allocations_of_iterations(&mut hddp, iterations);
     let log = hddp.log();
-    let set = log.windows(2).any(|w| !w[0].locked && w[1].locked);
-    let lifted = log.windows(2).any(|w| w[0].locked && !w[1].locked);
-    assert!(set && lifted, "the lock was not both set and lifted in {} iterations", log.len());
+    let locked = log.iter().filter(|e| e.locked).count();
+    assert!(!log[39].locked && log[40].locked, "the lock was not set after the 40th iteration");
+    assert_eq!(locked, log.len() - 40, "{locked} locked iterations of {}", log.len());
     assert_eq!(n, 0, "HDDP with the final-state lock allocated {n} times in {iterations} iterations");
 }

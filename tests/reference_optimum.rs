@@ -260,8 +260,8 @@ fn test3_with_binding_torque_limits_reaches_the_bounded_reference() {
 
 #[test]
 fn the_final_state_lock_keeps_test3_bit_for_bit_and_the_references_fixed() {
-    // Test 3's reaches are met when they settle, so the lock is never set: the solve is the
-    // same bit for bit. Warm-started at the references of the conflicting tests, the lock keeps
+    // Test 3's reaches are met when the lock would be set, so it is not: the solve is the same
+    // bit for bit. Warm-started at the references of the conflicting tests, the lock keeps
     // them (the effort with the final state fixed cannot fall below the lexicographic optimum's).
     let (mut spec, _) = load("test3");
     let free = spec.solve().unwrap();
@@ -282,22 +282,23 @@ fn the_final_state_lock_keeps_test3_bit_for_bit_and_the_references_fixed() {
 
 #[test]
 fn the_final_state_lock_takes_the_conflicting_tests_effort_from_thousands_to_near_the_reference() {
-    // From the paper's start with the best settings measured (docs/results.md), 300
-    // iterations: without the lock the effort of Tests 1 and 2 ends at 1.44 and 45.5, with it
-    // at 0.880 and 0.904 (references 0.684 and 0.750; IPOPT started from the locked Test 1
-    // finds the optimum of its basin at 0.749). While locked, the locked reaches keep their
-    // costs (their final posture is held) and every accepted step lowers the effort. Held
-    // here: task 1 met, task 2 within 1% of the reference (it ends 6.5e-4 and 1e-5 above it),
-    // the effort within 1.4 times the reference's, and without the lock not.
+    // From the paper's start with the best settings measured (docs/results.md), 500
+    // iterations, the last 150 locked: without the lock the effort of Tests 1 and 2 ends at
+    // 1.51 and 45.5, with it at 0.884 and 0.904 (references 0.684 and 0.750; IPOPT started
+    // from the locked Test 1 finds the optimum of its basin at 0.749). While locked, the locked
+    // reaches keep their costs (their final posture is held) and every accepted step lowers
+    // the effort. Held here: task 1 met, task 2 within 1% of the reference (it ends 3e-4 and
+    // 1e-5 above it), the effort within 1.4 times the reference's, and without the lock not.
     for name in ["test1", "test2"] {
         let (mut spec, reference) = load(name);
-        spec.settings.max_iterations = 300;
+        spec.settings.max_iterations = 500;
         best_settings(&mut spec);
         let free = spec.solve().unwrap();
         spec.settings.lock_final_state = true;
         let solution = spec.solve().unwrap();
         let last = solution.costs.len() - 1;
         let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
+        assert!(solution.log.iter().any(|e| e.locked), "{name}: the lock was never set");
         for e in solution.log.iter().filter(|e| e.locked && e.accepted) {
             assert!(e.costs[last] < e.costs_before[last], "{name}: locked iteration {} raised the effort", e.iteration);
             for k in 0..last {

@@ -83,20 +83,7 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     log: Vec<IterationLog>,
     /// Preallocated log entries, so that an iteration allocates nothing while they last.
     spare: Vec<IterationLog>,
-    /// The best end of a locked phase (`Settings::lock_final_state`).
-    cycle: Cycle,
-    /// Iterations since the final-state lock was last lifted (or since the start).
-    free_iterations: usize,
     start: Instant,
-}
-
-/// The best end of a locked phase so far, lexicographically: where a lock cycle that no longer
-/// improves returns to.
-struct Cycle {
-    found: bool,
-    trajectory: Trajectory,
-    costs: Vec<f64>,
-    gains: Vec<nalgebra::DMatrix<f64>>,
 }
 
 impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
@@ -128,13 +115,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             linearized: false,
             log: Vec::with_capacity(settings.max_iterations.min(LOG_PREALLOCATED)),
             spare: (0..settings.max_iterations.min(LOG_PREALLOCATED)).map(|_| IterationLog::zeros(tasks)).collect(),
-            free_iterations: 0,
-            cycle: Cycle {
-                found: false,
-                trajectory: Trajectory::zeros(nx, nu, horizon),
-                costs: vec![0.0; tasks],
-                gains: policy_gains(horizon, nx, nu),
-            },
             start: Instant::now(),
             problem,
             settings,
@@ -155,90 +135,50 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self
     }
 
-    /// Sets (at the nominal's final state) or lifts the final-state lock, in both
-    /// linearizations, and restarts the regularization: a new phase is a new hierarchy.
-    fn set_lock(&mut self, on: bool) -> Result<()> {
+    /// Sets the final-state lock at the nominal's final state, in both linearizations, and
+    /// restarts the regularization undamped: with Levenberg damping the lock's feedback no
+    /// longer cancels the final state's deviation within the last step, so its model keeps rank
+    /// at the earlier steps and takes the controls the lowest task needs (measured: the effort
+    /// of Test 2 stalls at 1e3 from lambda = 1, and falls to 2 from lambda = 0).
+    fn set_lock(&mut self) -> Result<()> {
         let Some(lock) = &mut self.lin.lock else {
             return Ok(());
         };
-        if on {
-            lock.activate(&mut self.problem.tasks, &self.nominal.states[self.problem.horizon])?;
-        } else {
-            lock.active = false;
-            self.settled = false;
-            self.free_iterations = 0;
-        }
+        lock.activate(&mut self.problem.tasks, &self.nominal.states[self.problem.horizon])?;
         if let Some(follower) = &mut self.search.restoration_lin().lock {
             follower.follow(lock);
         }
-        // A locked phase starts undamped: with Levenberg damping the lock's feedback no longer
-        // cancels the final state's deviation within the last step, so its model keeps rank at
-        // the earlier steps and takes the controls the lowest task needs (measured: the effort
-        // of Test 2 stalls at 1e3 from lambda = 1, and falls to 2 from lambda = 0).
         let settings = &self.settings;
-        let lambda = if on { 0.0 } else { settings.lambda_init };
-        self.lambda.iter_mut().for_each(|s| *s = Schedule::new(lambda, settings.lambda_min));
+        self.lambda.iter_mut().for_each(|s| *s = Schedule::new(0.0, settings.lambda_min));
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
         self.linearized = false;
         Ok(())
     }
 
-    /// The final-state lock's cycle after an iteration whose verdict is `status` (see
-    /// `Settings::lock_final_state`): a free phase is locked once the higher tasks have settled
-    /// (or when it can go no further), a locked phase is lifted when it stops; the cycle ends
-    /// when a locked phase ends no better, lexicographically, than the best one so far, which
-    /// the solve then returns to. Returns the verdict for the whole solve.
-    fn cycle_lock(&mut self, status: Option<Status>) -> Result<Option<Status>> {
+    /// Whether to set the final-state lock after an iteration whose verdict is `status` (see
+    /// `Settings::lock_final_state`): once the free phase has used all but `lock_iterations`
+    /// of the iterations and the higher tasks have settled, or when it stops without progress,
+    /// and only if a locked task is outside its tolerance. The locked phase then ends the solve. Returns the verdict for
+    /// the whole solve.
+    fn switch_lock(&mut self, status: Option<Status>) -> Result<Option<Status>> {
         let tol = self.settings.tol_abs;
         let Some((active, worth_it)) = self.lin.lock.as_ref().map(|l| (l.active, l.worth_it(&self.costs, tol))) else {
             return Ok(status);
         };
-        let room = self.log.len() < self.settings.max_iterations;
-        if !active {
-            self.free_iterations += 1;
-            let lock_now = match status {
-                None => self.settled && self.free_iterations >= self.settings.lock_free_phase,
+        let (done, limit) = (self.log.len(), self.settings.max_iterations);
+        let lock_now = !active
+            && worth_it
+            && done < limit
+            && match status {
+                None => self.settled && done >= limit.saturating_sub(self.settings.lock_iterations),
                 Some(Status::NoProgress | Status::Diverged) => true,
                 Some(_) => false,
             };
-            if lock_now && worth_it && room {
-                self.set_lock(true)?;
-                return Ok(None);
-            }
-            if status.is_some() {
-                self.return_to_best();
-            }
-            return Ok(status);
-        }
-        let Some(ended) = status else {
+        if lock_now {
+            self.set_lock()?;
             return Ok(None);
-        };
-        self.set_lock(false)?;
-        if !self.cycle.found || lexicographically_better(&self.costs, &self.cycle.costs, &self.settings) {
-            self.cycle.found = true;
-            self.cycle.trajectory.copy_from(&self.nominal);
-            self.cycle.costs.copy_from_slice(&self.costs);
-            for (g, p) in self.cycle.gains.iter_mut().zip(&self.gains) {
-                g.copy_from(p);
-            }
-            if room && ended != Status::IterationLimit {
-                return Ok(None); // another free phase
-            }
-            return Ok(Some(ended));
         }
-        self.return_to_best();
-        Ok(Some(if ended == Status::IterationLimit { ended } else { Status::Converged }))
-    }
-
-    /// Makes the best end of a locked phase the nominal, if it is lexicographically better.
-    fn return_to_best(&mut self) {
-        if self.cycle.found && lexicographically_better(&self.cycle.costs, &self.costs, &self.settings) {
-            self.nominal.copy_from(&self.cycle.trajectory);
-            self.costs.copy_from_slice(&self.cycle.costs);
-            for (g, p) in self.gains.iter_mut().zip(&self.cycle.gains) {
-                g.copy_from(p);
-            }
-        }
+        Ok(status)
     }
 
     /// Gives both linearizations (the iteration's and the restorations') the buffers of the
@@ -305,8 +245,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.start = Instant::now();
         self.spare.append(&mut self.log);
         self.settled = false;
-        self.cycle.found = false;
-        self.free_iterations = 0;
         for lock in [&mut self.lin.lock, &mut self.search.restoration_lin().lock].into_iter().flatten() {
             lock.active = false;
         }
@@ -476,7 +414,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         report(&self.settings, &entry);
         self.log.push(entry);
         let status = status.or((self.log.len() >= self.settings.max_iterations).then_some(Status::IterationLimit));
-        self.cycle_lock(status)
+        self.switch_lock(status)
     }
 
     /// Line search and acceptance after a solved backward pass.
@@ -562,29 +500,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         entry.costs.copy_from_slice(&self.costs);
         Ok(converged.then_some(Status::Converged))
     }
-}
-
-/// The policy gains' buffers: `N` matrices of nu x nx.
-fn policy_gains(horizon: usize, nx: usize, nu: usize) -> Vec<nalgebra::DMatrix<f64>> {
-    vec![nalgebra::DMatrix::zeros(nu, nx); horizon]
-}
-
-/// Whether `a` is lexicographically better than `b`: at the first task where they differ by
-/// more than `tol_rel` (relative; two costs within `tol_abs` do not differ), `a` is lower.
-fn lexicographically_better(a: &[f64], b: &[f64], settings: &Settings) -> bool {
-    for (&x, &y) in a.iter().zip(b) {
-        if x < settings.tol_abs && y < settings.tol_abs {
-            continue;
-        }
-        let margin = settings.tol_rel * x.max(y);
-        if x < y - margin {
-            return true;
-        }
-        if x > y + margin {
-            return false;
-        }
-    }
-    false
 }
 
 /// Rows of the verbose table between two repetitions of its header.

@@ -106,19 +106,20 @@ pub struct Settings {
     /// step raised task 2 by 4.6e-9 per step. Off by default: it keeps the priorities better,
     /// and the effort pays for it (Test 2: 71.6 against 45.5, `docs/results.md`).
     pub gradient_in_range: bool,
-    /// Whether the final-only tasks right above the lowest are locked once the higher tasks
-    /// have settled (`docs/hddp-derivation.md` section 6.6): the backward pass then holds the
-    /// final-state coordinates they depend on where they settled, instead of their own
-    /// degenerate constraints, and the lowest task takes Newton steps to the trajectory of
-    /// least cost that ends there. The solve alternates such locked phases with free ones
-    /// (the hierarchy as given, so the locked tasks can still improve) until a cycle improves
-    /// nothing lexicographically. Every task's real cost is judged all along.
+    /// Whether the final-only tasks right above the lowest are locked for the last
+    /// `lock_iterations` iterations (`docs/hddp-derivation.md` section 6.6): the backward pass
+    /// then holds the final-state coordinates they depend on where the free iterations left
+    /// them, instead of their own degenerate constraints, and the lowest task takes Newton
+    /// steps to the trajectory of least cost that ends there. Every task's real cost is judged
+    /// all along, so the locked phase never trades a higher task. Only if a locked task is
+    /// outside `tol_abs` when the lock would be set (a met reach leaves the posture's other
+    /// freedoms to the tasks below, which the lock would take). Off by default.
     pub lock_final_state: bool,
-    /// With `lock_final_state`: the fewest iterations of a free phase before the lock may be
-    /// set (default 20). The higher tasks settle by a relative change below `tol_rel` in one
-    /// iteration, which a stalled line search meets long before they stop improving; a free
-    /// phase of a few tens of iterations lets them improve (measured in `docs/results.md`).
-    pub lock_free_phase: usize,
+    /// With `lock_final_state`: the iterations of the locked phase at the end of the solve
+    /// (default 150). The free phase runs for `max_iterations - lock_iterations` iterations
+    /// and until the tasks above the lowest have settled (their change below `tol_rel` in an
+    /// iteration), or until it stops without progress.
+    pub lock_iterations: usize,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
     /// about a millisecond, and on a machine shared with other work extra threads compete for
@@ -156,7 +157,7 @@ impl Default for Settings {
             release_clamps: false,
             gradient_in_range: false,
             lock_final_state: false,
-            lock_free_phase: 20,
+            lock_iterations: 150,
             threads: 1,
             verbose: false,
         }
@@ -313,8 +314,8 @@ setters! {
     gradient_in_range: bool,
     /// See [`Settings::lock_final_state`].
     lock_final_state: bool,
-    /// See [`Settings::lock_free_phase`].
-    lock_free_phase: usize,
+    /// See [`Settings::lock_iterations`].
+    lock_iterations: usize,
     /// See [`Settings::threads`].
     threads: usize,
     /// See [`Settings::verbose`].
