@@ -288,7 +288,7 @@ fn the_final_state_lock_takes_the_conflicting_tests_effort_from_thousands_to_nea
     // from the locked Test 1 finds the optimum of its basin at 0.749). While locked, the locked
     // reaches keep their costs (their final posture is held) and every accepted step lowers
     // the effort. Held here: task 1 met, task 2 within 1% of the reference (it ends 3e-4 and
-    // 1e-5 above it), the effort within 1.4 times the reference's, and without the lock not.
+    // 6e-5 above it), the effort within 1.4 times the reference's, and without the lock not.
     for name in ["test1", "test2"] {
         let (mut spec, reference) = load(name);
         spec.settings.max_iterations = 500;
