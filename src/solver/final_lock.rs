@@ -1,12 +1,12 @@
 //! The final-state lock (`Settings::lock_final_state`, `docs/hddp-derivation.md` section 6.6):
-//! once the tasks above the lowest have settled, the block of final-only tasks right above the
-//! lowest is replaced, in the backward pass, by one lock on the final-state coordinates those
-//! tasks depend on, `|x_N - x_N*|^2` over those coordinates with `x_N*` the final state when
-//! the lock was set.
+//! for the last `lock_iterations` of a solve, once the tasks above the lowest have settled, the
+//! block of final-only tasks right above the lowest is replaced, in the backward pass, by one
+//! lock on the final-state coordinates those tasks depend on, `|x_N - x_N*|^2` over those
+//! coordinates with `x_N*` the nominal's final state at each linearization.
 //!
 //! Why: a task with a final cost only is a function of `x_N` alone, so any trajectory that ends
-//! at `x_N*` gives it the same cost; fixing those coordinates keeps every locked task exactly
-//! where it settled while the tasks below move. The locked reaches' own constraints are
+//! at `x_N*` gives it the same cost; fixing those coordinates keeps every locked task where
+//! it settled while the tasks below move. The locked reaches' own constraints are
 //! degenerate near their lexicographic optimum (an arm at the edge of its workspace: a
 //! near-singular direction whose effect is second order), and the lower tasks' first-order
 //! steps in their null space violate them at second order, so the line search shrinks those

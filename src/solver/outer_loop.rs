@@ -158,8 +158,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// Whether to set the final-state lock after an iteration whose verdict is `status` (see
     /// `Settings::lock_final_state`): once the free phase has used all but `lock_iterations`
     /// of the iterations and the higher tasks have settled, or when it stops without progress,
-    /// and only if a locked task is outside its tolerance. The locked phase then ends the solve. Returns the verdict for
-    /// the whole solve.
+    /// and only if a locked task is outside its tolerance. The locked phase then ends the
+    /// solve. Returns the verdict for the whole solve.
     fn switch_lock(&mut self, status: Option<Status>) -> Result<Option<Status>> {
         let tol = self.settings.tol_abs;
         let Some((active, worth_it)) = self.lin.lock.as_ref().map(|l| (l.active, l.worth_it(&self.costs, tol))) else {

@@ -7,8 +7,8 @@
 //! "solve_time_s", "task_names", "costs", "states": [[nx] x (N+1)], "controls": [[nu] x N],
 //! "gains": [[[nx] x nu] x N], "gain_convention", "log": [{"iteration", "accepted", "costs",
 //! "steps", "lambda", "mu", "predicted", "rollouts", "locked" (the final-state lock was set),
-//! "time_s", "phases": {"linearize_s", "backward_s", "line_search_s"}}]}`, for `solver = "ilqr"` also `"terms"`: the cost of
-//! each task of the weighted sum, with `torque_limits` also `"active_limits"`: for each
+//! "time_s", "phases": {"linearize_s", "backward_s", "line_search_s"}}]}`, for
+//! `solver = "ilqr"` also `"terms"`: the cost of each task of the weighted sum, with `torque_limits` also `"active_limits"`: for each
 //! joint, the number of steps whose control is at its limit, and with a `joint_limits` task
 //! `"active_joint_limits"` (for each state coordinate, the number of states within
 //! `tasks::HOLD_ZONE` of a limit or beyond) and `"joint_limit_violation"` (the farthest outside). Gains are row-major `nu x nx` with the library's sign:

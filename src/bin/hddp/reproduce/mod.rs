@@ -265,20 +265,15 @@ pub fn run(args: &Args) -> Result<()> {
     outputs(&plan.args, &report, &figures)
 }
 
-/// Settings of the physical variant: those of every solve, by default the library's (the
-/// floor on lambda that helps the unbounded Tests 1-2 keeps Test 3's second reach at 1.3e-2
-/// m^2 here).
-fn physical_settings(plan: &Plan) -> Result<Settings> {
-    Ok(plan.settings.clone())
-}
-
-/// The physical variant of every test asked for, nominal targets.
+/// The physical variant of every test asked for, nominal targets, with the settings of every
+/// solve (by default the library's: the floor on lambda that helps the unbounded Tests 1-2
+/// keeps Test 3's second reach at 1.3e-2 m^2 here).
 fn physical(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut FigureData) -> Result<()> {
-    let settings = physical_settings(plan)?;
+    let settings = &plan.settings;
     for &n in &plan.tests {
         bar.set_message(format!("limits: Test {n}, N = {}", plan.args.limits_horizon));
         let test = paper::test(n)?;
-        let (result, solution) = experiments::physical_run(plan.robot, &test, plan.args.limits_horizon, &settings)?;
+        let (result, solution) = experiments::physical_run(plan.robot, &test, plan.args.limits_horizon, settings)?;
         if plan.args.plots.is_some() {
             let mut solved = motion_of(plan.robot, &test, &[], &solution);
             solved.title = format!("hddp reproduce --limits: Test {n} ({}), N = {}", test.description, result.horizon);
