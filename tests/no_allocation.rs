@@ -232,3 +232,30 @@ fn hddp_iterations_that_set_the_final_state_lock_allocate_nothing() {
     assert_eq!(locked, log.len() - 40, "{locked} locked iterations of {}", log.len());
     assert_eq!(n, 0, "HDDP with the final-state lock allocated {n} times in {iterations} iterations");
 }
+
+#[test]
+fn hddp_iterations_of_the_final_pull_allocate_only_when_it_begins() {
+    // Test 1 pulls after its 22nd iteration: that iteration allocates the target task (once
+    // per solve); every other one, before the pull, pulled, and when the pull ends, nothing.
+    let robot = robots::robot("coman").unwrap();
+    let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
+    let settings = Settings::builder().max_iterations(100).final_pull(true).build().unwrap();
+    let mut hddp = Hddp::new(problem, settings).unwrap();
+    hddp.reset().unwrap();
+    let mut counts = Vec::new();
+    let mut status = None;
+    while status.is_none() {
+        counts.push(allocations(|| status = hddp.iterate().unwrap()));
+    }
+    let log = hddp.log();
+    let first = log.iter().position(|e| e.pulled).expect("the pull never began");
+    assert_eq!(status, Some(hddp::solver::Status::Converged));
+    assert!(log.len() > first + 10, "{} pulled iterations", log.len() - first);
+    for (i, &n) in counts.iter().enumerate() {
+        if i + 1 == first {
+            assert!(n > 0, "the iteration that began the pull allocated nothing: was it counted?");
+        } else {
+            assert_eq!(n, 0, "iteration {} allocated {n} times (the pull began after iteration {first})", i + 1);
+        }
+    }
+}

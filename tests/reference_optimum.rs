@@ -328,3 +328,92 @@ fn the_final_state_lock_takes_the_conflicting_tests_effort_from_thousands_to_nea
         assert!(free.costs[last] > 1.4 * effort, "{name}: without the lock the effort reached {:e}", free.costs[last]);
     }
 }
+
+#[test]
+fn the_final_pull_brings_the_conflicting_tests_reaches_to_the_references_optimum() {
+    // With `final_pull` (defaults otherwise), from the paper's start: once the reaches have
+    // settled (iterations 22 and 32), their static lexicographic optimum is solved over the final
+    // state and the solve goes on towards it. Measured: Test 1 converges after 70 iterations
+    // with task 2 at 1.6369018e-2 (the reference's stage optimum 1.6368671e-2; the target keeps
+    // task 1 at 0.98 of its tolerance, which costs task 2 2.1e-5, relative) and the effort
+    // 0.870 (reference 0.684, the optimum of its basin 0.749); Test 2 after 329 with task 2
+    // at 1.6369018e-2, task 3 at 3.84854e-2 (reference 3.84217e-2: the static optimum gives
+    // task 3 only the directions task 2 leaves flat, not task 2's tolerance, which the
+    // reference's cascade spends on it: IPOPT on the static problem gives 3.84217e-2 with task
+    // 2 allowed 1e-8 above its optimum, 3.84825e-2 with 1e-12; docs/hddp-derivation.md 6.7)
+    // and the effort 0.834 (0.750). Without the pull task 2 stays 6.8e-4 and 1.5e-3 above the
+    // reference after 500 iterations.
+    for (name, effort_ratio, task3) in [("test1", 1.3, None), ("test2", 1.15, Some(0.002))] {
+        let (mut spec, reference) = load(name);
+        spec.settings.max_iterations = 500;
+        let free = spec.solve().unwrap();
+        spec.settings.final_pull = true;
+        let solution = spec.solve().unwrap();
+        assert_eq!(solution.status, hddp::solver::Status::Converged, "{name}: {:?}", solution.status);
+        let first = solution.log.iter().position(|e| e.pulled).expect("the pull never began");
+        let stages = reference["stages"].as_array().unwrap();
+        let optimum = |k: usize| stages[k]["optimum"].as_f64().unwrap();
+        let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
+        assert!(solution.costs[0] < tol_abs, "{name}: task 1 at {:e}", solution.costs[0]);
+        let bound = optimum(1) * (1.0 + tol_rel) + 2.0 * tol_abs;
+        assert!(
+            solution.costs[1] <= bound && solution.costs[1] < solution.log[first - 1].costs[1],
+            "{name}: task 2 at {:e}, the reference's bound {bound:e}, before the pull {:e}",
+            solution.costs[1],
+            solution.log[first - 1].costs[1]
+        );
+        assert!(free.costs[1] > bound, "{name}: without the pull task 2 reached {:e}", free.costs[1]);
+        if let Some(rel) = task3 {
+            let (ours, theirs) = (solution.costs[2], optimum(2));
+            assert!((ours - theirs).abs() <= rel * theirs, "{name}: task 3 at {ours:e}, the reference's {theirs:e}");
+        }
+        let last = solution.costs.len() - 1;
+        let effort = optimum(last);
+        assert!(
+            solution.costs[last] <= effort_ratio * effort,
+            "{name}: effort {:e}, the reference's {effort:e}",
+            solution.costs[last]
+        );
+    }
+}
+
+#[test]
+fn the_final_pull_keeps_test3_bit_for_bit_and_the_references_fixed() {
+    // Test 3's reaches are met when they settle, so the pull does not begin: the same solve bit
+    // for bit. Warm-started at the references of the conflicting tests, the pull keeps Test 1
+    // there. Test 2 it does not keep: the reference's cascade lets task 3 spend task 2's
+    // tolerance (task 2 ends 1e-8 above its stage optimum), the pull takes task 2 back to its
+    // optimum (a decrease beyond tol_abs, which the solver counts as progress) and gives task 3
+    // only the directions task 2 leaves flat: task 3 ends 0.16% above the reference's (held
+    // here within 0.2%), every higher task within its bound.
+    let (mut spec, _) = load("test3");
+    let free = spec.solve().unwrap();
+    spec.settings.final_pull = true;
+    let pulled = spec.solve().unwrap();
+    assert!(pulled.log.iter().all(|e| !e.pulled), "the pull began on Test 3");
+    assert_eq!((free.iterations, &free.costs), (pulled.iterations, &pulled.costs));
+    assert_eq!(free.trajectory.controls, pulled.trajectory.controls);
+    let (mut spec, reference) = load("test1");
+    spec.settings.max_iterations = 100;
+    spec.settings.final_pull = true;
+    let solution = spec.solve_from(Some(controls(&reference))).unwrap();
+    assert_at_reference("test1 pulled, from the reference", &solution, &spec, &reference, 0.01);
+    let (mut spec, reference) = load("test2");
+    spec.settings.max_iterations = 100;
+    spec.settings.final_pull = true;
+    let solution = spec.solve_from(Some(controls(&reference))).unwrap();
+    let stages = reference["stages"].as_array().unwrap();
+    let optimum = |k: usize| stages[k]["optimum"].as_f64().unwrap();
+    let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
+    assert!(solution.costs[0] < tol_abs, "test2 pulled: task 1 at {:e}", solution.costs[0]);
+    let bound = optimum(1) * (1.0 + tol_rel) + 2.0 * tol_abs;
+    assert!(solution.costs[1] <= bound, "test2 pulled: task 2 at {:e}, bound {bound:e}", solution.costs[1]);
+    let (ours, theirs) = (solution.costs[2], optimum(2));
+    assert!((ours - theirs).abs() <= 0.002 * theirs, "test2 pulled: task 3 at {ours:e}, the reference's {theirs:e}");
+    assert!(
+        solution.costs[3] <= 1.01 * optimum(3),
+        "test2 pulled: effort {:e}, the reference's {:e}",
+        solution.costs[3],
+        optimum(3)
+    );
+}

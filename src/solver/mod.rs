@@ -16,6 +16,8 @@
 
 mod backward;
 mod final_lock;
+mod final_optimum;
+mod final_pull;
 mod hierarchical;
 mod linalg;
 mod line_search;

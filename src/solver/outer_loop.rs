@@ -3,6 +3,7 @@
 
 use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
 use super::final_lock::FinalLock;
+use super::final_pull::{FinalPull, PullState};
 use super::line_search::{negligible, predicted_decrease, Around, LineSearch};
 use super::linearize::Linearization;
 use super::parallel::Workers;
@@ -66,6 +67,8 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     nominal: Trajectory,
     costs: Vec<f64>,
     lin: Linearization,
+    /// The final pull (`Settings::final_pull`), if the hierarchy has one.
+    pull: Option<FinalPull>,
     policy: Policy,
     gains: Vec<nalgebra::DMatrix<f64>>,
     search: LineSearch,
@@ -102,6 +105,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             nominal: Trajectory::zeros(nx, nu, horizon),
             costs: vec![0.0; tasks],
             lin: Linearization::new(&problem),
+            pull: None,
             gains: policy.gains.clone(),
             policy,
             search: LineSearch::new(&problem),
@@ -123,11 +127,14 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         .with_lock())
     }
 
-    /// Gives both linearizations the final-state lock when the settings ask for it and the
-    /// hierarchy has final-only tasks right above the lowest.
+    /// Gives the solver the final pull and both linearizations the final-state lock when the
+    /// settings ask for them and the hierarchy has final-only tasks right above the lowest.
     fn with_lock(mut self) -> Self {
+        let (nx, nu) = (self.problem.dynamics.nx(), self.problem.dynamics.nu());
+        if self.settings.final_pull {
+            self.pull = FinalPull::new(&self.problem.tasks, nx, nu, self.problem.horizon);
+        }
         if self.settings.lock_final_state {
-            let (nx, nu) = (self.problem.dynamics.nx(), self.problem.dynamics.nu());
             let lock = FinalLock::new(&self.problem.tasks, nx, nu);
             self.search.restoration_lin().lock = lock.clone();
             self.lin.lock = lock;
@@ -153,6 +160,69 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
         self.linearized = false;
         Ok(())
+    }
+
+    /// Restarts the regularization and the per-task bookkeeping after the hierarchy changed
+    /// (the final pull began or ended): the tasks' lowest costs are the nominal's, the
+    /// regularization starts from its initial values, and the next iteration linearizes.
+    fn restart(&mut self) {
+        let settings = &self.settings;
+        self.lowest.copy_from_slice(&self.costs);
+        // The pull's hierarchy is compatible: no floor (with one, the damped target keeps rank
+        // at every step and leaves the lowest task no direction: measured, the effort of Test 1
+        // did not move in 50 pulled iterations with lambda_min = 1e-2).
+        let pulling = self.pull.as_ref().is_some_and(|p| p.pulling());
+        let released = pulling || (self.settled && settings.release_floor);
+        let floor = if released { 0.0 } else { settings.lambda_min };
+        self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init, floor));
+        self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
+        self.linearized = false;
+    }
+
+    /// Moves the final pull on after an iteration whose verdict is `status` (see
+    /// `Settings::final_pull`): begins it once the tasks above the lowest have settled (or
+    /// stopped) with a pulled task outside its tolerance, and ends it when its hierarchy
+    /// stops: the pulled tasks' own models and costs come back, and a pull that ended
+    /// lexicographically worse than where it began is undone. `None` (the decision is the
+    /// lock's) unless the pull decided; then the verdict for the whole solve: a kept pull that
+    /// converged ends it, one that ended otherwise or was undone leaves the free iterations to
+    /// go on (up to the iteration limit).
+    fn switch_pull(&mut self, status: Option<Status>) -> Result<Option<Option<Status>>> {
+        let tol = self.settings.tol_abs;
+        let Some(pull) = &mut self.pull else {
+            return Ok(None);
+        };
+        let (done, limit) = (self.log.len(), self.settings.max_iterations);
+        let stopped = matches!(status, Some(Status::NoProgress | Status::Diverged));
+        match pull.state {
+            PullState::Ready
+                if pull.worth_it(&self.costs, tol)
+                    && done < limit
+                    && ((status.is_none() && self.settled) || stopped) =>
+            {
+                pull.begin(&mut self.problem.tasks, &self.nominal, &self.costs, tol)?;
+                task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
+                // A new hierarchy: its tasks have not settled (the line search is sequential
+                // until they have, so the lowest task's step is sized apart from the target's).
+                self.settled = false;
+                self.restart();
+                Ok(Some(None))
+            }
+            PullState::Pulling if status.is_some() => {
+                pull.end(&mut self.problem.tasks);
+                task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
+                let kept = pull.kept(&mut self.nominal, &mut self.costs, tol);
+                self.settled = true;
+                self.restart();
+                Ok(Some(match status {
+                    Some(Status::Converged) if kept => status,
+                    Some(Status::IterationLimit) => status,
+                    _ => None,
+                }))
+            }
+            PullState::Pulling => Ok(Some(status)),
+            _ => Ok(None),
+        }
     }
 
     /// Whether to set the final-state lock after an iteration whose verdict is `status` (see
@@ -196,7 +266,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// Which tasks shift their target onto their tolerance at the next linearization: once the
     /// higher tasks have settled, a satisfied final least-squares task above an unsatisfied one.
     fn mark_shifts(&mut self) {
-        let (settled, tol, costs) = (self.settled, self.settings.tol_abs, &self.costs);
+        let pulling = self.pull.as_ref().is_some_and(|p| p.pulling());
+        let (settled, tol, costs) = (self.settled && !pulling, self.settings.tol_abs, &self.costs);
         for lin in [&mut self.lin, self.search.restoration_lin()] {
             if let Some(slack) = &mut lin.slack {
                 for j in 0..costs.len() {
@@ -247,6 +318,12 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.settled = false;
         for lock in [&mut self.lin.lock, &mut self.search.restoration_lin().lock].into_iter().flatten() {
             lock.active = false;
+        }
+        if let Some(pull) = &mut self.pull {
+            if pull.pulling() {
+                pull.end(&mut problem.tasks);
+            }
+            pull.state = PullState::Ready;
         }
         self.linearized = false;
         self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init, settings.lambda_min));
@@ -411,10 +488,14 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         };
         entry.time = t0.elapsed();
         entry.locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
+        entry.pulled = self.pull.as_ref().is_some_and(|p| p.pulling());
         report(&self.settings, &entry);
         self.log.push(entry);
         let status = status.or((self.log.len() >= self.settings.max_iterations).then_some(Status::IterationLimit));
-        self.switch_lock(status)
+        match self.switch_pull(status)? {
+            Some(verdict) => Ok(verdict),
+            None => self.switch_lock(status),
+        }
     }
 
     /// Line search and acceptance after a solved backward pass.
@@ -529,9 +610,11 @@ fn report(settings: &Settings, e: &IterationLog) {
     eprintln!(
         "{:4} {:>3} | {} | {} | {} | {} | {:>8} {:>9.2}",
         e.iteration,
-        match (e.accepted, e.locked) {
+        match (e.accepted, e.locked || e.pulled) {
             (true, false) => "+",
             (false, false) => "-",
+            (true, true) if e.pulled => "P+",
+            (false, true) if e.pulled => "P-",
             (true, true) => "L+",
             (false, true) => "L-",
         },

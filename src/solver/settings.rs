@@ -120,6 +120,16 @@ pub struct Settings {
     /// and until the tasks above the lowest have settled (their change below `tol_rel` in an
     /// iteration), or until it stops without progress.
     pub lock_iterations: usize,
+    /// Whether the final-only least-squares tasks right above the lowest (the reaches) are
+    /// pulled to their static lexicographic optimum once the tasks above the lowest have
+    /// settled (`docs/hddp-derivation.md` section 6.7): that optimum is a prioritized inverse
+    /// kinematics over the final state, solved by Newton steps with the tasks' exact
+    /// Lagrangian curvature, and the solve goes on with one final target there standing in
+    /// for them, a compatible hierarchy that HDDP solves in tens of iterations. Judged on the
+    /// real costs when it ends: a pull that ends worse than where it began is undone. Only if
+    /// one of those tasks is outside `tol_abs` then, and every one has a residual
+    /// (`Task::final_residual`). Off by default.
+    pub final_pull: bool,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
     /// about a millisecond, and on a machine shared with other work extra threads compete for
@@ -158,6 +168,7 @@ impl Default for Settings {
             gradient_in_range: false,
             lock_final_state: false,
             lock_iterations: 150,
+            final_pull: false,
             threads: 1,
             verbose: false,
         }
@@ -316,6 +327,8 @@ setters! {
     lock_final_state: bool,
     /// See [`Settings::lock_iterations`].
     lock_iterations: usize,
+    /// See [`Settings::final_pull`].
+    final_pull: bool,
     /// See [`Settings::threads`].
     threads: usize,
     /// See [`Settings::verbose`].

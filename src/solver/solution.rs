@@ -71,6 +71,9 @@ pub struct IterationLog {
     /// Whether the final-state lock replaced the settled final tasks in this iteration's
     /// backward pass (`Settings::lock_final_state`).
     pub locked: bool,
+    /// Whether the final pull (`Settings::final_pull`) stood in for the final tasks in this
+    /// iteration: its costs are then the pull's hierarchy's (the target's, idle tasks' zero).
+    pub pulled: bool,
 }
 
 impl IterationLog {
@@ -90,6 +93,7 @@ impl IterationLog {
             time: Duration::ZERO,
             phases: PhaseTimes::default(),
             locked: false,
+            pulled: false,
         }
     }
 }

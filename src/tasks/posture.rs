@@ -51,6 +51,41 @@ impl StatePosture {
         }
         Ok(())
     }
+
+    fn residual_len(&self) -> usize {
+        self.reference.len()
+    }
+
+    /// `r_j = sqrt(w_j) (x_j - x_ref_j)`, so that the cost is `|r|^2`, and `dr/dx` (diagonal).
+    fn residual(&mut self, x: &[f64], r: &mut nalgebra::DVector<f64>, jx: &mut nalgebra::DMatrix<f64>) -> Result<()> {
+        check_vector("x", x, self.reference.len())?;
+        jx.fill(0.0);
+        for (k, ((a, b), w)) in x.iter().zip(&self.reference).zip(&self.weights).enumerate() {
+            let s = w.sqrt();
+            r[k] = s * (a - b);
+            jx[(k, k)] = s;
+        }
+        Ok(())
+    }
 }
 
-super::state_task!(StatePosture);
+super::state_task!(StatePosture, residual);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tasks::Task;
+    use nalgebra::{DMatrix, DVector};
+
+    #[test]
+    fn the_posture_residual_squares_to_its_cost_and_its_jacobian_is_the_weights_roots() {
+        let mut task = StatePosture::new("p", Timing::Final, vec![0.25, -0.5, 0.5], vec![4.0, 0.0, 9.0]).unwrap();
+        let x = [0.75, 5.0, -0.5];
+        let (mut r, mut jx) = (DVector::zeros(3), DMatrix::zeros(3, 3));
+        assert_eq!(task.final_residual_len(), 3);
+        task.final_residual(&x, &mut r, &mut jx).unwrap();
+        assert_eq!(r.as_slice(), &[1.0, 0.0, -3.0]);
+        assert_eq!(r.norm_squared(), task.final_cost(&x).unwrap());
+        assert_eq!(jx, DMatrix::from_diagonal(&DVector::from_vec(vec![2.0, 0.0, 3.0])));
+    }
+}

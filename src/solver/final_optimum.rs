@@ -1,0 +1,554 @@
+//! The static lexicographic optimum of the final least-squares tasks over the final state
+//! (`docs/hddp-derivation.md` section 6.7): the target of the final-state lock
+//! (`Settings::final_pull`).
+//!
+//! The tasks of the lock's block have final costs only, `c_k = |r_k(x_N)|^2`: their
+//! lexicographic optimum is a problem over `x_N` alone, a prioritized inverse kinematics of
+//! nx unknowns, which the trajectory then only has to reach. Solved here by hierarchical
+//! Newton steps from the nominal's final state, task by task in priority order, each in the
+//! directions the tasks above it leave free:
+//! - a task within `tol_abs` at the start is a constraint: a Gauss-Newton step to its target
+//!   residual `rho_k` (zero, or the point on `LEVEL tol_abs` where the next unmet task gains
+//!   most to first order, as `use_slack` puts it, §6.4), and it pins the range of its
+//!   Jacobian;
+//! - an unmet task takes a Newton step on its Lagrangian, `|r_k|^2` less the met tasks'
+//!   multipliers times their residuals, whose curvature (by central differences of the exact
+//!   Jacobians) sees what Gauss-Newton does not: the negative curvature of the saddles where
+//!   the free iterations of the conflicting tests stall (`docs/results.md`). Levenberg
+//!   damping keeps the step a descent one; the task pins the directions of positive
+//!   curvature.
+//!
+//! Each step is taken with a lexicographic backtracking search on the real costs: the met
+//! tasks stay within `tol_abs`, and the first unmet task whose cost changes must fall.
+
+use super::linalg::{cholesky_in_place, cholesky_solve, gemm_tr, matmul, outer_products, range_basis, RangeWorkspace};
+use super::line_search::higher_bound;
+use crate::error::Result;
+use crate::tasks::Task;
+use nalgebra::{DMatrix, DVector};
+use std::ops::Range;
+
+/// Step of the central differences of the exact Jacobians that give an unmet task's
+/// Lagrangian curvature (state units: rad, rad/s). Truncation `~h^2`, round-off `~1e-16 / h`.
+const STEP: f64 = 1e-5;
+
+/// A task pins the free directions where its curvature exceeds `PIN` times its largest there.
+const PIN: f64 = 1e-6;
+
+/// The least Levenberg damping of a Newton step, relative to the task's largest curvature: a
+/// proximal term that keeps the step out of the flat directions (an arm's swivel), where the
+/// gradient is round-off and an undamped step would wander; it slows the convergence along
+/// the weakest curved directions of the reaches (1e-3 of the largest on CoMan) by a tenth.
+const PROXIMAL: f64 = 1e-4;
+
+/// The fraction of `tol_abs` a met task's target residual lies on: the margin absorbs the
+/// second-order error with which the trajectory reaches the static optimum.
+const LEVEL: f64 = 0.98;
+
+/// Relative ridge of the multipliers' normal equations, for rank-deficient stacks.
+const RIDGE: f64 = 1e-12;
+
+/// The longest Newton step (state units): the step's model holds only near the iterate.
+const MAX_STEP: f64 = 0.2;
+
+/// Gauss-Newton passes of the second-order correction of a trial (each squares the error).
+const CORRECTIONS: usize = 3;
+
+/// Newton iterations per solve, and halvings per line search.
+const ITERATIONS: usize = 100;
+const HALVINGS: usize = 12;
+
+/// Buffers of the static optimum of one block of final least-squares tasks (allocated once).
+#[derive(Clone, Debug)]
+pub(crate) struct FinalOptimum {
+    block: Range<usize>,
+    /// Per block task: residual and Jacobian at the iterate, and at a displaced state.
+    residuals: Vec<DVector<f64>>,
+    jacobians: Vec<DMatrix<f64>>,
+    displaced_residuals: Vec<DVector<f64>>,
+    displaced_jacobians: Vec<DMatrix<f64>>,
+    /// Per block task: its target residual, whether it is a constraint, its cost at the
+    /// iterate and at the trial.
+    targets: Vec<DVector<f64>>,
+    met: Vec<bool>,
+    /// Per block task: its cost at the start of the solve, and the lowest since.
+    start_costs: Vec<f64>,
+    lowest: Vec<f64>,
+    costs: Vec<f64>,
+    trial_costs: Vec<f64>,
+    /// Per block task: its part of the hierarchical step.
+    task_steps: Vec<DVector<f64>>,
+    /// The costs the sequential search compares with, and the point it has reached.
+    reference_costs: Vec<f64>,
+    base: DVector<f64>,
+    /// The iterate, the trial, a displaced state, the step.
+    x: DVector<f64>,
+    trial: DVector<f64>,
+    displaced: DVector<f64>,
+    step: DVector<f64>,
+    /// Scratch vectors of nx entries, and one of the longest residual's length.
+    plus: DVector<f64>,
+    minus: DVector<f64>,
+    gradient: DVector<f64>,
+    error: DVector<f64>,
+    /// Gram matrix and right-hand side of a met task's correction.
+    correction_gram: DMatrix<f64>,
+    correction: DMatrix<f64>,
+    /// The met tasks' multipliers (stacked), their Jacobians' transposes and Gram matrix.
+    multipliers: DMatrix<f64>,
+    at: DMatrix<f64>,
+    gram: DMatrix<f64>,
+    /// A task's curvature over the state, over the free directions, and its factor.
+    curvature: DMatrix<f64>,
+    reduced: DMatrix<f64>,
+    factor: DMatrix<f64>,
+    solution: DMatrix<f64>,
+    /// The free directions (the first `free` columns) and scratch of the same size.
+    free: DMatrix<f64>,
+    scratch: DMatrix<f64>,
+    basis: DMatrix<f64>,
+    range: RangeWorkspace,
+    /// Newton iterations of the last solve.
+    pub(crate) iterations: usize,
+}
+
+impl FinalOptimum {
+    /// Buffers for the tasks `block` (each a final least-squares task) of a state of `nx`.
+    pub(crate) fn new(tasks: &[Box<dyn Task>], block: Range<usize>, nx: usize) -> Self {
+        let lens: Vec<usize> = block.clone().map(|k| tasks[k].final_residual_len()).collect();
+        let rows: usize = lens.iter().sum();
+        let longest = lens.iter().copied().max().unwrap_or(0);
+        let vectors = || lens.iter().map(|&m| DVector::zeros(m)).collect::<Vec<_>>();
+        let matrices = || lens.iter().map(|&m| DMatrix::zeros(m, nx)).collect::<Vec<_>>();
+        let square = || DMatrix::zeros(nx, nx);
+        FinalOptimum {
+            residuals: vectors(),
+            jacobians: matrices(),
+            displaced_residuals: vectors(),
+            displaced_jacobians: matrices(),
+            targets: vectors(),
+            met: vec![false; lens.len()],
+            start_costs: vec![0.0; lens.len()],
+            lowest: vec![0.0; lens.len()],
+            costs: vec![0.0; lens.len()],
+            trial_costs: vec![0.0; lens.len()],
+            task_steps: lens.iter().map(|_| DVector::zeros(nx)).collect(),
+            reference_costs: vec![0.0; lens.len()],
+            base: DVector::zeros(nx),
+            x: DVector::zeros(nx),
+            trial: DVector::zeros(nx),
+            displaced: DVector::zeros(nx),
+            step: DVector::zeros(nx),
+            plus: DVector::zeros(nx),
+            minus: DVector::zeros(nx),
+            gradient: DVector::zeros(nx),
+            error: DVector::zeros(longest),
+            correction_gram: DMatrix::zeros(longest, longest),
+            correction: DMatrix::zeros(longest, 1),
+            multipliers: DMatrix::zeros(rows, 1),
+            at: DMatrix::zeros(nx, rows),
+            gram: DMatrix::zeros(rows, rows),
+            curvature: square(),
+            reduced: square(),
+            factor: square(),
+            solution: DMatrix::zeros(nx, 1),
+            free: square(),
+            scratch: square(),
+            basis: square(),
+            range: RangeWorkspace::new(nx),
+            iterations: 0,
+            block,
+        }
+    }
+
+    /// Whether every task of the block has a residual (else the lock holds the nominal).
+    pub(crate) fn applies(tasks: &[Box<dyn Task>], block: Range<usize>) -> bool {
+        block.into_iter().all(|k| tasks[k].final_residual_len() > 0)
+    }
+
+    /// The static lexicographic optimum of the block nearest `x0`, written into `out`; tasks
+    /// within `tol_abs` at `x0` are the constraints. Never lexicographically worse than `x0`.
+    pub(crate) fn solve(
+        &mut self,
+        tasks: &mut [Box<dyn Task>],
+        x0: &DVector<f64>,
+        tol_abs: f64,
+        out: &mut DVector<f64>,
+    ) -> Result<()> {
+        self.x.copy_from(x0);
+        self.evaluate(tasks)?;
+        for p in 0..self.met.len() {
+            self.met[p] = self.costs[p] < tol_abs;
+            self.start_costs[p] = self.costs[p];
+        }
+        self.lowest.copy_from_slice(&self.costs);
+        self.iterations = 0;
+        while self.iterations < ITERATIONS {
+            self.iterations += 1;
+            self.targets(tol_abs);
+            self.newton_step(tasks)?;
+            if !self.search(tasks, tol_abs)? {
+                break;
+            }
+        }
+        out.copy_from(&self.x);
+        Ok(())
+    }
+
+    /// Residuals, Jacobians and costs of the block at `x`.
+    fn evaluate(&mut self, tasks: &mut [Box<dyn Task>]) -> Result<()> {
+        for (p, k) in self.block.clone().enumerate() {
+            tasks[k].final_residual(self.x.as_slice(), &mut self.residuals[p], &mut self.jacobians[p])?;
+            self.costs[p] = self.residuals[p].norm_squared();
+        }
+        Ok(())
+    }
+
+    /// The met tasks' multipliers `lambda` on the stationarity of the first unmet task `p`
+    /// below them (`A A^T lambda = A g_p`, `A` their stacked Jacobians, `g_p = 2 J_p^T r_p`),
+    /// written into `multipliers`; returns how many rows (0: no met task above `p`).
+    fn multipliers(&mut self, p: usize) -> usize {
+        let nx = self.x.len();
+        let mut m = 0;
+        for q in (0..p).filter(|&q| self.met[q]) {
+            let jac = &self.jacobians[q];
+            for r in 0..jac.nrows() {
+                for c in 0..nx {
+                    self.at[(c, m + r)] = jac[(r, c)];
+                }
+            }
+            m += jac.nrows();
+        }
+        if m == 0 {
+            return 0;
+        }
+        self.gradient.gemv_tr(2.0, &self.jacobians[p], &self.residuals[p], 0.0);
+        let at = self.at.columns(0, m);
+        gemm_tr(1.0, &at, &at, 0.0, &mut self.gram.view_mut((0, 0), (m, m)));
+        let ridge = RIDGE * (0..m).map(|d| self.gram[(d, d)]).sum::<f64>().max(f64::MIN_POSITIVE);
+        for d in 0..m {
+            self.gram[(d, d)] += ridge;
+        }
+        gemm_tr(1.0, &at, &self.gradient, 0.0, &mut self.multipliers.view_mut((0, 0), (m, 1)));
+        if cholesky_in_place(&mut self.gram, m) {
+            cholesky_solve(&self.gram, m, &mut self.multipliers, 1);
+        } else {
+            self.multipliers.fill(0.0);
+        }
+        m
+    }
+
+    /// The met tasks' target residuals: on `LEVEL tol_abs` (or on the cost at the start, if
+    /// higher: a met task is not pulled deeper at the expense of the next), along minus their multipliers in
+    /// the first unmet task's stationarity (where that task gains most), or zero if none is
+    /// unmet.
+    fn targets(&mut self, tol_abs: f64) {
+        for t in &mut self.targets {
+            t.fill(0.0);
+        }
+        let Some(p) = self.met.iter().position(|&m| !m) else {
+            return;
+        };
+        let m = self.multipliers(p);
+        let mut offset = 0;
+        for q in (0..p).filter(|&q| self.met[q]) {
+            let radius = (LEVEL * tol_abs).max(self.start_costs[q]).sqrt();
+            let len = self.targets[q].len();
+            let mu = self.multipliers.view((offset, 0), (len, 1));
+            let norm = mu.norm();
+            if norm > 0.0 && norm.is_finite() && m > 0 {
+                for i in 0..len {
+                    self.targets[q][i] = -radius * mu[(i, 0)] / norm;
+                }
+            }
+            offset += len;
+        }
+    }
+
+    /// Writes into `curvature` half the Lagrangian curvature of the unmet task `p` at `x`
+    /// (the Newton Hessian of `|r_p|^2 / 2` less the met tasks' multipliers times their
+    /// residuals), by central differences of the Lagrangian's gradient with the multipliers
+    /// fixed; only over the coordinates the residuals depend on.
+    fn lagrangian_curvature(&mut self, tasks: &mut [Box<dyn Task>], p: usize) -> Result<()> {
+        let nx = self.x.len();
+        let start = self.block.start;
+        self.multipliers(p);
+        self.curvature.fill(0.0);
+        for c in 0..nx {
+            let depends = |jac: &DMatrix<f64>| jac.column(c).iter().any(|&v| v != 0.0);
+            if !(depends(&self.jacobians[p]) || (0..p).any(|q| self.met[q] && depends(&self.jacobians[q]))) {
+                continue;
+            }
+            for side in [1.0, -1.0] {
+                self.displaced.copy_from(&self.x);
+                self.displaced[c] += side * STEP;
+                let (rs, js) = (&mut self.displaced_residuals, &mut self.displaced_jacobians);
+                let g = if side > 0.0 { &mut self.plus } else { &mut self.minus };
+                tasks[start + p].final_residual(self.displaced.as_slice(), &mut rs[p], &mut js[p])?;
+                g.gemv_tr(1.0, &js[p], &rs[p], 0.0);
+                let mut offset = 0;
+                for q in (0..p).filter(|&q| self.met[q]) {
+                    tasks[start + q].final_residual(self.displaced.as_slice(), &mut rs[q], &mut js[q])?;
+                    let len = rs[q].len();
+                    g.gemv_tr(-0.5, &js[q], &self.multipliers.column(0).rows(offset, len), 1.0);
+                    offset += len;
+                }
+            }
+            for i in 0..nx {
+                self.curvature[(i, c)] = (self.plus[i] - self.minus[i]) / (2.0 * STEP);
+            }
+        }
+        for i in 0..nx {
+            for j in 0..i {
+                let mean = 0.5 * (self.curvature[(i, j)] + self.curvature[(j, i)]);
+                self.curvature[(i, j)] = mean;
+                self.curvature[(j, i)] = mean;
+            }
+        }
+        Ok(())
+    }
+
+    /// The hierarchical Newton step at `x` into `step` (see the module docs).
+    fn newton_step(&mut self, tasks: &mut [Box<dyn Task>]) -> Result<()> {
+        let nx = self.x.len();
+        self.free.fill(0.0);
+        self.free.fill_diagonal(1.0);
+        self.step.fill(0.0);
+        for d in &mut self.task_steps {
+            d.fill(0.0);
+        }
+        let mut free = nx;
+        for p in 0..self.met.len() {
+            if free == 0 {
+                break;
+            }
+            // The task's curvature C (nx x nx) and gradient g at x + step, for |r - rho|^2 / 2.
+            let len = self.residuals[p].len();
+            let mut e = self.error.rows_mut(0, len);
+            e.copy_from(&self.residuals[p]);
+            e -= &self.targets[p];
+            e.gemv(1.0, &self.jacobians[p], &self.step, 1.0);
+            self.gradient.gemv_tr(1.0, &self.jacobians[p], &self.error.rows(0, len), 0.0);
+            if self.met[p] {
+                gemm_tr(1.0, &self.jacobians[p], &self.jacobians[p], 0.0, &mut self.curvature);
+            } else {
+                self.lagrangian_curvature(tasks, p)?;
+                // The Newton gradient at x + step: J^T r + (C - J^T J) step.
+                self.scratch.copy_from(&self.curvature);
+                gemm_tr(-1.0, &self.jacobians[p], &self.jacobians[p], 1.0, &mut self.scratch);
+                self.gradient.gemv(1.0, &self.scratch, &self.step, 1.0);
+            }
+            // Over the free directions Z: Z^T C Z and Z^T g.
+            let z = self.free.columns(0, free);
+            matmul(1.0, &self.curvature, &z, 0.0, &mut self.scratch.columns_mut(0, free));
+            gemm_tr(1.0, &z, &self.scratch.columns(0, free), 0.0, &mut self.reduced.view_mut((0, 0), (free, free)));
+            gemm_tr(1.0, &z, &self.gradient, 0.0, &mut self.solution.rows_mut(0, free));
+            let top = (0..free).map(|i| self.reduced[(i, i)]).fold(0.0, f64::max);
+            if !(top > 0.0) {
+                continue;
+            }
+            // (Z^T C Z + tau I) y = -Z^T g.
+            if !self.damped_solve(free, top) {
+                return Ok(());
+            }
+            let z = self.free.columns(0, free);
+            self.task_steps[p].gemv(-1.0, &z, &self.solution.column(0).rows(0, free), 0.0);
+            self.step += &self.task_steps[p];
+            // Z becomes Z times the null space of the task's curvature there.
+            let rank = range_basis(&self.reduced, free, PIN * top, &mut self.range, &mut self.basis);
+            let rest = free - rank;
+            let z = self.free.columns(0, free);
+            matmul(1.0, &z, &self.basis.view((0, rank), (free, rest)), 0.0, &mut self.scratch.columns_mut(0, rest));
+            self.free.columns_mut(0, rest).copy_from(&self.scratch.columns(0, rest));
+            free = rest;
+        }
+        Ok(())
+    }
+
+    /// Solves `(reduced[..n, ..n] + tau I) y = solution[..n]` in place (the right-hand side
+    /// negated into the step by the caller), `tau` the least Levenberg damping from `PROXIMAL
+    /// top` up (times 10) that makes it positive definite; false if none up to `1e3 top`.
+    fn damped_solve(&mut self, n: usize, top: f64) -> bool {
+        let mut tau = PROXIMAL * top;
+        loop {
+            for j in 0..n {
+                for i in 0..n {
+                    self.factor[(i, j)] = self.reduced[(i, j)] + if i == j { tau } else { 0.0 };
+                }
+            }
+            if cholesky_in_place(&mut self.factor, n) {
+                break;
+            }
+            tau *= 10.0;
+            if tau > 1e3 * top {
+                return false;
+            }
+        }
+        cholesky_solve(&self.factor, n, &mut self.solution, 1);
+        true
+    }
+
+    /// The sequential lexicographic search of §IV.B of the paper, on the static problem: from
+    /// `x` plus the met tasks' steps, each unmet task's step in priority order (at most
+    /// `MAX_STEP` long) is backtracked until that task falls while none above it gets worse,
+    /// every trial corrected back onto the met tasks' targets. Moves `x` and returns true if
+    /// any task fell; false means `x` is the optimum as far as these steps see.
+    fn search(&mut self, tasks: &mut [Box<dyn Task>], tol_abs: f64) -> Result<bool> {
+        self.base.copy_from(&self.x);
+        for (d, _) in self.task_steps.iter().zip(&self.met).filter(|(_, &m)| m) {
+            self.base += d;
+        }
+        self.reference_costs.copy_from_slice(&self.costs);
+        let mut moved = false;
+        for p in 0..self.met.len() {
+            if self.met[p] {
+                continue;
+            }
+            let norm = self.task_steps[p].norm();
+            if !(norm > 0.0 && norm.is_finite()) {
+                continue;
+            }
+            let mut alpha = (MAX_STEP / norm).min(1.0);
+            for _ in 0..HALVINGS {
+                self.trial.copy_from(&self.base);
+                self.trial.axpy(alpha, &self.task_steps[p], 1.0);
+                for _ in 0..CORRECTIONS {
+                    self.correct(tasks)?;
+                }
+                for (q, k) in self.block.clone().enumerate() {
+                    let (r, jac) = (&mut self.displaced_residuals[q], &mut self.displaced_jacobians[q]);
+                    tasks[k].final_residual(self.trial.as_slice(), r, jac)?;
+                    self.trial_costs[q] = r.norm_squared();
+                }
+                if self.better_at(p, tol_abs) {
+                    self.base.copy_from(&self.trial);
+                    self.reference_costs.copy_from_slice(&self.trial_costs);
+                    moved = true;
+                    break;
+                }
+                alpha *= 0.5;
+            }
+        }
+        if moved {
+            self.x.copy_from(&self.base);
+            self.evaluate(tasks)?;
+            for (low, &c) in self.lowest.iter_mut().zip(&self.costs) {
+                *low = low.min(c);
+            }
+        }
+        Ok(moved)
+    }
+
+    /// Whether the trial lowers the unmet task `p` by more than `tol_abs` (the resolution at
+    /// which the hierarchy compares a task's costs, as the solver's line search) while every
+    /// task above it
+    /// stays within `tol_abs` (met) or within the line search's bound of the solver
+    /// ([`higher_bound`]: its cost before, or its lowest plus `tol_abs`, the cascade's slack).
+    fn better_at(&self, p: usize, tol_abs: f64) -> bool {
+        for q in 0..=p {
+            let (now, trial) = (self.reference_costs[q], self.trial_costs[q]);
+            if !trial.is_finite() {
+                return false;
+            }
+            let fine = match (q == p, self.met[q]) {
+                (true, _) => now - trial > tol_abs,
+                (false, true) => trial < tol_abs,
+                (false, false) => trial <= higher_bound(now, now, self.lowest[q], tol_abs),
+            };
+            if !fine {
+                return false;
+            }
+        }
+        true
+    }
+
+    /// The second-order correction of a trial: each met task, in priority order, back to its
+    /// target residual by one minimum-norm Gauss-Newton step, `-J^T (J J^T)^-1 (r - rho)` at
+    /// the trial (the Newton step keeps a met task to first order only; its second-order
+    /// violation would otherwise cut every step to the tolerance, as in filter SQP).
+    fn correct(&mut self, tasks: &mut [Box<dyn Task>]) -> Result<()> {
+        for (p, k) in self.block.clone().enumerate().filter(|&(p, _)| self.met[p]) {
+            let (r, jac) = (&mut self.displaced_residuals[p], &mut self.displaced_jacobians[p]);
+            tasks[k].final_residual(self.trial.as_slice(), r, jac)?;
+            let m = r.len();
+            outer_products(jac, jac, &mut self.correction_gram.view_mut((0, 0), (m, m)));
+            let ridge = RIDGE * (0..m).map(|d| self.correction_gram[(d, d)]).sum::<f64>().max(f64::MIN_POSITIVE);
+            for d in 0..m {
+                self.correction_gram[(d, d)] += ridge;
+                self.correction[(d, 0)] = r[d] - self.targets[p][d];
+            }
+            if !cholesky_in_place(&mut self.correction_gram, m) {
+                continue;
+            }
+            cholesky_solve(&self.correction_gram, m, &mut self.correction, 1);
+            self.trial.gemv_tr(-1.0, jac, &self.correction.column(0).rows(0, m), 1.0);
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problem::file::{parse, Overrides, ProblemSpec};
+
+    fn example(name: &str) -> ProblemSpec {
+        let path = format!("{}/examples/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+        parse(&std::fs::read_to_string(path).unwrap()).unwrap().resolve(Overrides::default()).unwrap()
+    }
+
+    /// The stage optima of the IPOPT cascade of `tests/reference/` (`scripts/codegen reference`).
+    fn stage_optima(name: &str) -> Vec<f64> {
+        let path = format!("{}/tests/reference/{name}.json", env!("CARGO_MANIFEST_DIR"));
+        let reference: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        reference["stages"].as_array().unwrap().iter().map(|s| s["optimum"].as_f64().unwrap()).collect()
+    }
+
+    #[test]
+    fn from_where_hddps_reaches_settle_the_static_optimum_is_the_references() {
+        // The final states where the reaches of Tests 1 and 2 first settle under HDDP's
+        // defaults (task 2 at 1.71e-2 and 2.54e-2, 5% and 55% above its optimum; measured,
+        // docs/results.md). From there the static optimum meets task 1 (at 0.98 of its
+        // tolerance, which costs task 2 2.1e-5, relative) and takes task 2 to the stage optimum
+        // of the independent IPOPT cascade within the solver's tol_rel, in a few tens of Newton
+        // iterations. Test 2's task 3 ends 0.16% above the cascade's, which spends task 2's
+        // tolerance on it (the static optimum gives task 3 only the directions task 2 leaves
+        // flat; IPOPT on the static problem: 3.84217e-2 with task 2 allowed 1e-8 above its
+        // optimum, 3.84825e-2 with 1e-12; docs/hddp-derivation.md 6.7).
+        for (name, iterations, task3) in [("test1", 22, None), ("test2", 32, Some(0.002))] {
+            let mut spec = example(name);
+            spec.settings.max_iterations = iterations;
+            let solution = spec.solve().unwrap();
+            let x_n = solution.trajectory.states.last().unwrap().clone();
+            let mut tasks = spec.build_tasks().unwrap();
+            let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
+            let mut optimum = FinalOptimum::new(&tasks, 0..tasks.len() - 1, x_n.len());
+            let mut x = DVector::zeros(x_n.len());
+            optimum.solve(&mut tasks, &x_n, tol_abs, &mut x).unwrap();
+            assert!(optimum.iterations < ITERATIONS, "{name}: {} Newton iterations", optimum.iterations);
+            let cost =
+                |tasks: &mut [Box<dyn Task>], k: usize, x: &DVector<f64>| tasks[k].final_cost(x.as_slice()).unwrap();
+            let optima = stage_optima(name);
+            let start = cost(&mut tasks, 1, &x_n);
+            assert!(start > 1.04 * optima[1], "{name}: task 2 already at {start:e} where the reaches settled");
+            assert!(cost(&mut tasks, 0, &x) < tol_abs, "{name}: task 1 at {:e}", cost(&mut tasks, 0, &x));
+            let task2 = cost(&mut tasks, 1, &x);
+            assert!(
+                task2 <= optima[1] * (1.0 + tol_rel) && task2 >= optima[1] * (1.0 - 1e-9),
+                "{name}: task 2 at {task2:e}, the reference's stage optimum {:e}",
+                optima[1]
+            );
+            if let Some(rel) = task3 {
+                let task3 = cost(&mut tasks, 2, &x);
+                assert!(
+                    (task3 - optima[2]).abs() <= rel * optima[2],
+                    "{name}: task 3 at {task3:e}, the reference's {:e}",
+                    optima[2]
+                );
+            }
+            // Only the posture moves: the reaches do not depend on the velocities.
+            let nq = x.len() / 2;
+            assert_eq!(x.rows(nq, nq), x_n.rows(nq, nq), "{name}: the velocities moved");
+        }
+    }
+}

@@ -1,0 +1,239 @@
+//! The final pull (`Settings::final_pull`, `docs/hddp-derivation.md` section 6.7): once the
+//! tasks above the lowest have settled, the final-only least-squares tasks right above the
+//! lowest (the reaches) are brought to their static lexicographic optimum, and the lowest task
+//! to its optimum given that final state.
+//!
+//! Those tasks depend on the final state alone, so their lexicographic optimum is a problem
+//! over `x_N` ([`FinalOptimum`]): a prioritized inverse kinematics that Newton steps with
+//! their exact curvature solve in a few iterations, where HDDP's Gauss-Newton steps creep
+//! along the saddles of the conflicting reaches for hundreds. The solver then stands a
+//! compatible hierarchy in for them: one final target on the coordinates they depend on, at
+//! that optimum (`PULL_WEIGHT |x_N - x_N*|^2`), the others idle, the lowest task unchanged;
+//! HDDP solves such a hierarchy in tens of iterations (the compatible Test 3 in 15). When it
+//! ends, the tasks' own models and costs come back: reached, the target gives each of them its
+//! static optimum's cost.
+//!
+//! The pull is judged on the tasks' real costs when it ends: if it ended lexicographically
+//! worse than where it began (a pull that stopped half-way), the solver returns to where it
+//! began and goes on without it.
+
+use super::final_optimum::FinalOptimum;
+use super::line_search::higher_bound;
+use super::trajectory::Trajectory;
+use crate::error::Result;
+use crate::tasks::{Quadratic, StatePosture, Task, Timing};
+use nalgebra::DVector;
+use std::ops::Range;
+
+/// Weight of the final target: its cost is below `tol_abs` only within `sqrt(tol_abs /
+/// PULL_WEIGHT)` = 1e-7 rad of it (at the default 1e-8), where the reaches' costs are their
+/// optimum's to within 1e-11 m^2.
+const PULL_WEIGHT: f64 = 1e4;
+
+/// Where the pull is in a solve.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum PullState {
+    /// Not begun.
+    Ready,
+    /// The target stands in for the block's tasks.
+    Pulling,
+    /// Over (reached, or given up): not begun again in this solve.
+    Done,
+}
+
+/// A task with no cost: it holds a place in the hierarchy while the pull stands in for it.
+struct Idle;
+
+impl Task for Idle {
+    fn name(&self) -> &str {
+        "idle (final pull)"
+    }
+
+    fn timing(&self) -> Timing {
+        Timing::Final
+    }
+}
+
+/// The final pull of one problem and what it needs to undo itself.
+pub(crate) struct FinalPull {
+    /// The pulled tasks: the final-only tasks right above the lowest.
+    block: Range<usize>,
+    optimum: FinalOptimum,
+    /// `x_N*`, the static optimum the target holds.
+    target: DVector<f64>,
+    /// The block's tasks while the pull stands in for them (empty otherwise).
+    saved: Vec<Box<dyn Task>>,
+    /// The nominal and its task costs when the pull began.
+    before: Trajectory,
+    before_costs: Vec<f64>,
+    /// Scratch: a task's final derivatives.
+    probe: Quadratic,
+    pub(crate) state: PullState,
+}
+
+impl FinalPull {
+    /// The pull of a hierarchy: `None` unless a run of final-only least-squares tasks sits
+    /// right above the lowest task.
+    pub(crate) fn new(tasks: &[Box<dyn Task>], nx: usize, nu: usize, horizon: usize) -> Option<Self> {
+        let lowest = tasks.len().checked_sub(1)?;
+        let final_only = |k: usize| tasks[k].timing().final_() && !tasks[k].timing().running();
+        let start = (0..lowest).rev().take_while(|&k| final_only(k)).last()?;
+        let block = start..lowest;
+        if !FinalOptimum::applies(tasks, block.clone()) {
+            return None;
+        }
+        Some(FinalPull {
+            optimum: FinalOptimum::new(tasks, block.clone(), nx),
+            saved: Vec::with_capacity(block.len()),
+            block,
+            target: DVector::zeros(nx),
+            before: Trajectory::zeros(nx, nu, horizon),
+            before_costs: vec![0.0; tasks.len()],
+            probe: Quadratic::zeros(nx, nu),
+            state: PullState::Ready,
+        })
+    }
+
+    /// Whether pulling is worth it: some task of the block is outside `tol_abs` (met reaches
+    /// leave the final state's other freedoms to the tasks below, which a target would take).
+    pub(crate) fn worth_it(&self, costs: &[f64], tol_abs: f64) -> bool {
+        costs[self.block.clone()].iter().any(|&c| c >= tol_abs)
+    }
+
+    /// Begins the pull from the nominal `nominal` with task costs `costs`: solves the block's
+    /// static optimum from its final state and stands the target in for the block's tasks.
+    /// Allocates the target task (once per solve).
+    pub(crate) fn begin(
+        &mut self,
+        tasks: &mut [Box<dyn Task>],
+        nominal: &Trajectory,
+        costs: &[f64],
+        tol_abs: f64,
+    ) -> Result<()> {
+        let x_n = &nominal.states[nominal.states.len() - 1];
+        self.optimum.solve(tasks, x_n, tol_abs, &mut self.target)?;
+        let mut weights = vec![0.0; x_n.len()];
+        for k in self.block.clone() {
+            self.probe.clear();
+            tasks[k].add_final_derivatives(x_n.as_slice(), 1.0, &mut self.probe)?;
+            for (c, w) in weights.iter_mut().enumerate() {
+                if self.probe.x[c] != 0.0 || self.probe.xx[(c, c)] != 0.0 {
+                    *w = PULL_WEIGHT;
+                }
+            }
+        }
+        let target: Box<dyn Task> =
+            Box::new(StatePosture::new("final pull", Timing::Final, self.target.as_slice().to_vec(), weights)?);
+        self.saved.clear();
+        for k in self.block.clone() {
+            self.saved.push(std::mem::replace(&mut tasks[k], Box::new(Idle)));
+        }
+        tasks[self.block.start] = target;
+        self.before.copy_from(nominal);
+        self.before_costs.copy_from_slice(costs);
+        self.state = PullState::Pulling;
+        Ok(())
+    }
+
+    /// Ends the pull: the block's own tasks come back. The caller then evaluates the nominal's
+    /// real costs and asks [`Self::kept`] whether to keep it.
+    pub(crate) fn end(&mut self, tasks: &mut [Box<dyn Task>]) {
+        for (k, task) in self.block.clone().zip(self.saved.drain(..)) {
+            tasks[k] = task;
+        }
+        self.state = PullState::Done;
+    }
+
+    /// Whether the pulled nominal, with real costs `costs`, is no worse lexicographically than
+    /// where the pull began (each task within the line search's bound of its cost then, the
+    /// first that changed significantly having fallen); if not, writes the beginning back into
+    /// `nominal` and `costs`.
+    pub(crate) fn kept(&self, nominal: &mut Trajectory, costs: &mut [f64], tol_abs: f64) -> bool {
+        let before = &self.before_costs;
+        let mut worse = false;
+        for (&b, &c) in before.iter().zip(costs.iter()) {
+            if !c.is_finite() || c > higher_bound(b, b, b, tol_abs) {
+                worse = true;
+                break;
+            }
+            if c < b - tol_abs {
+                break;
+            }
+        }
+        if worse {
+            nominal.copy_from(&self.before);
+            costs.copy_from_slice(before);
+        }
+        !worse
+    }
+
+    /// Whether the pull stands in for the block's tasks now.
+    pub(crate) fn pulling(&self) -> bool {
+        self.state == PullState::Pulling
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problem::file::{parse, Overrides, ProblemSpec};
+    use crate::tasks::Effort;
+
+    fn example(name: &str) -> ProblemSpec {
+        let path = format!("{}/examples/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+        parse(&std::fs::read_to_string(path).unwrap()).unwrap().resolve(Overrides::default()).unwrap()
+    }
+
+    #[test]
+    fn only_final_least_squares_tasks_right_above_the_lowest_are_pulled() {
+        let (nx, nu) = (4, 2);
+        let effort = || -> Box<dyn Task> { Box::new(Effort::new(nu, 1.0).unwrap()) };
+        let posture = || -> Box<dyn Task> {
+            Box::new(StatePosture::new("p", Timing::Final, vec![0.0; nx], vec![1.0; nx]).unwrap())
+        };
+        assert!(FinalPull::new(&[Box::new(Idle), effort()], nx, nu, 5).is_none(), "a task without a residual");
+        assert!(FinalPull::new(&[posture(), effort()], nx, nu, 5).is_some(), "a final posture");
+        let running = || -> Box<dyn Task> {
+            Box::new(StatePosture::new("p", Timing::Both, vec![0.0; nx], vec![1.0; nx]).unwrap())
+        };
+        assert!(FinalPull::new(&[running(), effort()], nx, nu, 5).is_none(), "a task with a running cost");
+        assert!(FinalPull::new(&[effort()], nx, nu, 5).is_none(), "a lone task");
+        let spec = example("test1");
+        let tasks = spec.build_tasks().unwrap();
+        let pull = FinalPull::new(&tasks, 22, 11, 50).expect("the reaches of Test 1");
+        assert_eq!(pull.block, 0..2);
+    }
+
+    #[test]
+    fn a_pull_that_ends_worse_is_undone_and_the_tasks_come_back() {
+        let mut spec = example("test1");
+        spec.settings.max_iterations = 21;
+        let solution = spec.solve().unwrap();
+        let mut tasks = spec.build_tasks().unwrap();
+        let names: Vec<String> = tasks.iter().map(|t| t.name().to_string()).collect();
+        let mut pull = FinalPull::new(&tasks, 22, 11, 50).unwrap();
+        let costs = solution.costs.clone();
+        pull.begin(&mut tasks, &solution.trajectory, &costs, spec.settings.tol_abs).unwrap();
+        assert!(pull.pulling());
+        assert_eq!(tasks[0].name(), "final pull");
+        assert_eq!(tasks[1].name(), "idle (final pull)");
+        pull.end(&mut tasks);
+        assert_eq!(tasks.iter().map(|t| t.name().to_string()).collect::<Vec<_>>(), names);
+        let tol = spec.settings.tol_abs;
+        // Task 2 lower by more than tol_abs, the effort higher: better, kept.
+        let mut nominal = solution.trajectory.clone();
+        nominal.controls[0][0] += 1.0;
+        let mut better = costs.clone();
+        better[1] -= 1e-6;
+        better[2] *= 2.0;
+        assert!(pull.kept(&mut nominal, &mut better, tol));
+        assert_eq!(nominal.controls[0][0], solution.trajectory.controls[0][0] + 1.0);
+        // Task 1 beyond its tolerance: worse, undone (the nominal and costs of the beginning).
+        let mut worse = costs.clone();
+        worse[0] = 2.0 * tol;
+        worse[1] -= 1e-3;
+        assert!(!pull.kept(&mut nominal, &mut worse, tol));
+        assert_eq!(nominal.controls, solution.trajectory.controls);
+        assert_eq!(worse, costs);
+    }
+}
