@@ -22,6 +22,16 @@ use crate::tasks::{Quadratic, Task};
 use nalgebra::DVector;
 use std::ops::Range;
 
+/// The run of final-only tasks right above the lowest task of `tasks` (`None` if there is none):
+/// the tasks that depend on the final state alone, which the lock holds and the final pull
+/// (`final_pull.rs`) takes to their static optimum.
+pub(crate) fn final_block(tasks: &[Box<dyn Task>]) -> Option<Range<usize>> {
+    let lowest = tasks.len().checked_sub(1)?;
+    let final_only = |k: usize| tasks[k].timing().final_() && !tasks[k].timing().running();
+    let start = (0..lowest).rev().take_while(|&k| final_only(k)).last()?;
+    Some(start..lowest)
+}
+
 /// The lock of one problem: which tasks it replaces, on which coordinates, around which state.
 #[derive(Clone, Debug)]
 pub(crate) struct FinalLock {
@@ -40,11 +50,8 @@ pub(crate) struct FinalLock {
 impl FinalLock {
     /// The lock of a hierarchy (`None` if no final-only task sits right above the lowest).
     pub(crate) fn new(tasks: &[Box<dyn Task>], nx: usize, nu: usize) -> Option<Self> {
-        let lowest = tasks.len().checked_sub(1)?;
-        let final_only = |k: usize| tasks[k].timing().final_() && !tasks[k].timing().running();
-        let start = (0..lowest).rev().take_while(|&k| final_only(k)).last()?;
         Some(FinalLock {
-            block: start..lowest,
+            block: final_block(tasks)?,
             coords: vec![false; nx],
             target: DVector::zeros(nx),
             probe: Quadratic::zeros(nx, nu),

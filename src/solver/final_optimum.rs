@@ -21,7 +21,9 @@
 //! Each step is taken with a lexicographic backtracking search on the real costs: the met
 //! tasks stay within `tol_abs`, and the first unmet task whose cost changes must fall.
 
-use super::linalg::{cholesky_in_place, cholesky_solve, gemm_tr, matmul, outer_products, range_basis, RangeWorkspace};
+use super::linalg::{
+    cholesky_in_place, cholesky_solve, gemm_tr, matmul, outer_products, range_basis, ridged_solve, RangeWorkspace,
+};
 use super::line_search::higher_bound;
 use crate::error::Result;
 use crate::tasks::Task;
@@ -44,9 +46,6 @@ const PROXIMAL: f64 = 1e-4;
 /// The fraction of `tol_abs` a met task's target residual lies on: the margin absorbs the
 /// second-order error with which the trajectory reaches the static optimum.
 const LEVEL: f64 = 0.98;
-
-/// Relative ridge of the multipliers' normal equations, for rank-deficient stacks.
-const RIDGE: f64 = 1e-12;
 
 /// The longest Newton step (state units): the step's model holds only near the iterate.
 const MAX_STEP: f64 = 0.2;
@@ -225,14 +224,8 @@ impl FinalOptimum {
         self.gradient.gemv_tr(2.0, &self.jacobians[p], &self.residuals[p], 0.0);
         let at = self.at.columns(0, m);
         gemm_tr(1.0, &at, &at, 0.0, &mut self.gram.view_mut((0, 0), (m, m)));
-        let ridge = RIDGE * (0..m).map(|d| self.gram[(d, d)]).sum::<f64>().max(f64::MIN_POSITIVE);
-        for d in 0..m {
-            self.gram[(d, d)] += ridge;
-        }
         gemm_tr(1.0, &at, &self.gradient, 0.0, &mut self.multipliers.view_mut((0, 0), (m, 1)));
-        if cholesky_in_place(&mut self.gram, m) {
-            cholesky_solve(&self.gram, m, &mut self.multipliers, 1);
-        } else {
+        if !ridged_solve(&mut self.gram, m, &mut self.multipliers) {
             self.multipliers.fill(0.0);
         }
         m
@@ -472,15 +465,12 @@ impl FinalOptimum {
             tasks[k].final_residual(self.trial.as_slice(), r, jac)?;
             let m = r.len();
             outer_products(jac, jac, &mut self.correction_gram.view_mut((0, 0), (m, m)));
-            let ridge = RIDGE * (0..m).map(|d| self.correction_gram[(d, d)]).sum::<f64>().max(f64::MIN_POSITIVE);
             for d in 0..m {
-                self.correction_gram[(d, d)] += ridge;
                 self.correction[(d, 0)] = r[d] - self.targets[p][d];
             }
-            if !cholesky_in_place(&mut self.correction_gram, m) {
+            if !ridged_solve(&mut self.correction_gram, m, &mut self.correction) {
                 continue;
             }
-            cholesky_solve(&self.correction_gram, m, &mut self.correction, 1);
             self.trial.gemv_tr(-1.0, jac, &self.correction.column(0).rows(0, m), 1.0);
         }
         Ok(())
@@ -488,11 +478,12 @@ impl FinalOptimum {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::problem::file::{parse, Overrides, ProblemSpec};
 
-    fn example(name: &str) -> ProblemSpec {
+    /// The problem of `examples/{name}.toml`.
+    pub(crate) fn example(name: &str) -> ProblemSpec {
         let path = format!("{}/examples/{name}.toml", env!("CARGO_MANIFEST_DIR"));
         parse(&std::fs::read_to_string(path).unwrap()).unwrap().resolve(Overrides::default()).unwrap()
     }

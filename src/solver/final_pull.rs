@@ -17,6 +17,7 @@
 //! worse than where it began (a pull that stopped half-way), the solver returns to where it
 //! began and goes on without it.
 
+use super::final_lock::final_block;
 use super::final_optimum::FinalOptimum;
 use super::line_search::higher_bound;
 use super::trajectory::Trajectory;
@@ -75,10 +76,7 @@ impl FinalPull {
     /// The pull of a hierarchy: `None` unless a run of final-only least-squares tasks sits
     /// right above the lowest task.
     pub(crate) fn new(tasks: &[Box<dyn Task>], nx: usize, nu: usize, horizon: usize) -> Option<Self> {
-        let lowest = tasks.len().checked_sub(1)?;
-        let final_only = |k: usize| tasks[k].timing().final_() && !tasks[k].timing().running();
-        let start = (0..lowest).rev().take_while(|&k| final_only(k)).last()?;
-        let block = start..lowest;
+        let block = final_block(tasks)?;
         if !FinalOptimum::applies(tasks, block.clone()) {
             return None;
         }
@@ -176,13 +174,8 @@ impl FinalPull {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::problem::file::{parse, Overrides, ProblemSpec};
+    use crate::solver::final_optimum::tests::example;
     use crate::tasks::Effort;
-
-    fn example(name: &str) -> ProblemSpec {
-        let path = format!("{}/examples/{name}.toml", env!("CARGO_MANIFEST_DIR"));
-        parse(&std::fs::read_to_string(path).unwrap()).unwrap().resolve(Overrides::default()).unwrap()
-    }
 
     #[test]
     fn only_final_least_squares_tasks_right_above_the_lowest_are_pulled() {

@@ -386,6 +386,25 @@ fn form_q(a: &DMatrix<f64>, n: usize, r: usize, tau: &DVector<f64>, q: &mut DMat
     }
 }
 
+/// Relative ridge of [`ridged_solve`]: `RIDGE tr(G)` on the diagonal of a Gram matrix `G`,
+/// so that a rank-deficient stack of Jacobians still factorises.
+pub(crate) const RIDGE: f64 = 1e-12;
+
+/// Solves the normal equations `(G + RIDGE tr(G) I) x = b` in place: `gram[..m, ..m]` (a Gram
+/// matrix, overwritten by its factor) and `b[..m, 0]` (overwritten by `x`). False, `b`
+/// untouched, if the factorisation fails (a non-finite entry).
+pub(crate) fn ridged_solve(gram: &mut DMatrix<f64>, m: usize, b: &mut DMatrix<f64>) -> bool {
+    let ridge = RIDGE * (0..m).map(|d| gram[(d, d)]).sum::<f64>().max(f64::MIN_POSITIVE);
+    for d in 0..m {
+        gram[(d, d)] += ridge;
+    }
+    if !cholesky_in_place(gram, m) {
+        return false;
+    }
+    cholesky_solve(gram, m, b, 1);
+    true
+}
+
 /// Cholesky factorisation of the symmetric positive-definite `a[..n, ..n]` in place (lower
 /// triangle); `false` if it is not positive definite.
 pub(crate) fn cholesky_in_place(a: &mut DMatrix<f64>, n: usize) -> bool {

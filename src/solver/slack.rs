@@ -13,7 +13,7 @@
 //! `rho_j = sqrt(LEVEL tol_abs) mu_j / |mu_j|`, and task `j`'s final gradient becomes
 //! `2 J_j^T (r_j - rho_j)` (its Gauss-Newton Hessian unchanged).
 
-use super::linalg::{cholesky_in_place, cholesky_solve};
+use super::linalg::ridged_solve;
 use crate::error::Result;
 use crate::tasks::{Quadratic, Task};
 use nalgebra::{DMatrix, DVector};
@@ -21,9 +21,6 @@ use nalgebra::{DMatrix, DVector};
 /// Fraction of the tolerance a shifted task aims at: the margin absorbs the second-order drift
 /// of the lower tasks' steps, which the line search would otherwise reject against the bound.
 pub(crate) const LEVEL: f64 = 0.99;
-
-/// Relative ridge of the multipliers' normal equations, for rank-deficient stacks.
-const RIDGE: f64 = 1e-12;
 
 /// Buffers of the target shifts of one problem, and which tasks shift in this linearization.
 pub(crate) struct Slack {
@@ -100,18 +97,11 @@ impl Slack {
                 m += jac.nrows();
             }
             let at = self.at.columns(0, m);
-            let mut gram = self.gram.view_mut((0, 0), (m, m));
-            gram.gemm_tr(1.0, &at, &at, 0.0);
-            let ridge = RIDGE * gram.trace().max(f64::MIN_POSITIVE);
-            for d in 0..m {
-                gram[(d, d)] += ridge;
-            }
-            let mut rhs = self.rhs.view_mut((0, 0), (m, 1));
-            rhs.column_mut(0).gemv_tr(-1.0, &at, &final_[k].x, 0.0);
-            if !cholesky_in_place(&mut self.gram, m) {
+            self.gram.view_mut((0, 0), (m, m)).gemm_tr(1.0, &at, &at, 0.0);
+            self.rhs.view_mut((0, 0), (m, 1)).column_mut(0).gemv_tr(-1.0, &at, &final_[k].x, 0.0);
+            if !ridged_solve(&mut self.gram, m, &mut self.rhs) {
                 continue;
             }
-            cholesky_solve(&self.gram, m, &mut self.rhs, 1);
             let l = self.residuals[j].len();
             let mu = self.rhs.view((at_j, 0), (l, 1));
             let norm = mu.norm();
