@@ -333,15 +333,15 @@ fn the_final_state_lock_takes_the_conflicting_tests_effort_from_thousands_to_nea
 fn the_final_pull_brings_the_conflicting_tests_reaches_to_the_references_optimum() {
     // With `final_pull` (defaults otherwise), from the paper's start: once the reaches have
     // settled (iterations 22 and 32), their static lexicographic optimum is solved over the final
-    // state and the solve goes on towards it. Measured: Test 1 converges after 70 iterations
+    // state and the solve goes on towards it. Measured: Test 1 converges after 66 iterations
     // with task 2 at 1.6369018e-2 (the reference's stage optimum 1.6368671e-2; the target keeps
     // task 1 at 0.98 of its tolerance, which costs task 2 2.1e-5, relative) and the effort
-    // 0.870 (reference 0.684, the optimum of its basin 0.749); Test 2 after 329 with task 2
-    // at 1.6369018e-2, task 3 at 3.84854e-2 (reference 3.84217e-2: the static optimum gives
+    // 0.871 (reference 0.684, the optimum of its basin 0.749); Test 2 after 270 with task 2
+    // at 1.6369018e-2, task 3 at 3.84825e-2 (reference 3.84217e-2: the static optimum gives
     // task 3 only the directions task 2 leaves flat, not task 2's tolerance, which the
     // reference's cascade spends on it: IPOPT on the static problem gives 3.84217e-2 with task
     // 2 allowed 1e-8 above its optimum, 3.84825e-2 with 1e-12; docs/hddp-derivation.md 6.7)
-    // and the effort 0.834 (0.750). Without the pull task 2 stays 6.8e-4 and 1.5e-3 above the
+    // and the effort 0.846 (0.750). Without the pull task 2 stays 6.8e-4 and 1.5e-3 above the
     // reference after 500 iterations.
     for (name, effort_ratio, task3) in [("test1", 1.3, None), ("test2", 1.15, Some(0.002))] {
         let (mut spec, reference) = load(name);

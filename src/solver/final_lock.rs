@@ -32,6 +32,31 @@ pub(crate) fn final_block(tasks: &[Box<dyn Task>]) -> Option<Range<usize>> {
     Some(start..lowest)
 }
 
+/// Whether a task of `block` is outside `tol_abs`, the tasks' costs being `costs`.
+pub(crate) fn any_unmet(costs: &[f64], block: &Range<usize>, tol_abs: f64) -> bool {
+    costs[block.clone()].iter().any(|&c| c >= tol_abs)
+}
+
+/// Marks in `coords` the state coordinates on which a task of `block` has a non-zero final
+/// gradient or diagonal curvature at `x_n` (`probe`: scratch for the derivatives).
+pub(crate) fn final_coords(
+    tasks: &mut [Box<dyn Task>],
+    block: &Range<usize>,
+    x_n: &[f64],
+    probe: &mut Quadratic,
+    coords: &mut [bool],
+) -> Result<()> {
+    coords.fill(false);
+    for k in block.clone() {
+        probe.clear();
+        tasks[k].add_final_derivatives(x_n, 1.0, probe)?;
+        for (c, marked) in coords.iter_mut().enumerate() {
+            *marked |= probe.x[c] != 0.0 || probe.xx[(c, c)] != 0.0;
+        }
+    }
+    Ok(())
+}
+
 /// The lock of one problem: which tasks it replaces, on which coordinates, around which state.
 #[derive(Clone, Debug)]
 pub(crate) struct FinalLock {
@@ -65,20 +90,13 @@ impl FinalLock {
     /// freedoms to the tasks below (the compatible Test 3 keeps them, and converges without
     /// the lock); an unmet one at its optimum pins the posture at second order.
     pub(crate) fn worth_it(&self, costs: &[f64], tol_abs: f64) -> bool {
-        costs[self.block.clone()].iter().any(|&c| c >= tol_abs)
+        any_unmet(costs, &self.block, tol_abs)
     }
 
     /// Locks at the final state `x_n`: the coordinates on which a locked task's gradient or
     /// curvature there is non-zero.
     pub(crate) fn activate(&mut self, tasks: &mut [Box<dyn Task>], x_n: &DVector<f64>) -> Result<()> {
-        self.coords.fill(false);
-        for k in self.block.clone() {
-            self.probe.clear();
-            tasks[k].add_final_derivatives(x_n.as_slice(), 1.0, &mut self.probe)?;
-            for (c, locked) in self.coords.iter_mut().enumerate() {
-                *locked |= self.probe.x[c] != 0.0 || self.probe.xx[(c, c)] != 0.0;
-            }
-        }
+        final_coords(tasks, &self.block, x_n.as_slice(), &mut self.probe, &mut self.coords)?;
         self.target.copy_from(x_n);
         self.active = true;
         Ok(())

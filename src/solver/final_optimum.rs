@@ -1,8 +1,8 @@
 //! The static lexicographic optimum of the final least-squares tasks over the final state
-//! (`docs/hddp-derivation.md` section 6.7): the target of the final-state lock
-//! (`Settings::final_pull`).
+//! (`docs/hddp-derivation.md` section 6.7): the target of the final pull
+//! (`Settings::final_pull`, `final_pull.rs`).
 //!
-//! The tasks of the lock's block have final costs only, `c_k = |r_k(x_N)|^2`: their
+//! The final-only tasks right above the lowest have final costs only, `c_k = |r_k(x_N)|^2`: their
 //! lexicographic optimum is a problem over `x_N` alone, a prioritized inverse kinematics of
 //! nx unknowns, which the trajectory then only has to reach. Solved here by hierarchical
 //! Newton steps from the nominal's final state, task by task in priority order, each in the
@@ -15,11 +15,14 @@
 //!   multipliers times their residuals, whose curvature (by central differences of the exact
 //!   Jacobians) sees what Gauss-Newton does not: the negative curvature of the saddles where
 //!   the free iterations of the conflicting tests stall (`docs/results.md`). Levenberg
-//!   damping keeps the step a descent one; the task pins the directions of positive
-//!   curvature.
+//!   damping keeps the step a descent one; the task pins the directions its curvature's
+//!   pivoted Cholesky factor takes (positive pivots above `PIN`: for an indefinite curvature
+//!   the directions of negative curvature are left to the tasks below, whose steps along them
+//!   the search judges).
 //!
-//! Each step is taken with a lexicographic backtracking search on the real costs: the met
-//! tasks stay within `tol_abs`, and the first unmet task whose cost changes must fall.
+//! Each task's step is taken with the sequential lexicographic search on the real costs: the
+//! task must fall by more than `tol_abs` while every task above it stays within its bound (the
+//! met ones within `tol_abs`), every trial first corrected back onto the met tasks' targets.
 
 use super::linalg::{
     cholesky_in_place, cholesky_solve, gemm_tr, matmul, outer_products, range_basis, ridged_solve, RangeWorkspace,
@@ -66,11 +69,11 @@ pub(crate) struct FinalOptimum {
     jacobians: Vec<DMatrix<f64>>,
     displaced_residuals: Vec<DVector<f64>>,
     displaced_jacobians: Vec<DMatrix<f64>>,
-    /// Per block task: its target residual, whether it is a constraint, its cost at the
-    /// iterate and at the trial.
+    /// Per block task: its target residual (zero unless met), and whether it is a constraint.
     targets: Vec<DVector<f64>>,
     met: Vec<bool>,
-    /// Per block task: its cost at the start of the solve, and the lowest since.
+    /// Per block task: its cost at the start of the solve, the lowest since, at the iterate
+    /// and at the trial.
     start_costs: Vec<f64>,
     lowest: Vec<f64>,
     costs: Vec<f64>,
@@ -160,7 +163,8 @@ impl FinalOptimum {
         }
     }
 
-    /// Whether every task of the block has a residual (else the lock holds the nominal).
+    /// Whether every task of the block has a residual (else there is no static optimum, and no
+    /// pull).
     pub(crate) fn applies(tasks: &[Box<dyn Task>], block: Range<usize>) -> bool {
         block.into_iter().all(|k| tasks[k].final_residual_len() > 0)
     }
@@ -258,10 +262,11 @@ impl FinalOptimum {
         }
     }
 
-    /// Writes into `curvature` half the Lagrangian curvature of the unmet task `p` at `x`
-    /// (the Newton Hessian of `|r_p|^2 / 2` less the met tasks' multipliers times their
-    /// residuals), by central differences of the Lagrangian's gradient with the multipliers
-    /// fixed; only over the coordinates the residuals depend on.
+    /// Writes into `curvature` half the Lagrangian curvature of the unmet task `p` at `x`:
+    /// the Hessian of `|r_p|^2 / 2 - lambda^T r_met / 2`, `lambda` the multipliers of
+    /// `|r_p|^2`'s stationarity on the met tasks above ([`Self::multipliers`]), by central
+    /// differences of its gradient `J_p^T r_p - A^T lambda / 2` with `lambda` fixed; only over
+    /// the coordinates the residuals depend on.
     fn lagrangian_curvature(&mut self, tasks: &mut [Box<dyn Task>], p: usize) -> Result<()> {
         let nx = self.x.len();
         let start = self.block.start;
@@ -315,17 +320,20 @@ impl FinalOptimum {
             if free == 0 {
                 break;
             }
-            // The task's curvature C (nx x nx) and gradient g at x + step, for |r - rho|^2 / 2.
+            // The task's curvature C (nx x nx) and gradient g at x + step, for |r - rho|^2 / 2
+            // (the curvature first: its multipliers use `gradient` as scratch).
+            if self.met[p] {
+                gemm_tr(1.0, &self.jacobians[p], &self.jacobians[p], 0.0, &mut self.curvature);
+            } else {
+                self.lagrangian_curvature(tasks, p)?;
+            }
             let len = self.residuals[p].len();
             let mut e = self.error.rows_mut(0, len);
             e.copy_from(&self.residuals[p]);
             e -= &self.targets[p];
             e.gemv(1.0, &self.jacobians[p], &self.step, 1.0);
             self.gradient.gemv_tr(1.0, &self.jacobians[p], &self.error.rows(0, len), 0.0);
-            if self.met[p] {
-                gemm_tr(1.0, &self.jacobians[p], &self.jacobians[p], 0.0, &mut self.curvature);
-            } else {
-                self.lagrangian_curvature(tasks, p)?;
+            if !self.met[p] {
                 // The Newton gradient at x + step: J^T r + (C - J^T J) step.
                 self.scratch.copy_from(&self.curvature);
                 gemm_tr(-1.0, &self.jacobians[p], &self.jacobians[p], 1.0, &mut self.scratch);
@@ -496,12 +504,50 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn on_linear_residuals_one_newton_step_is_the_lexicographic_optimum() {
+        // Task 1 holds x_0 at 0.5 (met at the start: a constraint, its target residual on 0.98
+        // of the tolerance, on the side task 2 gains); task 2 wants (x_0, x_1) at (0.55, 0.31),
+        // x_2 is free. Linear residuals: the model is exact, so the first step reaches the
+        // optimum up to its proximal damping (1e-4 of the step) and the second finds nothing
+        // better by more than tol_abs; x_2 does not move.
+        use crate::tasks::{StatePosture, Timing};
+        let posture = |reference: Vec<f64>, weights: Vec<f64>| -> Box<dyn Task> {
+            Box::new(StatePosture::new("p", Timing::Final, reference, weights).unwrap())
+        };
+        let mut tasks = vec![
+            posture(vec![0.5, 0.0, 0.0], vec![1.0, 0.0, 0.0]),
+            posture(vec![0.55, 0.31, 0.0], vec![1.0, 1.0, 0.0]),
+        ];
+        let tol = 1e-8;
+        let x0 = DVector::from_vec(vec![0.5, 0.2, 0.7]);
+        let mut optimum = FinalOptimum::new(&tasks, 0..2, 3);
+        let mut x = DVector::zeros(3);
+        optimum.solve(&mut tasks, &x0, tol, &mut x).unwrap();
+        assert_eq!(optimum.iterations, 2, "{} Newton iterations", optimum.iterations);
+        let x_0 = 0.5 + (LEVEL * tol).sqrt();
+        assert!((x[0] - x_0).abs() < 1e-12, "x_0 = {}, expected {x_0} (task 1 on 0.98 of its tolerance)", x[0]);
+        let (task2, best) = (tasks[1].final_cost(x.as_slice()).unwrap(), (0.55 - x_0).powi(2));
+        assert!(task2 >= best && task2 <= best + tol, "task 2 at {task2:e}, its optimum {best:e}");
+        assert!((x[1] - 0.31).abs() < 2e-4 * 0.11, "x_1 = {}", x[1]);
+        assert_eq!(x[2], 0.7);
+        // The first Newton step itself: task 2's part is the exact step in x_1 (0.11), damped
+        // by 1e-4, and nothing in the direction task 1 holds.
+        optimum.x.copy_from(&x0);
+        optimum.evaluate(&mut tasks).unwrap();
+        optimum.targets(tol);
+        optimum.newton_step(&mut tasks).unwrap();
+        let d = &optimum.task_steps[1];
+        assert!((d[1] - 0.11 / (1.0 + PROXIMAL)).abs() < 1e-12, "task 2's step in x_1: {}", d[1]);
+        assert!(d[0].abs() < 1e-15 && d[2] == 0.0, "task 2's step: {d:?}");
+    }
+
+    #[test]
     fn from_where_hddps_reaches_settle_the_static_optimum_is_the_references() {
         // The final states where the reaches of Tests 1 and 2 first settle under HDDP's
         // defaults (task 2 at 1.71e-2 and 2.54e-2, 5% and 55% above its optimum; measured,
         // docs/results.md). From there the static optimum meets task 1 (at 0.98 of its
         // tolerance, which costs task 2 2.1e-5, relative) and takes task 2 to the stage optimum
-        // of the independent IPOPT cascade within the solver's tol_rel, in a few tens of Newton
+        // of the independent IPOPT cascade within the solver's tol_rel, in 5 and 16 Newton
         // iterations. Test 2's task 3 ends 0.16% above the cascade's, which spends task 2's
         // tolerance on it (the static optimum gives task 3 only the directions task 2 leaves
         // flat; IPOPT on the static problem: 3.84217e-2 with task 2 allowed 1e-8 above its
@@ -516,7 +562,7 @@ pub(crate) mod tests {
             let mut optimum = FinalOptimum::new(&tasks, 0..tasks.len() - 1, x_n.len());
             let mut x = DVector::zeros(x_n.len());
             optimum.solve(&mut tasks, &x_n, tol_abs, &mut x).unwrap();
-            assert!(optimum.iterations < ITERATIONS, "{name}: {} Newton iterations", optimum.iterations);
+            assert!(optimum.iterations <= 20, "{name}: {} Newton iterations", optimum.iterations);
             let cost =
                 |tasks: &mut [Box<dyn Task>], k: usize, x: &DVector<f64>| tasks[k].final_cost(x.as_slice()).unwrap();
             let optima = stage_optima(name);

@@ -17,18 +17,20 @@
 //! worse than where it began (a pull that stopped half-way), the solver returns to where it
 //! began and goes on without it.
 
-use super::final_lock::final_block;
+use super::final_lock::{any_unmet, final_block, final_coords};
 use super::final_optimum::FinalOptimum;
 use super::line_search::higher_bound;
 use super::trajectory::Trajectory;
 use crate::error::Result;
 use crate::tasks::{Quadratic, StatePosture, Task, Timing};
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use std::ops::Range;
 
 /// Weight of the final target: its cost is below `tol_abs` only within `sqrt(tol_abs /
-/// PULL_WEIGHT)` = 1e-7 rad of it (at the default 1e-8), where the reaches' costs are their
-/// optimum's to within 1e-11 m^2.
+/// PULL_WEIGHT)` = 1e-6 (rad, rad/s) of it at the default 1e-8, where a reach's cost is its
+/// optimum's to within about `2 |r| 1e-6` m^2 (2e-10 for a met reach); HDDP takes the target
+/// far below its tolerance (to 1e-28 on the paper's tests), and the pull's end judges the
+/// reaches' real costs.
 const PULL_WEIGHT: f64 = 1e4;
 
 /// Where the pull is in a solve.
@@ -64,11 +66,15 @@ pub(crate) struct FinalPull {
     target: DVector<f64>,
     /// The block's tasks while the pull stands in for them (empty otherwise).
     saved: Vec<Box<dyn Task>>,
-    /// The nominal and its task costs when the pull began.
+    /// The nominal, its task costs, its gains and whether the tasks had settled, when the pull
+    /// began.
     before: Trajectory,
     before_costs: Vec<f64>,
-    /// Scratch: a task's final derivatives.
+    before_gains: Vec<DMatrix<f64>>,
+    before_settled: bool,
+    /// Scratch: a task's final derivatives, and the coordinates the block depends on.
     probe: Quadratic,
+    coords: Vec<bool>,
     pub(crate) state: PullState,
 }
 
@@ -87,7 +93,10 @@ impl FinalPull {
             target: DVector::zeros(nx),
             before: Trajectory::zeros(nx, nu, horizon),
             before_costs: vec![0.0; tasks.len()],
+            before_gains: vec![DMatrix::zeros(nu, nx); horizon],
+            before_settled: false,
             probe: Quadratic::zeros(nx, nu),
+            coords: vec![false; nx],
             state: PullState::Ready,
         })
     }
@@ -95,10 +104,11 @@ impl FinalPull {
     /// Whether pulling is worth it: some task of the block is outside `tol_abs` (met reaches
     /// leave the final state's other freedoms to the tasks below, which a target would take).
     pub(crate) fn worth_it(&self, costs: &[f64], tol_abs: f64) -> bool {
-        costs[self.block.clone()].iter().any(|&c| c >= tol_abs)
+        any_unmet(costs, &self.block, tol_abs)
     }
 
-    /// Begins the pull from the nominal `nominal` with task costs `costs`: solves the block's
+    /// Begins the pull from the nominal `nominal` with task costs `costs` and feedback gains
+    /// `gains` (`settled`: whether the tasks above the lowest had settled): solves the block's
     /// static optimum from its final state and stands the target in for the block's tasks.
     /// Allocates the target task (once per solve).
     pub(crate) fn begin(
@@ -106,20 +116,14 @@ impl FinalPull {
         tasks: &mut [Box<dyn Task>],
         nominal: &Trajectory,
         costs: &[f64],
+        gains: &[DMatrix<f64>],
+        settled: bool,
         tol_abs: f64,
     ) -> Result<()> {
         let x_n = &nominal.states[nominal.states.len() - 1];
         self.optimum.solve(tasks, x_n, tol_abs, &mut self.target)?;
-        let mut weights = vec![0.0; x_n.len()];
-        for k in self.block.clone() {
-            self.probe.clear();
-            tasks[k].add_final_derivatives(x_n.as_slice(), 1.0, &mut self.probe)?;
-            for (c, w) in weights.iter_mut().enumerate() {
-                if self.probe.x[c] != 0.0 || self.probe.xx[(c, c)] != 0.0 {
-                    *w = PULL_WEIGHT;
-                }
-            }
-        }
+        final_coords(tasks, &self.block, x_n.as_slice(), &mut self.probe, &mut self.coords)?;
+        let weights = self.coords.iter().map(|&c| if c { PULL_WEIGHT } else { 0.0 }).collect();
         let target: Box<dyn Task> =
             Box::new(StatePosture::new("final pull", Timing::Final, self.target.as_slice().to_vec(), weights)?);
         self.saved.clear();
@@ -129,6 +133,10 @@ impl FinalPull {
         tasks[self.block.start] = target;
         self.before.copy_from(nominal);
         self.before_costs.copy_from_slice(costs);
+        for (mine, theirs) in self.before_gains.iter_mut().zip(gains) {
+            mine.copy_from(theirs);
+        }
+        self.before_settled = settled;
         self.state = PullState::Pulling;
         Ok(())
     }
@@ -145,8 +153,14 @@ impl FinalPull {
     /// Whether the pulled nominal, with real costs `costs`, is no worse lexicographically than
     /// where the pull began (each task within the line search's bound of its cost then, the
     /// first that changed significantly having fallen); if not, writes the beginning back into
-    /// `nominal` and `costs`.
-    pub(crate) fn kept(&self, nominal: &mut Trajectory, costs: &mut [f64], tol_abs: f64) -> bool {
+    /// `nominal`, `costs` and `gains`.
+    pub(crate) fn kept(
+        &self,
+        nominal: &mut Trajectory,
+        costs: &mut [f64],
+        gains: &mut [DMatrix<f64>],
+        tol_abs: f64,
+    ) -> bool {
         let before = &self.before_costs;
         let mut worse = false;
         for (&b, &c) in before.iter().zip(costs.iter()) {
@@ -161,8 +175,16 @@ impl FinalPull {
         if worse {
             nominal.copy_from(&self.before);
             costs.copy_from_slice(before);
+            for (g, b) in gains.iter_mut().zip(&self.before_gains) {
+                g.copy_from(b);
+            }
         }
         !worse
+    }
+
+    /// Whether the tasks above the lowest had settled when the pull began.
+    pub(crate) fn settled_before(&self) -> bool {
+        self.before_settled
     }
 
     /// Whether the pull stands in for the block's tasks now.
@@ -175,6 +197,7 @@ impl FinalPull {
 mod tests {
     use super::*;
     use crate::solver::final_optimum::tests::example;
+    use crate::solver::Hddp;
     use crate::tasks::Effort;
 
     #[test]
@@ -206,7 +229,7 @@ mod tests {
         let names: Vec<String> = tasks.iter().map(|t| t.name().to_string()).collect();
         let mut pull = FinalPull::new(&tasks, 22, 11, 50).unwrap();
         let costs = solution.costs.clone();
-        pull.begin(&mut tasks, &solution.trajectory, &costs, spec.settings.tol_abs).unwrap();
+        pull.begin(&mut tasks, &solution.trajectory, &costs, &solution.gains, true, spec.settings.tol_abs).unwrap();
         assert!(pull.pulling());
         assert_eq!(tasks[0].name(), "final pull");
         assert_eq!(tasks[1].name(), "idle (final pull)");
@@ -219,14 +242,39 @@ mod tests {
         let mut better = costs.clone();
         better[1] -= 1e-6;
         better[2] *= 2.0;
-        assert!(pull.kept(&mut nominal, &mut better, tol));
+        let mut gains = solution.gains.clone();
+        gains[0][(0, 0)] += 1.0;
+        assert!(pull.kept(&mut nominal, &mut better, &mut gains, tol));
+        assert_eq!(gains[0][(0, 0)], solution.gains[0][(0, 0)] + 1.0);
         assert_eq!(nominal.controls[0][0], solution.trajectory.controls[0][0] + 1.0);
         // Task 1 beyond its tolerance: worse, undone (the nominal and costs of the beginning).
         let mut worse = costs.clone();
         worse[0] = 2.0 * tol;
         worse[1] -= 1e-3;
-        assert!(!pull.kept(&mut nominal, &mut worse, tol));
+        assert!(!pull.kept(&mut nominal, &mut worse, &mut gains, tol));
         assert_eq!(nominal.controls, solution.trajectory.controls);
         assert_eq!(worse, costs);
+        assert_eq!(gains, solution.gains);
+        assert!(pull.settled_before());
+    }
+
+    #[test]
+    fn a_solve_interrupted_during_the_pull_gives_the_problem_its_own_tasks_back() {
+        let mut spec = example("test1");
+        spec.settings.final_pull = true;
+        let problem = spec.problem().unwrap();
+        let names = problem.task_names();
+        let mut solver = Hddp::new(problem, spec.settings.clone()).unwrap();
+        let mut calls = 0;
+        let err = solver.solve_interruptible(&mut || {
+            calls += 1;
+            calls <= 30
+        });
+        assert!(err.is_err(), "the solve was not interrupted");
+        assert!(solver.log().iter().any(|e| e.pulled), "the pull had not begun after 30 iterations");
+        assert_eq!(solver.problem().task_names(), names);
+        let (_, costs) = solver.current();
+        assert!(costs[1] > 1e-3, "task 2's cost is not its own: {costs:?}");
+        assert_eq!(solver.into_problem().task_names(), names);
     }
 }

@@ -200,7 +200,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                     && done < limit
                     && ((status.is_none() && self.settled) || stopped) =>
             {
-                pull.begin(&mut self.problem.tasks, &self.nominal, &self.costs, tol)?;
+                pull.begin(&mut self.problem.tasks, &self.nominal, &self.costs, &self.gains, self.settled, tol)?;
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
                 // A new hierarchy: its tasks have not settled (the line search is sequential
                 // until they have, so the lowest task's step is sized apart from the target's).
@@ -211,12 +211,13 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             PullState::Pulling if status.is_some() => {
                 pull.end(&mut self.problem.tasks);
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
-                let kept = pull.kept(&mut self.nominal, &mut self.costs, tol);
-                self.settled = true;
+                let kept = pull.kept(&mut self.nominal, &mut self.costs, &mut self.gains, tol);
+                // Kept, the reaches are at their static optimum; undone, where they were.
+                self.settled = kept || pull.settled_before();
                 self.restart();
                 Ok(Some(match status {
                     Some(Status::Converged) if kept => status,
-                    Some(Status::IterationLimit) => status,
+                    _ if done >= limit => Some(Status::IterationLimit),
                     _ => None,
                 }))
             }
@@ -291,6 +292,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.reset()?;
         let status = loop {
             if !proceed() {
+                self.abandon_pull();
                 return Err(Error::Interrupted { iterations: self.log.len() });
             }
             if let Some(status) = self.iterate()? {
@@ -442,9 +444,21 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         &self.settings
     }
 
-    /// The problem back.
-    pub fn into_problem(self) -> Problem<D> {
+    /// The problem back (with its own tasks, if a solve stopped during the final pull).
+    pub fn into_problem(mut self) -> Problem<D> {
+        self.abandon_pull();
         self.problem
+    }
+
+    /// Ends a final pull that a solve left running (an error, an interruption): the problem's
+    /// own tasks come back and the nominal's costs are theirs again.
+    fn abandon_pull(&mut self) {
+        if let Some(pull) = self.pull.as_mut().filter(|p| p.pulling()) {
+            pull.end(&mut self.problem.tasks);
+            if task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs).is_err() {
+                self.costs.fill(f64::INFINITY);
+            }
+        }
     }
 
     fn raise_all(&mut self) -> bool {
@@ -454,8 +468,17 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     }
 
     /// One iteration of Algorithm 2 (after [`Self::reset`]); `Some(status)` when the solve
-    /// should stop.
+    /// should stop. On an error the problem has its own tasks (a final pull is abandoned).
     pub fn iterate(&mut self) -> Result<Option<Status>> {
+        let result = self.iteration();
+        if result.is_err() {
+            self.abandon_pull();
+        }
+        result
+    }
+
+    /// The body of [`Self::iterate`].
+    fn iteration(&mut self) -> Result<Option<Status>> {
         let tasks = self.costs.len();
         let t0 = Instant::now();
         let mut times = PhaseTimes::default();
