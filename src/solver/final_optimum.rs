@@ -25,7 +25,8 @@
 //! met ones within `tol_abs`), every trial first corrected back onto the met tasks' targets.
 
 use super::linalg::{
-    cholesky_in_place, cholesky_solve, gemm_tr, matmul, outer_products, range_basis, ridged_solve, RangeWorkspace,
+    cholesky_in_place, cholesky_solve, gemm_tr, matmul, outer_products, range_basis, ridged_solve, transpose_into,
+    RangeWorkspace,
 };
 use super::line_search::higher_bound;
 use crate::error::Result;
@@ -200,27 +201,16 @@ impl FinalOptimum {
 
     /// Residuals, Jacobians and costs of the block at `x`.
     fn evaluate(&mut self, tasks: &mut [Box<dyn Task>]) -> Result<()> {
-        for (p, k) in self.block.clone().enumerate() {
-            tasks[k].final_residual(self.x.as_slice(), &mut self.residuals[p], &mut self.jacobians[p])?;
-            self.costs[p] = self.residuals[p].norm_squared();
-        }
-        Ok(())
+        evaluate_at(tasks, &self.block, &self.x, &mut self.residuals, &mut self.jacobians, &mut self.costs)
     }
 
     /// The met tasks' multipliers `lambda` on the stationarity of the first unmet task `p`
     /// below them (`A A^T lambda = A g_p`, `A` their stacked Jacobians, `g_p = 2 J_p^T r_p`),
     /// written into `multipliers`; returns how many rows (0: no met task above `p`).
     fn multipliers(&mut self, p: usize) -> usize {
-        let nx = self.x.len();
         let mut m = 0;
         for q in (0..p).filter(|&q| self.met[q]) {
-            let jac = &self.jacobians[q];
-            for r in 0..jac.nrows() {
-                for c in 0..nx {
-                    self.at[(c, m + r)] = jac[(r, c)];
-                }
-            }
-            m += jac.nrows();
+            m = transpose_into(&self.jacobians[q], &mut self.at, m);
         }
         if m == 0 {
             return 0;
@@ -416,11 +406,14 @@ impl FinalOptimum {
                 for _ in 0..CORRECTIONS {
                     self.correct(tasks)?;
                 }
-                for (q, k) in self.block.clone().enumerate() {
-                    let (r, jac) = (&mut self.displaced_residuals[q], &mut self.displaced_jacobians[q]);
-                    tasks[k].final_residual(self.trial.as_slice(), r, jac)?;
-                    self.trial_costs[q] = r.norm_squared();
-                }
+                evaluate_at(
+                    tasks,
+                    &self.block,
+                    &self.trial,
+                    &mut self.displaced_residuals,
+                    &mut self.displaced_jacobians,
+                    &mut self.trial_costs,
+                )?;
                 if self.better_at(p, tol_abs) {
                     self.base.copy_from(&self.trial);
                     self.reference_costs.copy_from_slice(&self.trial_costs);
@@ -483,6 +476,22 @@ impl FinalOptimum {
         }
         Ok(())
     }
+}
+
+/// Residuals, Jacobians and costs (`|r|^2`) of the tasks `block` at the final state `x`.
+fn evaluate_at(
+    tasks: &mut [Box<dyn Task>],
+    block: &Range<usize>,
+    x: &DVector<f64>,
+    residuals: &mut [DVector<f64>],
+    jacobians: &mut [DMatrix<f64>],
+    costs: &mut [f64],
+) -> Result<()> {
+    for (p, k) in block.clone().enumerate() {
+        tasks[k].final_residual(x.as_slice(), &mut residuals[p], &mut jacobians[p])?;
+        costs[p] = residuals[p].norm_squared();
+    }
+    Ok(())
 }
 
 #[cfg(test)]

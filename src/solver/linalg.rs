@@ -386,6 +386,17 @@ fn form_q(a: &DMatrix<f64>, n: usize, r: usize, tau: &DVector<f64>, q: &mut DMat
     }
 }
 
+/// Writes `jac^T` into the columns of `at` from `offset` on (a stack of Jacobians' transposes,
+/// for normal equations) and returns the next free column.
+pub(crate) fn transpose_into(jac: &DMatrix<f64>, at: &mut DMatrix<f64>, offset: usize) -> usize {
+    for r in 0..jac.nrows() {
+        for c in 0..jac.ncols() {
+            at[(c, offset + r)] = jac[(r, c)];
+        }
+    }
+    offset + jac.nrows()
+}
+
 /// Relative ridge of [`ridged_solve`]: `RIDGE tr(G)` on the diagonal of a Gram matrix `G`,
 /// so that a rank-deficient stack of Jacobians still factorises.
 pub(crate) const RIDGE: f64 = 1e-12;

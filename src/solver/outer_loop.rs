@@ -162,9 +162,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         Ok(())
     }
 
-    /// Restarts the regularization and the per-task bookkeeping after the hierarchy changed
-    /// (the final pull began or ended): the tasks' lowest costs are the nominal's, the
-    /// regularization starts from its initial values, and the next iteration linearizes.
+    /// Restarts the regularization and the per-task bookkeeping when a solve begins or the
+    /// hierarchy changed (the final pull began or ended): the tasks' lowest costs are the
+    /// nominal's, the regularization starts from its initial values, and the next iteration
+    /// linearizes.
     fn restart(&mut self) {
         let settings = &self.settings;
         self.lowest.copy_from_slice(&self.costs);
@@ -314,22 +315,18 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// Starts a step-by-step solve: rolls out the problem's initial controls, resets the
     /// regularization and the log.
     pub fn reset(&mut self) -> Result<()> {
-        let (problem, settings) = (&mut self.problem, &self.settings);
         self.start = Instant::now();
         self.spare.append(&mut self.log);
         self.settled = false;
         for lock in [&mut self.lin.lock, &mut self.search.restoration_lin().lock].into_iter().flatten() {
             lock.active = false;
         }
+        self.abandon_pull();
         if let Some(pull) = &mut self.pull {
-            if pull.pulling() {
-                pull.end(&mut problem.tasks);
-            }
             pull.state = PullState::Ready;
         }
-        self.linearized = false;
-        self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init, settings.lambda_min));
-        self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
+        self.restart();
+        let (problem, settings) = (&mut self.problem, &self.settings);
         let initial = &mut self.search.best;
         for (u, u0) in initial.controls.iter_mut().zip(&problem.initial_controls) {
             u.copy_from(u0);

@@ -13,7 +13,7 @@
 //! `rho_j = sqrt(LEVEL tol_abs) mu_j / |mu_j|`, and task `j`'s final gradient becomes
 //! `2 J_j^T (r_j - rho_j)` (its Gauss-Newton Hessian unchanged).
 
-use super::linalg::ridged_solve;
+use super::linalg::{ridged_solve, transpose_into};
 use crate::error::Result;
 use crate::tasks::{Quadratic, Task};
 use nalgebra::{DMatrix, DVector};
@@ -85,16 +85,10 @@ impl Slack {
             // A: every least-squares task above k; mu = -(A A^T + ridge)^-1 A g_k.
             let (mut m, mut at_j) = (0, 0);
             for &i in &self.squares[..=p] {
-                let jac = &self.jacobians[i];
                 if i == j {
                     at_j = m;
                 }
-                for r in 0..jac.nrows() {
-                    for c in 0..jac.ncols() {
-                        self.at[(c, m + r)] = jac[(r, c)];
-                    }
-                }
-                m += jac.nrows();
+                m = transpose_into(&self.jacobians[i], &mut self.at, m);
             }
             let at = self.at.columns(0, m);
             self.gram.view_mut((0, 0), (m, m)).gemm_tr(1.0, &at, &at, 0.0);
