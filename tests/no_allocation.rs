@@ -259,3 +259,42 @@ fn hddp_iterations_of_the_final_pull_allocate_only_when_it_begins() {
         }
     }
 }
+
+#[test]
+fn hddp_iterations_with_the_lagrangian_curvature_allocate_only_when_its_constraints_change() {
+    // Test 1 with the final pull and the lowest task's Lagrangian curvature: the iteration that
+    // begins the pull allocates its target (and sizes the multipliers' buffers for its
+    // residual); every other one, with the curvature or without, nothing.
+    let robot = robots::robot("coman").unwrap();
+    let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
+    let settings = Settings::builder().max_iterations(100).final_pull(true).lagrangian_curvature(true).build().unwrap();
+    let mut hddp = Hddp::new(problem, settings).unwrap();
+    hddp.reset().unwrap();
+    let mut counts = Vec::new();
+    let mut status = None;
+    while status.is_none() {
+        counts.push(allocations(|| status = hddp.iterate().unwrap()));
+    }
+    let log = hddp.log();
+    let pull = log.iter().position(|e| e.pulled).expect("the pull never began");
+    let curved = log.iter().position(|e| e.curvature > 0.0).expect("the curvature never applied");
+    assert_eq!(status, Some(hddp::solver::Status::Converged));
+    assert!(
+        curved > pull && log.len() > curved + 10,
+        "pull after {pull}, curvature from {curved}, {} iterations",
+        log.len()
+    );
+    for (i, &n) in counts.iter().enumerate() {
+        if i + 1 == pull {
+            assert!(n > 0, "iteration {} allocated nothing: was it counted?", i + 1);
+        } else {
+            assert_eq!(
+                n,
+                0,
+                "iteration {} allocated {n} times (pull after {pull}, curvature from {})",
+                i + 1,
+                curved + 1
+            );
+        }
+    }
+}

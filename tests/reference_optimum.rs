@@ -417,3 +417,40 @@ fn the_final_pull_keeps_test3_bit_for_bit_and_the_references_fixed() {
         optimum(3)
     );
 }
+
+#[test]
+fn the_lowest_tasks_lagrangian_curvature_shortens_the_final_pull_to_the_same_optimum() {
+    // With `final_pull` and `lagrangian_curvature`: once the pull's target is met, the effort
+    // steps with the curvature of its Lagrangian (the target's multipliers, the dynamics' second
+    // derivatives) instead of Gauss-Newton's, whose curvature along its step was 5 to 9 times
+    // too low there (docs/hddp-derivation.md 6.8). Measured: Test 1 converges after 50
+    // iterations instead of 66, Test 2 after 133 instead of 270, at the same costs.
+    for name in ["test1", "test2"] {
+        let (mut spec, _) = load(name);
+        spec.settings.max_iterations = 500;
+        spec.settings.final_pull = true;
+        let pulled = spec.solve().unwrap();
+        spec.settings.lagrangian_curvature = true;
+        let curved = spec.solve().unwrap();
+        assert_eq!(curved.status, hddp::solver::Status::Converged, "{name}: {:?}", curved.status);
+        assert!(
+            curved.iterations < pulled.iterations,
+            "{name}: {} iterations with the curvature, {} without",
+            curved.iterations,
+            pulled.iterations
+        );
+        let with = curved.log.iter().filter(|e| e.curvature > 0.0).count();
+        assert!(
+            with > 0 && curved.log.iter().all(|e| e.curvature == 0.0 || e.pulled),
+            "{name}: curvature in {with} iterations"
+        );
+        let last = curved.costs.len() - 1;
+        let tol_abs = spec.settings.tol_abs;
+        for k in 0..last {
+            let (a, b) = (curved.costs[k], pulled.costs[k]);
+            assert!((a - b).abs() <= tol_abs + 1e-4 * b, "{name}: task {} at {a:e} against {b:e}", k + 1);
+        }
+        let (a, b) = (curved.costs[last], pulled.costs[last]);
+        assert!((a - b).abs() <= 1e-3 * b, "{name}: effort {a:e} against {b:e} without the curvature");
+    }
+}

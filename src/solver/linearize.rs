@@ -2,6 +2,7 @@
 //! model of every task along the nominal trajectory.
 
 use super::final_lock::FinalLock;
+use super::lagrangian::Lagrangian;
 use super::parallel::{lock, Slot, Workers};
 use super::slack::Slack;
 use super::trajectory::Trajectory;
@@ -39,6 +40,8 @@ pub(crate) struct Linearization {
     pub(crate) slack: Option<Slack>,
     /// Final-state lock (`Settings::lock_final_state`): replaces the settled final tasks' models.
     pub(crate) lock: Option<FinalLock>,
+    /// The lowest task's Lagrangian curvature (`Settings::lagrangian_curvature`).
+    pub(crate) lagrangian: Option<Lagrangian>,
 }
 
 impl Linearization {
@@ -55,6 +58,7 @@ impl Linearization {
             final_: vec![Quadratic::zeros(nx, nu); problem.tasks.len()],
             slack: None,
             lock: None,
+            lagrangian: None,
             du_box: problem.bounds.as_ref().map(|_| (vec![DVector::zeros(nu); n], vec![DVector::zeros(nu); n])),
         }
     }
@@ -152,6 +156,19 @@ impl Linearization {
         }
         if let Some(lock) = &self.lock {
             lock.apply(traj.states[problem.horizon].as_slice(), &mut self.final_);
+        }
+        if let Some(lag) = self.lagrangian.as_mut().filter(|l| l.active) {
+            lag.differentiate(&problem.dynamics, &mut lock(&workers.slots[0]).ws, &traj.states, &traj.controls)?;
+            let low = problem.tasks.len() - 1;
+            let x_n = traj.states[problem.horizon].as_slice();
+            lag.multipliers(
+                &mut problem.tasks,
+                x_n,
+                &self.fx,
+                &self.fu,
+                self.running[low].as_deref(),
+                &self.final_[low],
+            )?;
         }
         Ok(())
     }

@@ -19,6 +19,7 @@ mod final_lock;
 mod final_optimum;
 mod final_pull;
 mod hierarchical;
+mod lagrangian;
 mod linalg;
 mod line_search;
 mod linearize;

@@ -4,6 +4,7 @@
 use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
 use super::final_lock::FinalLock;
 use super::final_pull::{FinalPull, PullState};
+use super::lagrangian::Lagrangian;
 use super::line_search::{negligible, predicted_decrease, Around, LineSearch};
 use super::linearize::Linearization;
 use super::parallel::Workers;
@@ -22,6 +23,10 @@ const LOG_PREALLOCATED: usize = 1024;
 
 /// Regularization small enough for the predicted decrease to measure stationarity.
 const TRUSTED_REGULARIZATION: f64 = 1e-6;
+
+/// How many times a backward pass halves the lowest task's Lagrangian curvature before it
+/// falls back to Gauss-Newton (`Settings::lagrangian_curvature`).
+const CURVATURE_HALVINGS: usize = 4;
 
 /// Tassa et al.'s (2012) multiplicative schedule for one regularization parameter.
 #[derive(Clone, Copy, Debug)]
@@ -124,6 +129,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             settings,
         }
         .with_slack()
+        .with_curvature()
         .with_lock())
     }
 
@@ -178,6 +184,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init, floor));
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
         self.linearized = false;
+        // The tasks may have changed (the pull swaps them): the multipliers' buffers follow.
+        if let Some(lag) = &mut self.lin.lagrangian {
+            lag.fit(&self.problem.tasks);
+        }
     }
 
     /// Moves the final pull on after an iteration whose verdict is `status` (see
@@ -263,6 +273,30 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             }
         }
         self
+    }
+
+    /// Gives the iteration's linearization the buffers of the lowest task's Lagrangian
+    /// curvature when the settings ask for it (the restorations' keeps Gauss-Newton: the
+    /// lowest task holds there).
+    fn with_curvature(mut self) -> Self {
+        if self.settings.lagrangian_curvature {
+            let (nx, nu, n) = (self.problem.dynamics.nx(), self.problem.dynamics.nu(), self.problem.horizon);
+            let mut lag = Lagrangian::new(nx, nu, n);
+            lag.fit(&self.problem.tasks);
+            self.lin.lagrangian = Some(lag);
+        }
+        self
+    }
+
+    /// Whether the next linearization gives the lowest task its Lagrangian curvature: when
+    /// every task above it is within `tol_abs`, the constraints it steps along are met.
+    fn mark_curvature(&mut self) {
+        let tol = self.settings.tol_abs;
+        if let Some(lag) = &mut self.lin.lagrangian {
+            let (higher, _) = self.costs.split_at(self.costs.len() - 1);
+            lag.active = !higher.is_empty() && higher.iter().all(|&c| c < tol);
+            lag.weight = 1.0;
+        }
     }
 
     /// Which tasks shift their target onto their tolerance at the next linearization: once the
@@ -377,6 +411,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// Phase 1 alone: dynamics Jacobians and task models along the nominal trajectory.
     pub fn linearize(&mut self) -> Result<()> {
         self.mark_shifts();
+        self.mark_curvature();
         if let Some(lock) = self.lin.lock.as_mut().filter(|l| l.active) {
             lock.hold_at(&self.nominal.states[self.problem.horizon]);
             if let Some(follower) = &mut self.search.restoration_lin().lock {
@@ -397,7 +432,20 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 false => TaskPass { lambda: self.lambda[k].value, mu: self.mu[k].value, pull },
             };
         }
-        self.backward.run(&self.lin, &self.reg, &self.settings, &mut self.policy)
+        let mut outcome = self.backward.run(&self.lin, &self.reg, &self.settings, &mut self.policy)?;
+        // The lowest task's Lagrangian curvature may leave its model indefinite away from the
+        // optimum: halve it, and after CURVATURE_HALVINGS halvings, Gauss-Newton, instead of
+        // raising every task's regularization (derivation 6.8).
+        let lowest = self.reg.len() - 1;
+        let mut halvings = 0;
+        while matches!(outcome, BackwardOutcome::NotPositive { task, .. } if task == lowest) {
+            let Some(lag) = self.lin.lagrangian.as_mut().filter(|l| l.active) else { break };
+            halvings += 1;
+            lag.weight *= 0.5;
+            lag.active = halvings <= CURVATURE_HALVINGS;
+            outcome = self.backward.run(&self.lin, &self.reg, &self.settings, &mut self.policy)?;
+        }
+        Ok(outcome)
     }
 
     /// One forward simulation of the last policy with step sizes `steps` (one per task);
@@ -509,6 +557,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         entry.time = t0.elapsed();
         entry.locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
         entry.pulled = self.pull.as_ref().is_some_and(|p| p.pulling());
+        entry.curvature = self.lin.lagrangian.as_ref().filter(|l| l.active).map_or(0.0, |l| l.weight);
         report(&self.settings, &entry);
         self.log.push(entry);
         let status = status.or((self.log.len() >= self.settings.max_iterations).then_some(Status::IterationLimit));

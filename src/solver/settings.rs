@@ -130,6 +130,10 @@ pub struct Settings {
     /// one of those tasks is outside `tol_abs` then, and every one has a residual
     /// (`Task::final_residual`). Off by default.
     pub final_pull: bool,
+    /// Whether the lowest task's model has its Lagrangian curvature (`docs/hddp-derivation.md`
+    /// section 6.8): the multipliers of the final least-squares tasks above it and the
+    /// second-order dynamics terms of DDP. Off by default.
+    pub lagrangian_curvature: bool,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
     /// about a millisecond, and on a machine shared with other work extra threads compete for
@@ -169,6 +173,7 @@ impl Default for Settings {
             lock_final_state: false,
             lock_iterations: 150,
             final_pull: false,
+            lagrangian_curvature: false,
             threads: 1,
             verbose: false,
         }
@@ -329,6 +334,8 @@ setters! {
     lock_iterations: usize,
     /// See [`Settings::final_pull`].
     final_pull: bool,
+    /// See [`Settings::lagrangian_curvature`].
+    lagrangian_curvature: bool,
     /// See [`Settings::threads`].
     threads: usize,
     /// See [`Settings::verbose`].

@@ -74,6 +74,10 @@ pub struct IterationLog {
     /// Whether the final pull (`Settings::final_pull`) stood in for the final tasks in this
     /// iteration: its costs are then the pull's hierarchy's (the target's, idle tasks' zero).
     pub pulled: bool,
+    /// The weight of the lowest task's Lagrangian curvature in this iteration's backward pass
+    /// (`Settings::lagrangian_curvature`): 1, halved where it left the task's model indefinite,
+    /// 0 for Gauss-Newton.
+    pub curvature: f64,
 }
 
 impl IterationLog {
@@ -94,6 +98,7 @@ impl IterationLog {
             phases: PhaseTimes::default(),
             locked: false,
             pulled: false,
+            curvature: 0.0,
         }
     }
 }

@@ -8,6 +8,7 @@
 //! "gains": [[[nx] x nu] x N], "gain_convention", "log": [{"iteration", "accepted", "costs",
 //! "steps", "lambda", "mu", "predicted", "rollouts", "locked" (the final-state lock was set),
 //! "pulled" (the final pull stood in for the final tasks: "costs" are its hierarchy's),
+//! "curvature" (the weight of the lowest task's Lagrangian curvature, 0 without),
 //! "time_s", "phases": {"linearize_s", "backward_s", "line_search_s"}}]}`, for
 //! `solver = "ilqr"` also `"terms"`: the cost of each task of the weighted sum, with `torque_limits` also `"active_limits"`: for each
 //! joint, the number of steps whose control is at its limit, and with a `joint_limits` task
@@ -299,6 +300,7 @@ fn to_json(spec: &ProblemSpec, s: &Solution, terms: Option<&Terms>) -> Result<Va
                 "rollouts": e.rollouts,
                 "locked": e.locked,
                 "pulled": e.pulled,
+                "curvature": e.curvature,
                 "time_s": e.time.as_secs_f64(),
                 "phases": {
                     "linearize_s": e.phases.linearize.as_secs_f64(),
