@@ -440,3 +440,67 @@ fn bounded_hddp_meets_a_task_as_well_as_the_bounds_allow() {
     assert!(cost >= best * (1.0 - 1e-9), "task 1 {cost:e} below the box-constrained optimum {best:e}");
     assert!(cost <= best * (1.0 + 1e-9), "task 1 {cost:e}, box-constrained optimum {best:e}");
 }
+
+#[test]
+fn the_lagrangian_multipliers_make_the_effort_stationary_at_the_lexicographic_optimum() {
+    // Settings::lagrangian_curvature's multipliers (one adjoint sweep through the
+    // linearization) against the stacked sensitivities of the dense reference: on a compatible
+    // LQ problem both reaches are met at the optimum, where the effort's gradient is balanced by
+    // the reaches' multipliers, grad_U E + (dx_N/dU)^T J_x^T nu = 0; at the initial controls,
+    // where it is not, the least-squares residual is orthogonal to the constraints' rows.
+    use super::lagrangian::Lagrangian;
+    use super::linearize::Linearization;
+    use super::parallel::Workers;
+    use super::trajectory::Trajectory;
+    let lq = robot_like(7, 12, 0.05, false, 2);
+    let (a, b, c) = (lq.system.a(), lq.system.b(), lq.system.c());
+    let (nx, nu, n) = (a.nrows(), b.ncols(), lq.horizon);
+    // x_N = phi + S U for the stacked controls U.
+    let mut sens = DMatrix::zeros(nx, nu * n);
+    for i in 0..n {
+        sens = a * &sens;
+        sens.view_mut((0, i * nu), (nx, nu)).copy_from(b);
+    }
+    let rows = DMatrix::from_rows(
+        &lq.specs[..2]
+            .iter()
+            .flat_map(|s| s.c.row_iter().map(|r| r.into_owned()).collect::<Vec<_>>())
+            .collect::<Vec<_>>(),
+    ) * &sens;
+    let effort_weight = lq.specs[2].w;
+    let mut problem = lq.problem();
+    let workers = Workers::new(&problem.dynamics, 1).unwrap();
+    let mut lin = Linearization::new(&problem);
+    let mut lag = Lagrangian::new(nx, nu, n);
+    let optimum = lq.lexicographic_optimum();
+    let start = DVector::from_iterator(nu * n, lq.u0.iter().flatten().copied());
+    for (what, u) in [("optimum", optimum), ("start", start)] {
+        let mut traj = Trajectory::zeros(nx, nu, n);
+        traj.states[0].copy_from(&lq.x0);
+        for i in 0..n {
+            traj.controls[i].copy_from(&u.rows(i * nu, nu));
+            traj.states[i + 1] = a * &traj.states[i] + b * &traj.controls[i] + c;
+        }
+        lin.compute(&mut problem, &workers, &traj).unwrap();
+        lag.fit(&problem.tasks);
+        let x_n = traj.states[n].as_slice().to_vec();
+        lag.multipliers(&mut problem.tasks, &x_n, &lin.fx, &lin.fu, lin.running[2].as_deref(), &lin.final_[2]).unwrap();
+        let gradient = &u * (2.0 * effort_weight);
+        let residual = &gradient + sens.transpose() * &lag.final_costate;
+        match what {
+            // The dense optimum is itself exact to about 1e-9 (its SVDs' threshold): measured
+            // 1.4e-8 of the gradient, against 1 at the start.
+            "optimum" => assert!(
+                residual.norm() <= 1e-6 * gradient.norm(),
+                "stationarity residual {:e} of the gradient's {:e}",
+                residual.norm(),
+                gradient.norm()
+            ),
+            _ => {
+                assert!(residual.norm() > 1e-3 * gradient.norm(), "the start is stationary: a weak check");
+                let along = (&rows * &residual).norm();
+                assert!(along <= 1e-8 * rows.norm() * gradient.norm(), "residual along the constraints {along:e}");
+            }
+        }
+    }
+}

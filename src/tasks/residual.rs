@@ -90,4 +90,24 @@ impl Task for LinearResidual {
     fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
         self.add(x, None, scale, out)
     }
+
+    /// A final task's residual `sqrt(w) (C x - r)` (its cost `|r|^2`), for the solver's uses of
+    /// final least-squares tasks; none for a running task.
+    fn final_residual_len(&self) -> usize {
+        if self.timing.final_() {
+            self.r.len()
+        } else {
+            0
+        }
+    }
+
+    fn final_residual(&mut self, x: &[f64], r: &mut DVector<f64>, jx: &mut DMatrix<f64>) -> Result<()> {
+        self.residual(x, None)?;
+        let s = self.weight.sqrt();
+        r.copy_from(&self.res);
+        *r *= s;
+        jx.copy_from(&self.c);
+        *jx *= s;
+        Ok(())
+    }
 }
