@@ -42,6 +42,10 @@ pub(crate) mod sealed {
     /// the trait nor call these methods (hence `private_interfaces` is allowed).
     #[allow(private_interfaces)]
     pub trait Pass: Sized {
+        /// Whether the pass adds the lowest task's Lagrangian curvature
+        /// (`Settings::lagrangian_curvature`; HDDP's pass only).
+        const LAGRANGIAN: bool = false;
+
         /// The pass's buffers for `problem`, or an error if the pass cannot solve it.
         fn for_problem<D: DiscreteDynamics>(problem: &Problem<D>) -> Result<Self>;
 

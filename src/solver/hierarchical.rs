@@ -108,6 +108,8 @@ pub struct Hierarchical {
 
 #[allow(private_interfaces)] // see backward::sealed
 impl sealed::Pass for Hierarchical {
+    const LAGRANGIAN: bool = true;
+
     fn for_problem<D: DiscreteDynamics>(problem: &Problem<D>) -> Result<Self> {
         Ok(Hierarchical::new(problem.num_tasks(), problem.dynamics().nx(), problem.dynamics().nu()))
     }

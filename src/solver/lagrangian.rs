@@ -156,7 +156,8 @@ impl Lagrangian {
 
     /// The multipliers of the lowest task's stationarity on the final residuals of the tasks
     /// above it (`min |grad_U E + J^T nu|`, ridged normal equations), and the constraints'
-    /// costate `J_x^T nu` at `x_N`; zero if no task above has a final residual.
+    /// costate `J_x^T nu` at `x_N`. `false` (and nothing to add) if no task above has a final
+    /// residual or the normal equations are singular.
     pub(crate) fn multipliers(
         &mut self,
         tasks: &mut [Box<dyn Task>],
@@ -165,11 +166,11 @@ impl Lagrangian {
         fu: &[DMatrix<f64>],
         running: Option<&[Quadratic]>,
         final_: &Quadratic,
-    ) -> Result<()> {
+    ) -> Result<bool> {
         let d = self.fit(tasks);
         self.final_costate.fill(0.0);
         if d == 0 {
-            return Ok(());
+            return Ok(false);
         }
         let (mut m, low) = (0, tasks.len() - 1);
         for (k, task) in tasks[..low].iter_mut().enumerate() {
@@ -208,10 +209,11 @@ impl Lagrangian {
             std::mem::swap(&mut s, &mut s_next);
             self.costate.swap(0, 1);
         }
-        if ridged_solve(&mut self.gram, d, &mut self.rhs) {
-            self.final_costate.gemv(1.0, &self.jt.columns(0, d), &self.rhs.view((0, 0), (d, 1)).column(0), 0.0);
+        if !ridged_solve(&mut self.gram, d, &mut self.rhs) {
+            return Ok(false);
         }
-        Ok(())
+        self.final_costate.gemv(1.0, &self.jt.columns(0, d), &self.rhs.view((0, 0), (d, 1)).column(0), 0.0);
+        Ok(true)
     }
 
     /// Adds `weight * w . d2f/dz2` at step `i` to the quadratic model `q` (`w`: the

@@ -157,18 +157,17 @@ impl Linearization {
         if let Some(lock) = &self.lock {
             lock.apply(traj.states[problem.horizon].as_slice(), &mut self.final_);
         }
+        // The multipliers first: without a constraint (no final residual above, or singular
+        // normal equations) the lowest task keeps Gauss-Newton, and the second derivatives
+        // are not needed.
         if let Some(lag) = self.lagrangian.as_mut().filter(|l| l.active) {
-            lag.differentiate(&problem.dynamics, &mut lock(&workers.slots[0]).ws, &traj.states, &traj.controls)?;
             let low = problem.tasks.len() - 1;
             let x_n = traj.states[problem.horizon].as_slice();
-            lag.multipliers(
-                &mut problem.tasks,
-                x_n,
-                &self.fx,
-                &self.fu,
-                self.running[low].as_deref(),
-                &self.final_[low],
-            )?;
+            let running = self.running[low].as_deref();
+            lag.active = lag.multipliers(&mut problem.tasks, x_n, &self.fx, &self.fu, running, &self.final_[low])?;
+            if lag.active {
+                lag.differentiate(&problem.dynamics, &mut lock(&workers.slots[0]).ws, &traj.states, &traj.controls)?;
+            }
         }
         Ok(())
     }

@@ -276,10 +276,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     }
 
     /// Gives the iteration's linearization the buffers of the lowest task's Lagrangian
-    /// curvature when the settings ask for it (the restorations' keeps Gauss-Newton: the
-    /// lowest task holds there).
+    /// curvature when the settings ask for it and the pass uses it (HDDP's; the restorations'
+    /// linearization keeps Gauss-Newton: the lowest task holds there).
     fn with_curvature(mut self) -> Self {
-        if self.settings.lagrangian_curvature {
+        if self.settings.lagrangian_curvature && <B as super::backward::sealed::Pass>::LAGRANGIAN {
             let (nx, nu, n) = (self.problem.dynamics.nx(), self.problem.dynamics.nu(), self.problem.horizon);
             let mut lag = Lagrangian::new(nx, nu, n);
             lag.fit(&self.problem.tasks);
@@ -289,12 +289,17 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     }
 
     /// Whether the next linearization gives the lowest task its Lagrangian curvature: when
-    /// every task above it is within `tol_abs`, the constraints it steps along are met.
+    /// every task above it is within `tol_abs` (the constraints it steps along are met), the
+    /// lowest task has a running cost (a final-only one is propagated by its factor, which the
+    /// curvature would not fit), and the final-state lock is not standing in for the tasks
+    /// above (its constraints are not their residuals).
     fn mark_curvature(&mut self) {
         let tol = self.settings.tol_abs;
+        let locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
+        let running = self.problem.tasks.last().is_some_and(|t| t.timing().running());
         if let Some(lag) = &mut self.lin.lagrangian {
             let (higher, _) = self.costs.split_at(self.costs.len() - 1);
-            lag.active = !higher.is_empty() && higher.iter().all(|&c| c < tol);
+            lag.active = running && !locked && !higher.is_empty() && higher.iter().all(|&c| c < tol);
             lag.weight = 1.0;
         }
     }

@@ -130,9 +130,14 @@ pub struct Settings {
     /// one of those tasks is outside `tol_abs` then, and every one has a residual
     /// (`Task::final_residual`). Off by default.
     pub final_pull: bool,
-    /// Whether the lowest task's model has its Lagrangian curvature (`docs/hddp-derivation.md`
-    /// section 6.8): the multipliers of the final least-squares tasks above it and the
-    /// second-order dynamics terms of DDP. Off by default.
+    /// Whether the lowest task (the effort), once every task above it is within `tol_abs`,
+    /// steps with the curvature of its Lagrangian instead of Gauss-Newton's: the multipliers
+    /// of the final least-squares tasks above it and DDP's second-order dynamics terms, by
+    /// central differences of the exact Jacobians (`docs/hddp-derivation.md` section 6.8).
+    /// Halved where it leaves the task's model indefinite, Gauss-Newton after four halvings.
+    /// HDDP's pass only (iLQR and dense POC ignore it). Off by default: with `final_pull` it
+    /// halves the iterations of the paper's Tests 1-2, but ends some of Table I's trials worse
+    /// (`docs/results.md`).
     pub lagrangian_curvature: bool,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes

@@ -484,7 +484,9 @@ fn the_lagrangian_multipliers_make_the_effort_stationary_at_the_lexicographic_op
         lin.compute(&mut problem, &workers, &traj).unwrap();
         lag.fit(&problem.tasks);
         let x_n = traj.states[n].as_slice().to_vec();
-        lag.multipliers(&mut problem.tasks, &x_n, &lin.fx, &lin.fu, lin.running[2].as_deref(), &lin.final_[2]).unwrap();
+        assert!(lag
+            .multipliers(&mut problem.tasks, &x_n, &lin.fx, &lin.fu, lin.running[2].as_deref(), &lin.final_[2])
+            .unwrap());
         let gradient = &u * (2.0 * effort_weight);
         let residual = &gradient + sens.transpose() * &lag.final_costate;
         match what {

@@ -217,7 +217,8 @@ pub trait Task: Send {
 
     /// Length of the residual `r` when the final cost is a sum of squares `phi_N = |r(x_N)|^2`
     /// (default 0: it is not, or the task does not say). The solver then knows where the
-    /// task's cost is zero, which [`crate::solver::Settings::use_slack`] needs.
+    /// task's cost is zero and how it moves, which [`crate::solver::Settings::use_slack`],
+    /// `final_pull` and `lagrangian_curvature` (its multipliers) need.
     fn final_residual_len(&self) -> usize {
         0
     }

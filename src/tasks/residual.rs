@@ -111,3 +111,26 @@ impl Task for LinearResidual {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_final_linear_residual_squares_to_its_cost() {
+        let c = DMatrix::from_row_slice(2, 3, &[1.0, -2.0, 0.5, 0.0, 3.0, 1.0]);
+        let r0 = DVector::from_vec(vec![0.3, -0.7]);
+        let mut task =
+            LinearResidual::new("l", Timing::Final, c.clone(), DMatrix::zeros(2, 1), r0.clone(), 4.0).unwrap();
+        assert_eq!(task.final_residual_len(), 2);
+        let x = [0.2, -0.1, 0.9];
+        let (mut r, mut jx) = (DVector::zeros(2), DMatrix::zeros(2, 3));
+        task.final_residual(&x, &mut r, &mut jx).unwrap();
+        let cost = task.final_cost(&x).unwrap();
+        assert!((r.norm_squared() - cost).abs() <= 1e-14 * cost, "{} against {cost}", r.norm_squared());
+        let expected = (&c * DVector::from_column_slice(&x) - &r0) * 2.0;
+        assert!((&r - &expected).amax() <= 1e-15 && (&jx - &c * 2.0).amax() == 0.0, "{r} {jx}");
+        let running = LinearResidual::new("l", Timing::Running, c, DMatrix::zeros(2, 1), r0, 1.0).unwrap();
+        assert_eq!(running.final_residual_len(), 0, "a running task has no final residual");
+    }
+}
