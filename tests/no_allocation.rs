@@ -233,13 +233,13 @@ fn hddp_iterations_that_set_the_final_state_lock_allocate_nothing() {
     assert_eq!(n, 0, "HDDP with the final-state lock allocated {n} times in {iterations} iterations");
 }
 
-#[test]
-fn hddp_iterations_of_the_final_pull_allocate_only_when_it_begins() {
-    // Test 1 pulls after its 22nd iteration: that iteration allocates the target task (once
-    // per solve); every other one, before the pull, pulled, and when the pull ends, nothing.
+/// Test 1 of the paper solved with `settings`, one iteration at a time: the log, the
+/// allocations of each iteration and the final status.
+fn allocations_of_test1(
+    settings: Settings,
+) -> (Vec<hddp::solver::IterationLog>, Vec<usize>, Option<hddp::solver::Status>) {
     let robot = robots::robot("coman").unwrap();
     let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
-    let settings = Settings::builder().max_iterations(100).final_pull(true).build().unwrap();
     let mut hddp = Hddp::new(problem, settings).unwrap();
     hddp.reset().unwrap();
     let mut counts = Vec::new();
@@ -247,7 +247,15 @@ fn hddp_iterations_of_the_final_pull_allocate_only_when_it_begins() {
     while status.is_none() {
         counts.push(allocations(|| status = hddp.iterate().unwrap()));
     }
-    let log = hddp.log();
+    (hddp.log().to_vec(), counts, status)
+}
+
+#[test]
+fn hddp_iterations_of_the_final_pull_allocate_only_when_it_begins() {
+    // Test 1 pulls after its 22nd iteration: that iteration allocates the target task (once
+    // per solve); every other one, before the pull, pulled, and when the pull ends, nothing.
+    let settings = Settings::builder().max_iterations(100).final_pull(true).build().unwrap();
+    let (log, counts, status) = allocations_of_test1(settings);
     let first = log.iter().position(|e| e.pulled).expect("the pull never began");
     assert_eq!(status, Some(hddp::solver::Status::Converged));
     assert!(log.len() > first + 10, "{} pulled iterations", log.len() - first);
@@ -265,17 +273,8 @@ fn hddp_iterations_with_the_lagrangian_curvature_allocate_only_when_its_constrai
     // Test 1 with the final pull and the lowest task's Lagrangian curvature: the iteration that
     // begins the pull allocates its target (and sizes the multipliers' buffers for its
     // residual); every other one, with the curvature or without, nothing.
-    let robot = robots::robot("coman").unwrap();
-    let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
     let settings = Settings::builder().max_iterations(100).final_pull(true).lagrangian_curvature(true).build().unwrap();
-    let mut hddp = Hddp::new(problem, settings).unwrap();
-    hddp.reset().unwrap();
-    let mut counts = Vec::new();
-    let mut status = None;
-    while status.is_none() {
-        counts.push(allocations(|| status = hddp.iterate().unwrap()));
-    }
-    let log = hddp.log();
+    let (log, counts, status) = allocations_of_test1(settings);
     let pull = log.iter().position(|e| e.pulled).expect("the pull never began");
     let curved = log.iter().position(|e| e.curvature > 0.0).expect("the curvature never applied");
     assert_eq!(status, Some(hddp::solver::Status::Converged));

@@ -263,25 +263,30 @@ mod tests {
     use super::*;
     use crate::solver::final_optimum::tests::example;
 
-    /// A state (q, v) and controls away from zero, where the arm's dynamics are nonlinear.
-    fn point(nx: usize, nu: usize) -> (Vec<f64>, Vec<f64>) {
+    /// CoMan's dynamics, a state (q, v) and controls away from zero, where the arm is
+    /// nonlinear, and the second derivatives there.
+    fn differentiated() -> (crate::problem::Problem<crate::robots::RobotDynamics>, Vec<f64>, Vec<f64>, Lagrangian) {
+        let problem = example("test1").problem().unwrap();
+        let dynamics = &problem.dynamics;
+        let (nx, nu) = (dynamics.nx(), dynamics.nu());
         let nq = nx / 2;
-        let x = (0..nx).map(|j| (0.7 * j as f64).sin() * if j < nq { 0.6 } else { 8.0 }).collect();
-        let u = (0..nu).map(|j| 3.0 * (1.3 * j as f64).cos()).collect();
-        (x, u)
+        let x: Vec<f64> = (0..nx).map(|j| (0.7 * j as f64).sin() * if j < nq { 0.6 } else { 8.0 }).collect();
+        let u: Vec<f64> = (0..nu).map(|j| 3.0 * (1.3 * j as f64).cos()).collect();
+        let mut lag = Lagrangian::new(nx, nu, 1);
+        let mut ws = dynamics.workspace().unwrap();
+        lag.differentiate(dynamics, &mut ws, &[DVector::from_column_slice(&x)], &[DVector::from_column_slice(&u)])
+            .unwrap();
+        (problem, x, u, lag)
     }
 
     #[test]
     fn the_dynamics_curvature_matches_second_differences_of_the_next_state() {
         // An independent check: d^T (w . d2f/dz2) d from the Jacobians' differences against
         // w . (f(z + t d) - 2 f(z) + f(z - t d)) / t^2 from the next states alone.
-        let problem = example("test1").problem().unwrap();
+        let (problem, x, u, lag) = differentiated();
         let dynamics = &problem.dynamics;
         let (nx, nu) = (dynamics.nx(), dynamics.nu());
         let mut ws = dynamics.workspace().unwrap();
-        let (x, u) = point(nx, nu);
-        let mut lag = Lagrangian::new(nx, nu, 1);
-        lag.differentiate(dynamics, &mut ws, &[DVector::from_vec(x.clone())], &[DVector::from_vec(u.clone())]).unwrap();
         let w = DVector::from_fn(nx, |j, _| (2.1 * j as f64).cos());
         let mut q = Quadratic::zeros(nx, nu);
         let (mut hessian, mut row) = (DMatrix::zeros(nx + nu, nx + nu), DVector::zeros(nx + nu));
@@ -306,15 +311,11 @@ mod tests {
 
     #[test]
     fn the_curvature_is_symmetric_and_the_controls_enter_the_arm_linearly() {
-        // ABA is affine in the torques: d2f/du2 = 0 to the last bit (the differences of equal
-        // Jacobians), and the mixed derivatives agree in either order.
-        let problem = example("test1").problem().unwrap();
-        let dynamics = &problem.dynamics;
-        let (nx, nu) = (dynamics.nx(), dynamics.nu());
-        let mut ws = dynamics.workspace().unwrap();
-        let (x, u) = point(nx, nu);
-        let mut lag = Lagrangian::new(nx, nu, 1);
-        lag.differentiate(dynamics, &mut ws, &[DVector::from_vec(x)], &[DVector::from_vec(u)]).unwrap();
+        // ABA is affine in the torques: d2f/du2 = 0 (measured exactly 0, the differences of
+        // equal Jacobians; held to 1e-9 of the scale), and the mixed derivatives agree in
+        // either order.
+        let (problem, _, _, lag) = differentiated();
+        let (nx, nu) = (problem.dynamics.nx(), problem.dynamics.nu());
         let d = &lag.second[0];
         let (mut asymmetry, mut scale, mut uu) = (0.0_f64, 0.0_f64, 0.0_f64);
         for j in 0..nx + nu {
