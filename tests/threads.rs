@@ -40,6 +40,33 @@ fn test2_iterates_are_bitwise_identical_for_one_two_and_three_threads() {
 }
 
 #[test]
+fn the_lagrangian_curvatures_differences_are_bitwise_identical_for_one_two_and_three_threads() {
+    // Test 1 with the final pull and the Lagrangian curvature, whose second derivatives are
+    // shared out step by step like the Jacobians: the same iterates, bitwise.
+    let solve = |threads: usize| {
+        let robot = robots::robot("coman").unwrap();
+        let problem =
+            paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
+        let settings = Settings::builder()
+            .max_iterations(40)
+            .final_pull(true)
+            .lagrangian_curvature(true)
+            .threads(threads)
+            .build()
+            .unwrap();
+        Hddp::new(problem, settings).unwrap().solve().unwrap()
+    };
+    let one = solve(1);
+    assert!(one.log.iter().any(|e| e.curvature > 0.0), "the curvature never applied in 40 iterations");
+    for threads in [2, 3] {
+        let other = solve(threads);
+        assert_eq!(bits(&other.trajectory.controls), bits(&one.trajectory.controls), "{threads} threads: controls");
+        let curvature = |s: &Solution| s.log.iter().map(|e| e.curvature).collect::<Vec<_>>();
+        assert_eq!(curvature(&other), curvature(&one), "{threads} threads: the curvature's weights");
+    }
+}
+
+#[test]
 fn a_thread_count_out_of_range_is_refused_naming_the_field() {
     for bad in [0, 65] {
         let err = Settings::builder().threads(bad).build().unwrap_err().to_string();

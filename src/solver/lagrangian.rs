@@ -48,11 +48,6 @@ pub(crate) struct Lagrangian {
     pub(crate) final_costate: DVector<f64>,
     /// Per step and per coordinate `j` of `z = (x, u)`: `d [fx fu] / dz_j`, `nx x (nx + nu)`.
     second: Vec<Vec<DMatrix<f64>>>,
-    fx: [DMatrix<f64>; 2],
-    fu: [DMatrix<f64>; 2],
-    x: Vec<f64>,
-    u: Vec<f64>,
-    x_next: Vec<f64>,
     /// Per task position, a final residual and its Jacobian for each residual length seen
     /// there (the final pull swaps the tasks and back: after both, nothing is allocated).
     buffers: Vec<Vec<(DVector<f64>, DMatrix<f64>)>>,
@@ -77,11 +72,6 @@ impl Lagrangian {
             weight: 1.0,
             final_costate: DVector::zeros(nx),
             second: vec![vec![DMatrix::zeros(nx, nz); nz]; horizon],
-            fx: [DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nx)],
-            fu: [DMatrix::zeros(nx, nu), DMatrix::zeros(nx, nu)],
-            x: vec![0.0; nx],
-            u: vec![0.0; nu],
-            x_next: vec![0.0; nx],
             buffers: Vec::new(),
             jt: DMatrix::zeros(nx, 0),
             sens: [DMatrix::zeros(nx, 0), DMatrix::zeros(nx, 0)],
@@ -94,7 +84,9 @@ impl Lagrangian {
     }
 
     /// The dynamics' second derivatives at every step of `(states, controls)`, by central
-    /// differences of the exact Jacobians along each coordinate of `z = (x, u)`.
+    /// differences of the exact Jacobians along each coordinate of `z = (x, u)`, with one
+    /// scratch (its own `Differences`) for the caller alone.
+    #[cfg(test)]
     pub(crate) fn differentiate<D: DiscreteDynamics>(
         &mut self,
         dynamics: &D,
@@ -102,30 +94,17 @@ impl Lagrangian {
         states: &[DVector<f64>],
         controls: &[DVector<f64>],
     ) -> Result<()> {
-        let (nx, nu) = (self.nx, self.nu);
+        let mut scratch = Differences::new(self.nx, self.nu);
         for (i, (state, control)) in states.iter().zip(controls).enumerate() {
-            self.x.copy_from_slice(state.as_slice());
-            self.u.copy_from_slice(control.as_slice());
-            for j in 0..nx + nu {
-                let at = if j < nx { self.x[j] } else { self.u[j - nx] };
-                let h = STEP * at.abs().max(1.0);
-                for (s, sign) in [1.0, -1.0].into_iter().enumerate() {
-                    let moved = if j < nx { &mut self.x[j] } else { &mut self.u[j - nx] };
-                    *moved = at + sign * h;
-                    dynamics.derivatives(ws, &self.x, &self.u, &mut self.x_next, &mut self.fx[s], &mut self.fu[s])?;
-                }
-                if j < nx {
-                    self.x[j] = at;
-                } else {
-                    self.u[j - nx] = at;
-                }
-                let d = &mut self.second[i][j];
-                let inv = 0.5 / h;
-                d.columns_mut(0, nx).zip_zip_apply(&self.fx[0], &self.fx[1], |e, p, m| *e = (p - m) * inv);
-                d.columns_mut(nx, nu).zip_zip_apply(&self.fu[0], &self.fu[1], |e, p, m| *e = (p - m) * inv);
-            }
+            scratch.step(dynamics, ws, state, control, &mut self.second[i])?;
         }
         Ok(())
+    }
+
+    /// Per step, the second derivatives `d [fx fu] / dz_j` (written by
+    /// [`Differences::step`], one step per caller).
+    pub(crate) fn second_mut(&mut self) -> &mut [Vec<DMatrix<f64>>] {
+        &mut self.second
     }
 
     /// Sizes the multipliers' buffers for the constraints of `tasks` (the final residuals of
@@ -255,6 +234,60 @@ impl Lagrangian {
                 }
             }
         }
+    }
+}
+
+/// Scratch of the central differences of one step (one per thread of a linearization).
+pub(crate) struct Differences {
+    fx: [DMatrix<f64>; 2],
+    fu: [DMatrix<f64>; 2],
+    x: Vec<f64>,
+    u: Vec<f64>,
+    x_next: Vec<f64>,
+}
+
+impl Differences {
+    pub(crate) fn new(nx: usize, nu: usize) -> Self {
+        Differences {
+            fx: [DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nx)],
+            fu: [DMatrix::zeros(nx, nu), DMatrix::zeros(nx, nu)],
+            x: vec![0.0; nx],
+            u: vec![0.0; nu],
+            x_next: vec![0.0; nx],
+        }
+    }
+
+    /// `out[j] = d [fx fu] / dz_j` at `(x, u)` for every coordinate `j` of `z = (x, u)`, by
+    /// central differences of the exact Jacobians (step `STEP max(1, |z_j|)`).
+    pub(crate) fn step<D: DiscreteDynamics>(
+        &mut self,
+        dynamics: &D,
+        ws: &mut D::Workspace,
+        x: &DVector<f64>,
+        u: &DVector<f64>,
+        out: &mut [DMatrix<f64>],
+    ) -> Result<()> {
+        let (nx, nu) = (self.x.len(), self.u.len());
+        self.x.copy_from_slice(x.as_slice());
+        self.u.copy_from_slice(u.as_slice());
+        for (j, d) in out.iter_mut().enumerate().take(nx + nu) {
+            let at = if j < nx { self.x[j] } else { self.u[j - nx] };
+            let h = STEP * at.abs().max(1.0);
+            for (s, sign) in [1.0, -1.0].into_iter().enumerate() {
+                let moved = if j < nx { &mut self.x[j] } else { &mut self.u[j - nx] };
+                *moved = at + sign * h;
+                dynamics.derivatives(ws, &self.x, &self.u, &mut self.x_next, &mut self.fx[s], &mut self.fu[s])?;
+            }
+            if j < nx {
+                self.x[j] = at;
+            } else {
+                self.u[j - nx] = at;
+            }
+            let inv = 0.5 / h;
+            d.columns_mut(0, nx).zip_zip_apply(&self.fx[0], &self.fx[1], |e, p, m| *e = (p - m) * inv);
+            d.columns_mut(nx, nu).zip_zip_apply(&self.fu[0], &self.fu[1], |e, p, m| *e = (p - m) * inv);
+        }
+        Ok(())
     }
 }
 

@@ -4,7 +4,7 @@
 use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
 use super::final_lock::FinalLock;
 use super::final_pull::{FinalPull, PullState};
-use super::lagrangian::Lagrangian;
+use super::lagrangian::{Differences, Lagrangian};
 use super::line_search::{negligible, predicted_decrease, Around, LineSearch};
 use super::linearize::Linearization;
 use super::parallel::Workers;
@@ -16,6 +16,7 @@ use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
 use crate::problem::Problem;
 use nalgebra::DVector;
+use std::sync::Mutex;
 use std::time::Instant;
 
 /// Log entries allocated up front (an iteration beyond them allocates its entry).
@@ -284,6 +285,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             let mut lag = Lagrangian::new(nx, nu, n);
             lag.fit(&self.problem.tasks);
             self.lin.lagrangian = Some(lag);
+            self.lin.differences =
+                (0..self.workers.slots.len()).map(|_| Mutex::new(Differences::new(nx, nu))).collect();
         }
         self
     }
