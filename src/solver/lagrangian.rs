@@ -20,15 +20,13 @@
 //!   which is linear in the state.
 
 use super::linalg::{ridged_solve, transpose_into};
+use super::parallel::{lock, Disjoint, Workers};
+use super::trajectory::Trajectory;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::Result;
-use crate::tasks::{Quadratic, Task};
+use crate::tasks::{is_final_square, Quadratic, Task};
 use nalgebra::{DMatrix, DVector};
-
-/// Whether a task above the lowest is one of its constraints: a final least-squares task.
-fn is_constraint(task: &dyn Task) -> bool {
-    task.timing().final_() && task.final_residual_len() > 0
-}
+use std::sync::Mutex;
 
 /// Relative central-difference step of the dynamics' second derivatives: the truncation error
 /// (`h^2`) and the round-off (`eps / h`) of the Jacobians' differences meet near `1e-10`.
@@ -48,6 +46,8 @@ pub(crate) struct Lagrangian {
     pub(crate) final_costate: DVector<f64>,
     /// Per step and per coordinate `j` of `z = (x, u)`: `d [fx fu] / dz_j`, `nx x (nx + nu)`.
     second: Vec<Vec<DMatrix<f64>>>,
+    /// The differences' scratch, one per thread of the linearization.
+    scratch: Vec<Mutex<Differences>>,
     /// Per task position, a final residual and its Jacobian for each residual length seen
     /// there (the final pull swaps the tasks and back: after both, nothing is allocated).
     buffers: Vec<Vec<(DVector<f64>, DMatrix<f64>)>>,
@@ -63,7 +63,9 @@ pub(crate) struct Lagrangian {
 }
 
 impl Lagrangian {
-    pub(crate) fn new(nx: usize, nu: usize, horizon: usize) -> Self {
+    /// The buffers for `horizon` steps of a system with `nx` states and `nu` controls,
+    /// linearized on `threads` threads.
+    pub(crate) fn new(nx: usize, nu: usize, horizon: usize, threads: usize) -> Self {
         let nz = nx + nu;
         Lagrangian {
             nx,
@@ -72,6 +74,7 @@ impl Lagrangian {
             weight: 1.0,
             final_costate: DVector::zeros(nx),
             second: vec![vec![DMatrix::zeros(nx, nz); nz]; horizon],
+            scratch: (0..threads).map(|_| Mutex::new(Differences::new(nx, nu))).collect(),
             buffers: Vec::new(),
             jt: DMatrix::zeros(nx, 0),
             sens: [DMatrix::zeros(nx, 0), DMatrix::zeros(nx, 0)],
@@ -83,28 +86,22 @@ impl Lagrangian {
         }
     }
 
-    /// The dynamics' second derivatives at every step of `(states, controls)`, by central
-    /// differences of the exact Jacobians along each coordinate of `z = (x, u)`, with one
-    /// scratch (its own `Differences`) for the caller alone.
-    #[cfg(test)]
+    /// The dynamics' second derivatives at every step of `traj`, by central differences of
+    /// the exact Jacobians along each coordinate of `z = (x, u)`, the steps shared out to
+    /// `workers`' threads like the Jacobians (each thread with its own scratch: the same bits
+    /// for any thread count).
     pub(crate) fn differentiate<D: DiscreteDynamics>(
         &mut self,
+        workers: &Workers<D>,
         dynamics: &D,
-        ws: &mut D::Workspace,
-        states: &[DVector<f64>],
-        controls: &[DVector<f64>],
+        traj: &Trajectory,
     ) -> Result<()> {
-        let mut scratch = Differences::new(self.nx, self.nu);
-        for (i, (state, control)) in states.iter().zip(controls).enumerate() {
-            scratch.step(dynamics, ws, state, control, &mut self.second[i])?;
-        }
-        Ok(())
-    }
-
-    /// Per step, the second derivatives `d [fx fu] / dz_j` (written by
-    /// [`Differences::step`], one step per caller).
-    pub(crate) fn second_mut(&mut self) -> &mut [Vec<DMatrix<f64>>] {
-        &mut self.second
+        let (second, scratch) = (Disjoint::new(&mut self.second), &self.scratch);
+        workers.for_each_step(traj.controls.len(), &|t, slot, i| {
+            // SAFETY: `for_each_step` hands out each step once.
+            let out = unsafe { second.get(i) };
+            lock(&scratch[t]).step(dynamics, &mut slot.ws, &traj.states[i], &traj.controls[i], out)
+        })
     }
 
     /// Sizes the multipliers' buffers for the constraints of `tasks` (the final residuals of
@@ -112,7 +109,8 @@ impl Lagrangian {
     pub(crate) fn fit(&mut self, tasks: &[Box<dyn Task>]) -> usize {
         let (nx, nu) = (self.nx, self.nu);
         let low = tasks.len().saturating_sub(1);
-        let d: usize = tasks[..low].iter().filter(|t| is_constraint(t.as_ref())).map(|t| t.final_residual_len()).sum();
+        let d: usize =
+            tasks[..low].iter().filter(|t| is_final_square(t.as_ref())).map(|t| t.final_residual_len()).sum();
         // The buffers only grow; the constraints use their first d columns.
         if self.jt.ncols() < d {
             self.jt = DMatrix::zeros(nx, d);
@@ -126,7 +124,7 @@ impl Lagrangian {
         }
         for (k, task) in tasks[..low].iter().enumerate() {
             let l = task.final_residual_len();
-            if is_constraint(task.as_ref()) && !self.buffers[k].iter().any(|(r, _)| r.len() == l) {
+            if is_final_square(task.as_ref()) && !self.buffers[k].iter().any(|(r, _)| r.len() == l) {
                 self.buffers[k].push((DVector::zeros(l), DMatrix::zeros(l, nx)));
             }
         }
@@ -153,7 +151,7 @@ impl Lagrangian {
         }
         let (mut m, low) = (0, tasks.len() - 1);
         for (k, task) in tasks[..low].iter_mut().enumerate() {
-            if !is_constraint(task.as_ref()) {
+            if !is_final_square(task.as_ref()) {
                 continue;
             }
             let l = task.final_residual_len();
@@ -238,7 +236,7 @@ impl Lagrangian {
 }
 
 /// Scratch of the central differences of one step (one per thread of a linearization).
-pub(crate) struct Differences {
+struct Differences {
     fx: [DMatrix<f64>; 2],
     fu: [DMatrix<f64>; 2],
     x: Vec<f64>,
@@ -247,7 +245,7 @@ pub(crate) struct Differences {
 }
 
 impl Differences {
-    pub(crate) fn new(nx: usize, nu: usize) -> Self {
+    fn new(nx: usize, nu: usize) -> Self {
         Differences {
             fx: [DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nx)],
             fu: [DMatrix::zeros(nx, nu), DMatrix::zeros(nx, nu)],
@@ -259,7 +257,7 @@ impl Differences {
 
     /// `out[j] = d [fx fu] / dz_j` at `(x, u)` for every coordinate `j` of `z = (x, u)`, by
     /// central differences of the exact Jacobians (step `STEP max(1, |z_j|)`).
-    pub(crate) fn step<D: DiscreteDynamics>(
+    fn step<D: DiscreteDynamics>(
         &mut self,
         dynamics: &D,
         ws: &mut D::Workspace,
@@ -305,10 +303,11 @@ mod tests {
         let nq = nx / 2;
         let x: Vec<f64> = (0..nx).map(|j| (0.7 * j as f64).sin() * if j < nq { 0.6 } else { 8.0 }).collect();
         let u: Vec<f64> = (0..nu).map(|j| 3.0 * (1.3 * j as f64).cos()).collect();
-        let mut lag = Lagrangian::new(nx, nu, 1);
-        let mut ws = dynamics.workspace().unwrap();
-        lag.differentiate(dynamics, &mut ws, &[DVector::from_column_slice(&x)], &[DVector::from_column_slice(&u)])
-            .unwrap();
+        let mut lag = Lagrangian::new(nx, nu, 1, 1);
+        let mut traj = Trajectory::zeros(nx, nu, 1);
+        traj.states[0].copy_from_slice(&x);
+        traj.controls[0].copy_from_slice(&u);
+        lag.differentiate(&Workers::new(dynamics, 1).unwrap(), dynamics, &traj).unwrap();
         (problem, x, u, lag)
     }
 

@@ -2,8 +2,8 @@
 //! model of every task along the nominal trajectory.
 
 use super::final_lock::FinalLock;
-use super::lagrangian::{Differences, Lagrangian};
-use super::parallel::{lock, Slot, Workers};
+use super::lagrangian::Lagrangian;
+use super::parallel::{Disjoint, Workers};
 use super::slack::Slack;
 use super::trajectory::Trajectory;
 use crate::dynamics::DiscreteDynamics;
@@ -11,18 +11,6 @@ use crate::error::{Error, Result};
 use crate::problem::Problem;
 use crate::tasks::Quadratic;
 use nalgebra::{DMatrix, DVector};
-use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
-
-/// The Jacobian buffers, shared by the threads of a linearization, each step written by the
-/// one thread that claimed it.
-struct Jacobians {
-    fx: *mut DMatrix<f64>,
-    fu: *mut DMatrix<f64>,
-}
-
-// SAFETY: the threads write disjoint elements (one claim per step, see `compute`).
-unsafe impl Sync for Jacobians {}
 
 /// Per step, the lower and the upper bounds of the control variation.
 pub(crate) type StepBoxes = (Vec<DVector<f64>>, Vec<DVector<f64>>);
@@ -41,10 +29,8 @@ pub(crate) struct Linearization {
     pub(crate) slack: Option<Slack>,
     /// Final-state lock (`Settings::lock_final_state`): replaces the settled final tasks' models.
     pub(crate) lock: Option<FinalLock>,
-    /// The lowest task's Lagrangian curvature (`Settings::lagrangian_curvature`), and the
-    /// scratch of its differences, one per thread (empty without it).
+    /// The lowest task's Lagrangian curvature (`Settings::lagrangian_curvature`).
     pub(crate) lagrangian: Option<Lagrangian>,
-    pub(crate) differences: Vec<Mutex<Differences>>,
 }
 
 impl Linearization {
@@ -62,7 +48,6 @@ impl Linearization {
             slack: None,
             lock: None,
             lagrangian: None,
-            differences: Vec::new(),
             du_box: problem.bounds.as_ref().map(|_| (vec![DVector::zeros(nu); n], vec![DVector::zeros(nu); n])),
         }
     }
@@ -85,41 +70,19 @@ impl Linearization {
                 hi[i] -= u;
             }
         }
-        for slot in &workers.slots {
-            lock(slot).error = None;
-        }
-        // Steps are claimed one at a time from `next`, each exactly once.
-        let next = AtomicUsize::new(0);
-        let jacobians = &Jacobians { fx: self.fx.as_mut_ptr(), fu: self.fu.as_mut_ptr() };
+        let (fx, fu) = (Disjoint::new(&mut self.fx), Disjoint::new(&mut self.fu));
         let dynamics = &problem.dynamics;
-        workers.run(&|t| {
-            let mut slot = lock(&workers.slots[t]);
-            let Slot { ws, x_next, error } = &mut *slot;
-            loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                if i >= n {
-                    return;
-                }
-                // SAFETY: `i < n` indexes `fx` and `fu` (both of length n, borrowed mutably by
-                // `compute` for the whole fork-join), and the counter hands out each `i` once.
-                let (fx, fu) = unsafe { (&mut *jacobians.fx.add(i), &mut *jacobians.fu.add(i)) };
-                let (x, u) = (traj.states[i].as_slice(), traj.controls[i].as_slice());
-                let outcome = dynamics.derivatives(ws, x, u, x_next, fx, fu).and_then(|()| {
-                    if finite(fx) && finite(fu) {
-                        Ok(())
-                    } else {
-                        Err(not_finite("the dynamics Jacobians", i))
-                    }
-                });
-                // A thread's steps increase, so its first error is its earliest; the others
-                // go on, so every earlier step is linearized by someone.
-                if let Err(e) = outcome {
-                    *error = Some((i, e));
-                    return;
-                }
+        workers.for_each_step(n, &|_, slot, i| {
+            // SAFETY: `for_each_step` hands out each step once.
+            let (fx, fu) = unsafe { (fx.get(i), fu.get(i)) };
+            let (x, u) = (traj.states[i].as_slice(), traj.controls[i].as_slice());
+            dynamics.derivatives(&mut slot.ws, x, u, &mut slot.x_next, fx, fu)?;
+            if finite(fx) && finite(fu) {
+                Ok(())
+            } else {
+                Err(not_finite("the dynamics Jacobians", i))
             }
-        });
-        first_error(workers)?;
+        })?;
         for (k, task) in problem.tasks.iter_mut().enumerate() {
             if let Some(models) = &mut self.running[k] {
                 for (i, q) in models.iter_mut().enumerate() {
@@ -160,7 +123,7 @@ impl Linearization {
             let running = self.running[low].as_deref();
             lag.active = lag.multipliers(&mut problem.tasks, x_n, &self.fx, &self.fu, running, &self.final_[low])?;
             if lag.active {
-                differentiate_on(workers, &problem.dynamics, traj, lag.second_mut(), &self.differences)?;
+                lag.differentiate(workers, &problem.dynamics, traj)?;
             }
         }
         Ok(())
@@ -189,61 +152,6 @@ fn finite<R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::RawStorage<f64, R, C>
 fn quadratic_finite(q: &Quadratic) -> bool {
     finite(&q.x) && finite(&q.u) && finite(&q.xx) && finite(&q.uu) && finite(&q.ux)
 }
-
-/// The error of the earliest step that failed on any of `workers`' threads, whatever the
-/// threads (each thread's steps increase, so its first error is its earliest).
-fn first_error<D: DiscreteDynamics>(workers: &Workers<D>) -> Result<()> {
-    let mut first: Option<(usize, Error)> = None;
-    for slot in &workers.slots {
-        if let Some((i, e)) = lock(slot).error.take() {
-            if first.as_ref().is_none_or(|(j, _)| i < *j) {
-                first = Some((i, e));
-            }
-        }
-    }
-    first.map_or(Ok(()), |(_, e)| Err(e))
-}
-
-/// The second derivatives of every step on `workers`' threads, each step claimed once and
-/// written by the thread that claimed it, each thread with its own scratch.
-fn differentiate_on<D: DiscreteDynamics>(
-    workers: &Workers<D>,
-    dynamics: &D,
-    traj: &Trajectory,
-    second: &mut [Vec<DMatrix<f64>>],
-    scratch: &[Mutex<Differences>],
-) -> Result<()> {
-    for slot in &workers.slots {
-        lock(slot).error = None;
-    }
-    let n = second.len();
-    let next = AtomicUsize::new(0);
-    let second = &Steps(second.as_mut_ptr());
-    workers.run(&|t| {
-        let mut slot = lock(&workers.slots[t]);
-        let mut differences = lock(&scratch[t]);
-        loop {
-            let i = next.fetch_add(1, Ordering::Relaxed);
-            if i >= n {
-                return;
-            }
-            // SAFETY: `i < n` indexes `second` (borrowed mutably for the whole fork-join), and
-            // the counter hands out each `i` once.
-            let out = unsafe { &mut *second.0.add(i) };
-            if let Err(e) = differences.step(dynamics, &mut slot.ws, &traj.states[i], &traj.controls[i], out) {
-                slot.error = Some((i, e));
-                return;
-            }
-        }
-    });
-    first_error(workers)
-}
-
-/// The second derivatives' per-step buffers, shared by the threads of a linearization.
-struct Steps(*mut Vec<DMatrix<f64>>);
-
-// SAFETY: the threads write disjoint steps (one claim per step, see `differentiate_on`).
-unsafe impl Sync for Steps {}
 
 fn not_finite(what: &str, step: usize) -> Error {
     Error::Numerical {

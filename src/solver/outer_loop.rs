@@ -2,9 +2,9 @@
 //! run a backward pass, line search, update the per-task regularization, test convergence.
 
 use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
-use super::final_lock::FinalLock;
+use super::final_lock::{any_unmet, FinalLock};
 use super::final_pull::{FinalPull, PullState};
-use super::lagrangian::{Differences, Lagrangian};
+use super::lagrangian::Lagrangian;
 use super::line_search::{negligible, predicted_decrease, Around, LineSearch};
 use super::linearize::Linearization;
 use super::parallel::Workers;
@@ -16,7 +16,6 @@ use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
 use crate::problem::Problem;
 use nalgebra::DVector;
-use std::sync::Mutex;
 use std::time::Instant;
 
 /// Log entries allocated up front (an iteration beyond them allocates its entry).
@@ -282,11 +281,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     fn with_curvature(mut self) -> Self {
         if self.settings.lagrangian_curvature && <B as super::backward::sealed::Pass>::LAGRANGIAN {
             let (nx, nu, n) = (self.problem.dynamics.nx(), self.problem.dynamics.nu(), self.problem.horizon);
-            let mut lag = Lagrangian::new(nx, nu, n);
+            let mut lag = Lagrangian::new(nx, nu, n, self.workers.slots.len());
             lag.fit(&self.problem.tasks);
             self.lin.lagrangian = Some(lag);
-            self.lin.differences =
-                (0..self.workers.slots.len()).map(|_| Mutex::new(Differences::new(nx, nu))).collect();
         }
         self
     }
@@ -301,8 +298,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
         let running = self.problem.tasks.last().is_some_and(|t| t.timing().running());
         if let Some(lag) = &mut self.lin.lagrangian {
-            let (higher, _) = self.costs.split_at(self.costs.len() - 1);
-            lag.active = running && !locked && !higher.is_empty() && higher.iter().all(|&c| c < tol);
+            let higher = 0..self.costs.len() - 1;
+            lag.active = running && !locked && !higher.is_empty() && !any_unmet(&self.costs, &higher, tol);
             lag.weight = 1.0;
         }
     }

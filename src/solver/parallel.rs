@@ -18,8 +18,9 @@
 
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
+use std::marker::PhantomData;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
 
@@ -177,6 +178,9 @@ pub(crate) struct Slot<W> {
     pub error: Option<(usize, Error)>,
 }
 
+/// The work of one step for [`Workers::for_each_step`]: `f(thread, its slot, step)`.
+pub(crate) type StepFn<'a, W> = dyn Fn(usize, &mut Slot<W>, usize) -> Result<()> + Sync + 'a;
+
 /// The threads of a linearization and their slots, built once per solver.
 pub(crate) struct Workers<D: DiscreteDynamics> {
     pool: Option<ForkJoin>,
@@ -204,6 +208,69 @@ impl<D: DiscreteDynamics> Workers<D> {
             Some(pool) => pool.run(f),
             None => f(0),
         }
+    }
+
+    /// Runs `f(t, slot, i)` for every step `i < n`, each claimed exactly once from a counter
+    /// by one of the threads (`t`, with its slot); the error of the earliest step that failed,
+    /// whatever the threads. A thread stops at its first error (its steps increase, so that is
+    /// its earliest); the others go on, so every earlier step is done by someone.
+    pub(crate) fn for_each_step(&self, n: usize, f: &StepFn<'_, D::Workspace>) -> Result<()> {
+        for slot in &self.slots {
+            lock(slot).error = None;
+        }
+        let next = AtomicUsize::new(0);
+        self.run(&|t| {
+            let mut slot = lock(&self.slots[t]);
+            loop {
+                let i = next.fetch_add(1, Ordering::Relaxed);
+                if i >= n {
+                    return;
+                }
+                if let Err(e) = f(t, &mut slot, i) {
+                    slot.error = Some((i, e));
+                    return;
+                }
+            }
+        });
+        let mut first: Option<(usize, Error)> = None;
+        for slot in &self.slots {
+            if let Some((i, e)) = lock(slot).error.take() {
+                if first.as_ref().is_none_or(|(j, _)| i < *j) {
+                    first = Some((i, e));
+                }
+            }
+        }
+        first.map_or(Ok(()), |(_, e)| Err(e))
+    }
+}
+
+/// Per-step outputs shared by the threads of [`Workers::for_each_step`], each element written
+/// by the one thread that claimed its step.
+pub(crate) struct Disjoint<'a, T> {
+    ptr: *mut T,
+    len: usize,
+    _items: PhantomData<&'a mut [T]>,
+}
+
+// SAFETY: the threads reach disjoint elements only (`Disjoint::get`'s contract).
+unsafe impl<T: Send> Sync for Disjoint<'_, T> {}
+
+impl<'a, T> Disjoint<'a, T> {
+    /// Shares `items`, borrowed mutably for as long as the result lives.
+    pub(crate) fn new(items: &'a mut [T]) -> Self {
+        Disjoint { ptr: items.as_mut_ptr(), len: items.len(), _items: PhantomData }
+    }
+
+    /// Element `i` (panics if out of range).
+    ///
+    /// # Safety
+    /// No other reference to element `i` may be alive: call it only for the step `i` that
+    /// [`Workers::for_each_step`] handed to this call of its closure.
+    #[allow(clippy::mut_from_ref)]
+    pub(crate) unsafe fn get(&self, i: usize) -> &mut T {
+        assert!(i < self.len, "step {i} of {}", self.len);
+        // SAFETY: in range (above), and unaliased by the caller's contract.
+        unsafe { &mut *self.ptr.add(i) }
     }
 }
 

@@ -15,7 +15,7 @@
 
 use super::linalg::{ridged_solve, transpose_into};
 use crate::error::Result;
-use crate::tasks::{Quadratic, Task};
+use crate::tasks::{is_final_square, Quadratic, Task};
 use nalgebra::{DMatrix, DVector};
 
 /// Fraction of the tolerance a shifted task aims at: the margin absorbs the second-order drift
@@ -41,8 +41,7 @@ pub(crate) struct Slack {
 
 impl Slack {
     pub(crate) fn new(tasks: &[Box<dyn Task>], nx: usize, tol: f64) -> Self {
-        let squares: Vec<usize> =
-            (0..tasks.len()).filter(|&k| tasks[k].timing().final_() && tasks[k].final_residual_len() > 0).collect();
+        let squares: Vec<usize> = (0..tasks.len()).filter(|&k| is_final_square(tasks[k].as_ref())).collect();
         let m: usize = squares.iter().map(|&k| tasks[k].final_residual_len()).sum();
         let longest = squares.iter().map(|&k| tasks[k].final_residual_len()).max().unwrap_or(0);
         Slack {

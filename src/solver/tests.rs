@@ -471,7 +471,7 @@ fn the_lagrangian_multipliers_make_the_effort_stationary_at_the_lexicographic_op
     let mut problem = lq.problem();
     let workers = Workers::new(&problem.dynamics, 1).unwrap();
     let mut lin = Linearization::new(&problem);
-    let mut lag = Lagrangian::new(nx, nu, n);
+    let mut lag = Lagrangian::new(nx, nu, n, 1);
     let optimum = lq.lexicographic_optimum();
     let start = DVector::from_iterator(nu * n, lq.u0.iter().flatten().copied());
     for (what, u) in [("optimum", optimum), ("start", start)] {
@@ -482,7 +482,6 @@ fn the_lagrangian_multipliers_make_the_effort_stationary_at_the_lexicographic_op
             traj.states[i + 1] = a * &traj.states[i] + b * &traj.controls[i] + c;
         }
         lin.compute(&mut problem, &workers, &traj).unwrap();
-        lag.fit(&problem.tasks);
         let x_n = traj.states[n].as_slice().to_vec();
         assert!(lag
             .multipliers(&mut problem.tasks, &x_n, &lin.fx, &lin.fu, lin.running[2].as_deref(), &lin.final_[2])

@@ -230,6 +230,13 @@ pub trait Task: Send {
     }
 }
 
+/// Whether `task` is a final least-squares task: a final cost `|r(x_N)|^2` that gives its
+/// residual ([`Task::final_residual`]), as the solver's slack, final pull and Lagrangian
+/// curvature need.
+pub(crate) fn is_final_square(task: &dyn Task) -> bool {
+    task.timing().final_() && task.final_residual_len() > 0
+}
+
 /// Checks a task weight: finite and positive (the one check of every task's weight).
 pub fn check_weight(what: &str, w: f64) -> Result<()> {
     if !(w > 0.0 && w.is_finite()) {
