@@ -236,12 +236,13 @@ fn the_physical_variant_keeps_torques_and_positions_within_the_urdf_limits() {
 
 #[test]
 fn a_settings_file_reaches_every_solve_and_is_echoed() {
-    // One Test 1 trial with the final-state lock from --settings: the JSON records the
-    // settings, and the lock changes the solve (after 150 iterations the trial's effort is
-    // 143 with it, 6318 without) while task 1 stays met. A key that is not a setting is refused by name.
+    // One Test 1 trial without the final pull (on by default) from --settings: the JSON records
+    // the settings, and they change the solve (after at most 150 iterations the trial's effort
+    // is 1.67 with the pull, thousands without) while task 1 stays met. A key that is not a
+    // setting is refused by name.
     let dir = tempdir("settings");
-    let file = dir.join("lock.toml");
-    std::fs::write(&file, "lock_final_state = true\n").unwrap();
+    let file = dir.join("free.toml");
+    std::fs::write(&file, "final_pull = false\n").unwrap();
     let run = |settings: Option<&Path>, out: &Path| {
         let mut args = vec!["--test", "1", "--trials", "1", "--poc-trials", "0", "--max-iterations", "150"];
         if let Some(s) = settings {
@@ -252,23 +253,23 @@ fn a_settings_file_reaches_every_solve_and_is_echoed() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         json(out)
     };
-    let free = run(None, &dir.join("free.json"));
-    let locked = run(Some(&file), &dir.join("locked.json"));
-    assert_eq!(free["config"]["settings"]["lock_final_state"], false);
-    assert_eq!(locked["config"]["settings"]["lock_final_state"], true);
-    assert_eq!(locked["config"]["settings"]["max_iterations"], 150);
+    let pulled = run(None, &dir.join("pulled.json"));
+    let free = run(Some(&file), &dir.join("free.json"));
+    assert_eq!(pulled["config"]["settings"]["final_pull"], true);
+    assert_eq!(free["config"]["settings"]["final_pull"], false);
+    assert_eq!(free["config"]["settings"]["max_iterations"], 150);
     let effort = |r: &Value| *numbers(&r["table1"][0]["hddp"]["runs"][0]["costs"]).last().unwrap();
     assert!(
-        effort(&locked) < 0.1 * effort(&free),
-        "effort {} with the lock, {} without",
-        effort(&locked),
+        effort(&pulled) < 0.1 * effort(&free),
+        "effort {} with the pull, {} without",
+        effort(&pulled),
         effort(&free)
     );
-    let task1 = numbers(&locked["table1"][0]["hddp"]["runs"][0]["errors"])[0];
-    assert!(task1 < locked["config"]["tol_abs"].as_f64().unwrap(), "task 1 at {task1:e}");
-    std::fs::write(&file, "lock_final_state = true\nlock_final = 3\n").unwrap();
+    let task1 = numbers(&pulled["table1"][0]["hddp"]["runs"][0]["errors"])[0];
+    assert!(task1 < pulled["config"]["tol_abs"].as_f64().unwrap(), "task 1 at {task1:e}");
+    std::fs::write(&file, "final_pull = false\nfinal_pul = true\n").unwrap();
     let o = reproduce(&["--test", "1", "--trials", "1", "--settings", file.to_str().unwrap()]);
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("--settings") && err.contains("lock_final"), "{err}");
+    assert!(err.contains("--settings") && err.contains("final_pul"), "{err}");
 }

@@ -81,7 +81,11 @@ fn check_solution(json: &Value, horizon: usize, tasks: usize) {
     assert_eq!(json["iterations"].as_u64().unwrap() as usize, log.len());
     assert!(json["solve_time_s"].as_f64().unwrap() > 0.0);
     let last = log.iter().rev().find(|e| e["accepted"].as_bool().unwrap()).expect("some iteration was accepted");
-    assert_eq!(numbers(&last["costs"], "log costs"), costs, "costs are those of the last accepted iteration");
+    // Unless the solve ended in the final pull, whose entries hold the costs of the tasks it
+    // stands in for them (flagged "pulled"); the solution's are the tasks' own.
+    if !last["pulled"].as_bool().expect("log.pulled") {
+        assert_eq!(numbers(&last["costs"], "log costs"), costs, "costs are those of the last accepted iteration");
+    }
     for e in log {
         for key in ["costs", "steps", "lambda", "mu", "predicted"] {
             assert_eq!(numbers(&e[key], key).len(), tasks, "log.{key}");

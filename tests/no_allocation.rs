@@ -251,49 +251,39 @@ fn allocations_of_test1(
 }
 
 #[test]
-fn hddp_iterations_of_the_final_pull_allocate_only_when_it_begins() {
-    // Test 1 pulls after its 22nd iteration: that iteration allocates the target task (once
-    // per solve); every other one, before the pull, pulled, and when the pull ends, nothing.
-    let settings = Settings::builder().max_iterations(100).final_pull(true).build().unwrap();
-    let (log, counts, status) = allocations_of_test1(settings);
-    let first = log.iter().position(|e| e.pulled).expect("the pull never began");
-    assert_eq!(status, Some(hddp::solver::Status::Converged));
-    assert!(log.len() > first + 10, "{} pulled iterations", log.len() - first);
-    for (i, &n) in counts.iter().enumerate() {
-        if i + 1 == first {
-            assert!(n > 0, "the iteration that began the pull allocated nothing: was it counted?");
-        } else {
+fn hddp_iterations_of_the_final_pull_allocate_nothing() {
+    // Test 1 with the final pull alone, begun late (after its 22nd iteration, when the reaches
+    // settle) and early (after the first): the target task and its buffers are the solver's
+    // from the start, so no iteration allocates, before the pull, pulled, or when it ends.
+    for early in [false, true] {
+        let settings =
+            Settings::builder().max_iterations(100).lagrangian_curvature(false).pull_early(early).build().unwrap();
+        let (log, counts, status) = allocations_of_test1(settings);
+        let first = log.iter().position(|e| e.pulled).expect("the pull never began");
+        assert_eq!(status, Some(hddp::solver::Status::Converged));
+        assert_eq!(first == 1, early, "the pull began after iteration {first}");
+        assert!(log.len() > first + 10, "{} pulled iterations", log.len() - first);
+        for (i, &n) in counts.iter().enumerate() {
             assert_eq!(n, 0, "iteration {} allocated {n} times (the pull began after iteration {first})", i + 1);
         }
     }
 }
 
 #[test]
-fn hddp_iterations_with_the_lagrangian_curvature_allocate_only_when_its_constraints_change() {
-    // Test 1 with the final pull and the lowest task's Lagrangian curvature: the iteration that
-    // begins the pull allocates its target (and sizes the multipliers' buffers for its
-    // residual); every other one, with the curvature or without, nothing.
-    let settings = Settings::builder().max_iterations(100).final_pull(true).lagrangian_curvature(true).build().unwrap();
-    let (log, counts, status) = allocations_of_test1(settings);
+fn hddp_iterations_with_the_lagrangian_curvature_allocate_nothing() {
+    // Test 1 with the defaults (the early pull and the lowest task's Lagrangian curvature):
+    // the multipliers' buffers are sized for both hierarchies, with and without the pull's
+    // target, when the solver is built; no iteration allocates, with the curvature or without.
+    let (log, counts, status) = allocations_of_test1(Settings::builder().max_iterations(100).build().unwrap());
     let pull = log.iter().position(|e| e.pulled).expect("the pull never began");
     let curved = log.iter().position(|e| e.curvature > 0.0).expect("the curvature never applied");
     assert_eq!(status, Some(hddp::solver::Status::Converged));
     assert!(
-        curved > pull && log.len() > curved + 10,
+        curved > pull && log.len() > curved + 5,
         "pull after {pull}, curvature from {curved}, {} iterations",
         log.len()
     );
     for (i, &n) in counts.iter().enumerate() {
-        if i + 1 == pull {
-            assert!(n > 0, "iteration {} allocated nothing: was it counted?", i + 1);
-        } else {
-            assert_eq!(
-                n,
-                0,
-                "iteration {} allocated {n} times (pull after {pull}, curvature from {})",
-                i + 1,
-                curved + 1
-            );
-        }
+        assert_eq!(n, 0, "iteration {} allocated {n} times (pull after {pull}, curvature from {})", i + 1, curved + 1);
     }
 }

@@ -139,6 +139,13 @@ fn test3_with_the_urdf_torque_limits_converges_to_the_same_optimum() {
     assert_at_reference("test 3 with torque limits", &solution, &spec, &reference, 0.01);
 }
 
+/// The free HDDP of the measurements made before the final pull and the Lagrangian curvature
+/// were the defaults (`docs/results.md`): both off.
+fn unpulled(spec: &mut ProblemSpec) {
+    spec.settings.final_pull = false;
+    spec.settings.lagrangian_curvature = false;
+}
+
 /// The reference's controls with seeded uniform noise in `[-amplitude, amplitude]` N m.
 fn perturbed(reference: &Value, amplitude: f64) -> Vec<Vec<f64>> {
     use rand::{RngExt, SeedableRng};
@@ -157,6 +164,7 @@ fn with_the_slack_test1_returns_to_the_references_higher_tasks_from_a_perturbed_
     // 2 gains most, and task 2 returns to the reference's optimum. (The effort is not claimed:
     // it stays 10-30% above the reference's, docs/results.md.)
     let (mut spec, reference) = load("test1");
+    unpulled(&mut spec);
     spec.settings.max_iterations = 100;
     spec.settings.lambda_min = 3e-3;
     let start = perturbed(&reference, 0.1);
@@ -176,6 +184,7 @@ fn a_released_floor_lets_test3_converge_to_the_reference() {
     // A floor on lambda held for the whole solve leaves Test 3's effort 80% above the optimum
     // after 300 iterations (docs/results.md); released once the reaches settle, it converges.
     let (mut spec, reference) = load("test3");
+    unpulled(&mut spec);
     spec.settings.lambda_min = 3e-3;
     spec.settings.release_floor = true;
     spec.settings.max_iterations = 150;
@@ -203,6 +212,7 @@ fn met_reaches_that_hold_without_pull_let_test2_reach_the_references_higher_task
     // the released floor alone task 2 stays 3e-6 above that bound; Test 3 still converges to the
     // reference. (The effort is not claimed: Test 2's ends tens of times the reference's.)
     let (mut spec, reference) = load("test2");
+    unpulled(&mut spec);
     spec.settings.max_iterations = 300;
     spec.settings.lambda_min = 1e-2;
     spec.settings.release_floor = true;
@@ -214,6 +224,7 @@ fn met_reaches_that_hold_without_pull_let_test2_reach_the_references_higher_task
     let held = spec.solve().unwrap();
     assert_higher_at_reference("test 2 held without pull", &held, &spec, &reference);
     let (mut spec, reference) = load("test3");
+    unpulled(&mut spec);
     best_settings(&mut spec);
     spec.settings.max_iterations = 150;
     let solution = spec.solve().unwrap();
@@ -243,6 +254,7 @@ fn test3_with_binding_torque_limits_reaches_the_bounded_reference() {
     // 2.9e-3 m^2, "converged" by the relative test, docs/results.md); with the release rule of
     // the bounded pass and the settings of the test above, it reaches the bounded optimum.
     let (mut spec, reference) = load("test3_bounded");
+    unpulled(&mut spec);
     let limits = spec.torque_limits.clone().expect("the problem bounds its torques");
     let binding =
         controls(&reference).iter().flatten().zip(limits.iter().cycle()).filter(|(u, l)| u.abs() >= 0.999 * *l).count();
@@ -264,6 +276,7 @@ fn the_final_state_lock_keeps_test3_bit_for_bit_and_the_references_fixed() {
     // bit for bit. Warm-started at the references of the conflicting tests, the lock keeps
     // them (the effort with the final state fixed cannot fall below the lexicographic optimum's).
     let (mut spec, _) = load("test3");
+    unpulled(&mut spec);
     let free = spec.solve().unwrap();
     spec.settings.lock_final_state = true;
     let locked = spec.solve().unwrap();
@@ -272,6 +285,7 @@ fn the_final_state_lock_keeps_test3_bit_for_bit_and_the_references_fixed() {
     assert_eq!(free.trajectory.controls, locked.trajectory.controls);
     for name in ["test1", "test2"] {
         let (mut spec, reference) = load(name);
+        unpulled(&mut spec);
         spec.settings.max_iterations = 100;
         spec.settings.lock_final_state = true;
         let solution = spec.solve_from(Some(controls(&reference))).unwrap();
@@ -291,6 +305,7 @@ fn the_final_state_lock_takes_the_conflicting_tests_effort_from_thousands_to_nea
     // 6e-5 above it), the effort within 1.4 times the reference's, and without the lock not.
     for name in ["test1", "test2"] {
         let (mut spec, reference) = load(name);
+        unpulled(&mut spec);
         spec.settings.max_iterations = 500;
         best_settings(&mut spec);
         let free = spec.solve().unwrap();
@@ -343,11 +358,14 @@ fn the_final_pull_brings_the_conflicting_tests_reaches_to_the_references_optimum
     // 2 allowed 1e-8 above its optimum, 3.84825e-2 with 1e-12; docs/hddp-derivation.md 6.7)
     // and the effort 0.846 (0.750). Without the pull task 2 stays 6.8e-4 and 1.5e-3 above the
     // reference after 500 iterations.
+    // The late pull: `pull_early` off (the early pull: the next test).
     for (name, effort_ratio, task3) in [("test1", 1.3, None), ("test2", 1.15, Some(0.002))] {
         let (mut spec, reference) = load(name);
+        unpulled(&mut spec);
         spec.settings.max_iterations = 500;
         let free = spec.solve().unwrap();
         spec.settings.final_pull = true;
+        spec.settings.pull_early = false;
         let solution = spec.solve().unwrap();
         assert_eq!(solution.status, hddp::solver::Status::Converged, "{name}: {:?}", solution.status);
         let first = solution.log.iter().position(|e| e.pulled).expect("the pull never began");
@@ -378,6 +396,87 @@ fn the_final_pull_brings_the_conflicting_tests_reaches_to_the_references_optimum
 }
 
 #[test]
+fn the_early_pull_converges_the_conflicting_tests_within_fifty_iterations() {
+    // With `final_pull` and `lagrangian_curvature` (and `pull_early`, on by default): after the
+    // first iteration the reaches' static optimum conflicts, so the pull begins at once and the
+    // free iterations that dump the reaches on the last controls never run. Measured: Test 1
+    // converges after 32 iterations (effort 0.865, reference 0.684), Test 2 after 32 (0.878,
+    // reference 0.750), with the reaches where the late pull takes them (task 2 2.1e-5 above the
+    // reference's stage optimum, relative, the price of task 1 at 0.98 of its tolerance; Test
+    // 2's task 3 0.13% above the reference's). The late pull: 50 and 133 iterations.
+    for (name, effort_ratio, task3) in [("test1", 1.3, None), ("test2", 1.2, Some(0.002))] {
+        let (mut spec, reference) = load(name);
+        spec.settings.max_iterations = 500;
+        spec.settings.final_pull = true;
+        spec.settings.lagrangian_curvature = true;
+        let solution = spec.solve().unwrap();
+        assert_eq!(solution.status, hddp::solver::Status::Converged, "{name}: {:?}", solution.status);
+        assert!(solution.iterations <= 50, "{name}: {} iterations", solution.iterations);
+        assert!(!solution.log[0].pulled && solution.log[1].pulled, "{name}: the pull did not begin after iteration 1");
+        let stages = reference["stages"].as_array().unwrap();
+        let optimum = |k: usize| stages[k]["optimum"].as_f64().unwrap();
+        let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
+        assert!(solution.costs[0] < tol_abs, "{name}: task 1 at {:e}", solution.costs[0]);
+        let bound = optimum(1) * (1.0 + tol_rel) + 2.0 * tol_abs;
+        assert!(
+            solution.costs[1] <= bound,
+            "{name}: task 2 at {:e}, the reference's bound {bound:e}",
+            solution.costs[1]
+        );
+        if let Some(rel) = task3 {
+            let (ours, theirs) = (solution.costs[2], optimum(2));
+            assert!((ours - theirs).abs() <= rel * theirs, "{name}: task 3 at {ours:e}, the reference's {theirs:e}");
+        }
+        let last = solution.costs.len() - 1;
+        assert!(
+            solution.costs[last] <= effort_ratio * optimum(last),
+            "{name}: effort {:e}, the reference's {:e}",
+            solution.costs[last],
+            optimum(last)
+        );
+    }
+}
+
+#[test]
+fn the_early_pull_ends_the_conflicting_tests_at_rest() {
+    // The at-rest ending (a final-velocity task between the reaches and the effort): the pull's
+    // target holds v_N = 0 with the reaches' static optimum, and its regularization follows its
+    // step size (docs/hddp-derivation.md 6.7); with the halving schedule alone it crept at steps
+    // of 1/128 to the iteration limit. Measured: Test 1 converges after 146 iterations, Test 2
+    // after 81, at rest (final-velocity cost 5e-11 and 7e-14), task 2 0.31% and 0.02% above the
+    // reference's stage optimum, efforts 4.1 and 2.4 times the reference's (1.77 and 2.21).
+    for (name, effort_ratio) in [("test1_at_rest", 4.5), ("test2_at_rest", 3.0)] {
+        let (mut spec, reference) = load(name);
+        spec.settings.max_iterations = 500;
+        spec.settings.final_pull = true;
+        spec.settings.lagrangian_curvature = true;
+        let solution = spec.solve().unwrap();
+        assert_eq!(solution.status, hddp::solver::Status::Converged, "{name}: {:?}", solution.status);
+        let stages = reference["stages"].as_array().unwrap();
+        let optimum = |k: usize| stages[k]["optimum"].as_f64().unwrap();
+        let tol_abs = spec.settings.tol_abs;
+        let (last, rest) = (solution.costs.len() - 1, solution.costs.len() - 2);
+        assert!(solution.costs[0] < tol_abs, "{name}: task 1 at {:e}", solution.costs[0]);
+        for k in 1..rest {
+            assert!(
+                solution.costs[k] <= 1.005 * optimum(k),
+                "{name}: task {} at {:e}, the reference's {:e}",
+                k + 1,
+                solution.costs[k],
+                optimum(k)
+            );
+        }
+        assert!(solution.costs[rest] < tol_abs, "{name}: final velocity cost {:e}", solution.costs[rest]);
+        assert!(
+            solution.costs[last] <= effort_ratio * optimum(last),
+            "{name}: effort {:e}, the reference's {:e}",
+            solution.costs[last],
+            optimum(last)
+        );
+    }
+}
+
+#[test]
 fn the_final_pull_keeps_test3_bit_for_bit_and_the_references_fixed() {
     // Test 3's reaches are met when they settle, so the pull does not begin: the same solve bit
     // for bit. Warm-started at the references of the conflicting tests, the pull keeps Test 1
@@ -387,6 +486,7 @@ fn the_final_pull_keeps_test3_bit_for_bit_and_the_references_fixed() {
     // only the directions task 2 leaves flat: task 3 ends 0.16% above the reference's (held
     // here within 0.2%), every higher task within its bound.
     let (mut spec, _) = load("test3");
+    unpulled(&mut spec);
     let free = spec.solve().unwrap();
     spec.settings.final_pull = true;
     let pulled = spec.solve().unwrap();
@@ -394,11 +494,13 @@ fn the_final_pull_keeps_test3_bit_for_bit_and_the_references_fixed() {
     assert_eq!((free.iterations, &free.costs), (pulled.iterations, &pulled.costs));
     assert_eq!(free.trajectory.controls, pulled.trajectory.controls);
     let (mut spec, reference) = load("test1");
+    unpulled(&mut spec);
     spec.settings.max_iterations = 100;
     spec.settings.final_pull = true;
     let solution = spec.solve_from(Some(controls(&reference))).unwrap();
     assert_at_reference("test1 pulled, from the reference", &solution, &spec, &reference, 0.01);
     let (mut spec, reference) = load("test2");
+    unpulled(&mut spec);
     spec.settings.max_iterations = 100;
     spec.settings.final_pull = true;
     let solution = spec.solve_from(Some(controls(&reference))).unwrap();
@@ -424,11 +526,14 @@ fn the_lowest_tasks_lagrangian_curvature_shortens_the_final_pull_to_the_same_opt
     // steps with the curvature of its Lagrangian (the target's multipliers, the dynamics' second
     // derivatives) instead of Gauss-Newton's, whose curvature along its step was 5 to 9 times
     // too low there (docs/hddp-derivation.md 6.8). Measured: Test 1 converges after 50
-    // iterations instead of 66, Test 2 after 133 instead of 270, at the same costs.
+    // iterations instead of 66, Test 2 after 133 instead of 270, at the same costs (the late
+    // pull, `pull_early` off).
     for name in ["test1", "test2"] {
         let (mut spec, _) = load(name);
+        unpulled(&mut spec);
         spec.settings.max_iterations = 500;
         spec.settings.final_pull = true;
+        spec.settings.pull_early = false;
         let pulled = spec.solve().unwrap();
         spec.settings.lagrangian_curvature = true;
         let curved = spec.solve().unwrap();

@@ -38,10 +38,17 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
     assert_eq!(s.iterations, s.log.len(), "{what}");
     assert!(s.iterations <= settings.max_iterations, "{what}");
     assert!(!s.log.is_empty(), "{what}: no iteration logged");
-    // The lowest cost of every task so far: a higher task may rise to it plus tol_abs.
+    // The lowest cost of every task so far: a higher task may rise to it plus tol_abs. The final
+    // pull stands other tasks in (its entries are flagged `pulled`): a new hierarchy, from the
+    // costs its first iteration starts from.
     let mut best = s.log[0].costs_before.clone();
+    let mut pulled = false;
     for e in &s.log {
         let it = e.iteration;
+        if e.pulled != pulled {
+            best.clone_from(&e.costs_before);
+            pulled = e.pulled;
+        }
         assert!(finite(&e.costs_before) && finite(&e.costs), "{what}: iteration {it} costs");
         assert!(e.after_task.iter().all(|r| finite(r)), "{what}: iteration {it} after_task {:?}", e.after_task);
         assert!(
@@ -70,8 +77,11 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
             *b = b.min(*c);
         }
     }
+    // A solve that ended in the pull has the tasks' own costs, its last entry the pull's.
     let last = s.log.last().unwrap();
-    assert_eq!(s.costs, last.costs, "{what}: the solution's costs are the last log entry's");
+    if !last.pulled {
+        assert_eq!(s.costs, last.costs, "{what}: the solution's costs are the last log entry's");
+    }
 }
 
 /// Either a sane solution, or the one error a diverging *initial* rollout gives.

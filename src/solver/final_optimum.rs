@@ -59,6 +59,11 @@ const CORRECTIONS: usize = 3;
 
 /// Newton iterations per solve, and halvings per line search.
 const ITERATIONS: usize = 100;
+
+/// Passes of a solve: a pass ends when no task falls; the next starts from there if a task
+/// unmet at its start is met at its end (from a start far from the optimum, where the first
+/// task is met only on the way, the tasks below then see its multipliers).
+const PASSES: usize = 4;
 const HALVINGS: usize = 12;
 
 /// Buffers of the static optimum of one block of final least-squares tasks (allocated once).
@@ -180,23 +185,40 @@ impl FinalOptimum {
         out: &mut DVector<f64>,
     ) -> Result<()> {
         self.x.copy_from(x0);
-        self.evaluate(tasks)?;
-        for p in 0..self.met.len() {
-            self.met[p] = self.costs[p] < tol_abs;
-            self.start_costs[p] = self.costs[p];
-        }
-        self.lowest.copy_from_slice(&self.costs);
         self.iterations = 0;
-        while self.iterations < ITERATIONS {
-            self.iterations += 1;
-            self.targets(tol_abs);
-            self.newton_step(tasks)?;
-            if !self.search(tasks, tol_abs)? {
+        for pass in 0..PASSES {
+            self.evaluate(tasks)?;
+            for p in 0..self.met.len() {
+                // A task met only on the way goes to LEVEL tol_abs like the others (its cost
+                // then is wherever the last step of its own search left it).
+                if pass == 0 || !self.met[p] {
+                    self.start_costs[p] = if pass == 0 { self.costs[p] } else { 0.0 };
+                }
+                self.met[p] = self.costs[p] < tol_abs;
+            }
+            self.lowest.copy_from_slice(&self.costs);
+            while self.iterations < ITERATIONS {
+                self.iterations += 1;
+                self.targets(tol_abs);
+                self.newton_step(tasks)?;
+                if !self.search(tasks, tol_abs)? {
+                    break;
+                }
+            }
+            // A task met on the way is a constraint from now on: another pass, with its
+            // multipliers in the curvature of the tasks below.
+            if !(0..self.met.len()).any(|p| !self.met[p] && self.costs[p] < tol_abs) {
                 break;
             }
         }
         out.copy_from(&self.x);
         Ok(())
+    }
+
+    /// Whether a task of the block is outside `tol_abs` at the last solve's optimum: the
+    /// block's tasks conflict there.
+    pub(crate) fn unmet(&self, tol_abs: f64) -> bool {
+        self.costs.iter().any(|&c| !(c < tol_abs))
     }
 
     /// Residuals, Jacobians and costs of the block at `x`.
@@ -564,6 +586,8 @@ pub(crate) mod tests {
         for (name, iterations, task3) in [("test1", 22, None), ("test2", 32, Some(0.002))] {
             let mut spec = example(name);
             spec.settings.max_iterations = iterations;
+            spec.settings.final_pull = false;
+            spec.settings.lagrangian_curvature = false;
             let solution = spec.solve().unwrap();
             let x_n = solution.trajectory.states.last().unwrap().clone();
             let mut tasks = spec.build_tasks().unwrap();
@@ -595,6 +619,41 @@ pub(crate) mod tests {
             // Only the posture moves: the reaches do not depend on the velocities.
             let nq = x.len() / 2;
             assert_eq!(x.rows(nq, nq), x_n.rows(nq, nq), "{name}: the velocities moved");
+        }
+    }
+
+    #[test]
+    fn from_the_arms_hanging_the_static_optimum_is_the_references_too() {
+        // Where the early pull (Settings::pull_early) solves it: from x0, where no reach is met.
+        // Task 1 is met only on the way, so a further pass makes it a constraint whose
+        // multipliers task 2's Newton steps see; the stage optima of the IPOPT cascade as
+        // above (task 1 held at 0.98 of its tolerance costs task 2 2.1e-5, relative).
+        for name in ["test1", "test2"] {
+            let spec = example(name);
+            let mut tasks = spec.build_tasks().unwrap();
+            let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
+            let x0 = DVector::from_vec(spec.x0.clone());
+            let mut optimum = FinalOptimum::new(&tasks, 0..tasks.len() - 1, x0.len());
+            let mut x = DVector::zeros(x0.len());
+            optimum.solve(&mut tasks, &x0, tol_abs, &mut x).unwrap();
+            let optima = stage_optima(name);
+            let mut cost = |k: usize| tasks[k].final_cost(x.as_slice()).unwrap();
+            assert!(cost(0) < tol_abs, "{name}: task 1 at {:e}", cost(0));
+            let task2 = cost(1);
+            assert!(
+                task2 <= optima[1] * (1.0 + tol_rel) && task2 >= optima[1] * (1.0 - 1e-9),
+                "{name}: task 2 at {task2:e}, the reference's stage optimum {:e}",
+                optima[1]
+            );
+            if name == "test2" {
+                let task3 = cost(2);
+                assert!(
+                    (task3 - optima[2]).abs() <= 0.002 * optima[2],
+                    "task 3 at {task3:e}, the reference's {:e}",
+                    optima[2]
+                );
+            }
+            assert!(optimum.unmet(tol_abs), "{name}: task 2 conflicts with task 1");
         }
     }
 }

@@ -25,6 +25,7 @@ use crate::error::Result;
 use crate::tasks::{Quadratic, StatePosture, Task, Timing};
 use nalgebra::{DMatrix, DVector};
 use std::ops::Range;
+use std::sync::{Arc, Mutex, MutexGuard};
 
 /// Weight of the final target: its cost is below `tol_abs` only within `sqrt(tol_abs /
 /// PULL_WEIGHT)` = 1e-6 (rad, rad/s) of it at the default 1e-8, where a reach's cost is its
@@ -57,6 +58,43 @@ impl Task for Idle {
     }
 }
 
+/// The pull's target task, `PULL_WEIGHT |x_N - x_N*|^2` on the block's coordinates: a final
+/// posture whose reference the pull moves in place (shared with [`FinalPull`]), so that
+/// beginning a pull allocates nothing.
+struct Target(Arc<Mutex<StatePosture>>);
+
+impl Target {
+    fn posture(&self) -> MutexGuard<'_, StatePosture> {
+        self.0.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+impl Task for Target {
+    fn name(&self) -> &str {
+        "final pull"
+    }
+
+    fn timing(&self) -> Timing {
+        Timing::Final
+    }
+
+    fn final_cost(&mut self, x: &[f64]) -> Result<f64> {
+        self.posture().final_cost(x)
+    }
+
+    fn add_final_derivatives(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+        self.posture().add_final_derivatives(x, scale, out)
+    }
+
+    fn final_residual_len(&self) -> usize {
+        self.posture().final_residual_len()
+    }
+
+    fn final_residual(&mut self, x: &[f64], r: &mut DVector<f64>, jx: &mut DMatrix<f64>) -> Result<()> {
+        self.posture().final_residual(x, r, jx)
+    }
+}
+
 /// The final pull of one problem and what it needs to undo itself.
 pub(crate) struct FinalPull {
     /// The pulled tasks: the final-only tasks right above the lowest.
@@ -66,6 +104,11 @@ pub(crate) struct FinalPull {
     target: DVector<f64>,
     /// The block's tasks while the pull stands in for them (empty otherwise).
     saved: Vec<Box<dyn Task>>,
+    /// The target task ([`Target`]) while the pull does not stand in, an idle one while it
+    /// does; and the posture it holds.
+    target_task: Box<dyn Task>,
+    target_posture: Arc<Mutex<StatePosture>>,
+    weights: Vec<f64>,
     /// The nominal, its task costs, its gains and whether the tasks had settled, when the pull
     /// began.
     before: Trajectory,
@@ -86,7 +129,13 @@ impl FinalPull {
         if !FinalOptimum::applies(tasks, block.clone()) {
             return None;
         }
+        // Its reference and weights are placeholders until a pull begins.
+        let posture = StatePosture::new("final pull", Timing::Final, vec![0.0; nx], vec![PULL_WEIGHT; nx]).ok()?;
+        let target_posture = Arc::new(Mutex::new(posture));
         Some(FinalPull {
+            target_task: Box::new(Target(target_posture.clone())),
+            target_posture,
+            weights: vec![0.0; nx],
             optimum: FinalOptimum::new(tasks, block.clone(), nx),
             saved: Vec::with_capacity(block.len()),
             block,
@@ -107,10 +156,29 @@ impl FinalPull {
         any_unmet(costs, &self.block, tol_abs)
     }
 
+    /// Whether the block is the whole hierarchy above the lowest task (no task above it whose
+    /// cost the static optimum would ignore).
+    pub(crate) fn on_top(&self) -> bool {
+        self.block.start == 0
+    }
+
+    /// Whether the block's static optimum nearest the final state `x_n` leaves one of its
+    /// tasks outside `tol_abs`: the tasks conflict, the target would pin only what they pin
+    /// anyway, and the pull can begin at once.
+    pub(crate) fn conflicting(
+        &mut self,
+        tasks: &mut [Box<dyn Task>],
+        x_n: &DVector<f64>,
+        tol_abs: f64,
+    ) -> Result<bool> {
+        self.optimum.solve(tasks, x_n, tol_abs, &mut self.target)?;
+        Ok(self.optimum.unmet(tol_abs))
+    }
+
     /// Begins the pull from the nominal `nominal` with task costs `costs` and feedback gains
     /// `gains` (`settled`: whether the tasks above the lowest had settled): solves the block's
     /// static optimum from its final state and stands the target in for the block's tasks.
-    /// Allocates the target task (once per solve).
+    /// Allocates nothing.
     pub(crate) fn begin(
         &mut self,
         tasks: &mut [Box<dyn Task>],
@@ -123,14 +191,14 @@ impl FinalPull {
         let x_n = &nominal.states[nominal.states.len() - 1];
         self.optimum.solve(tasks, x_n, tol_abs, &mut self.target)?;
         final_coords(tasks, &self.block, x_n.as_slice(), &mut self.probe, &mut self.coords)?;
-        let weights = self.coords.iter().map(|&c| if c { PULL_WEIGHT } else { 0.0 }).collect();
-        let target: Box<dyn Task> =
-            Box::new(StatePosture::new("final pull", Timing::Final, self.target.as_slice().to_vec(), weights)?);
-        self.saved.clear();
-        for k in self.block.clone() {
-            self.saved.push(std::mem::replace(&mut tasks[k], Box::new(Idle)));
+        for (w, &c) in self.weights.iter_mut().zip(&self.coords) {
+            *w = if c { PULL_WEIGHT } else { 0.0 };
         }
-        tasks[self.block.start] = target;
+        self.target_posture
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .set_reference(self.target.as_slice(), &self.weights);
+        self.stand_in(tasks);
         self.before.copy_from(nominal);
         self.before_costs.copy_from_slice(costs);
         for (mine, theirs) in self.before_gains.iter_mut().zip(gains) {
@@ -144,10 +212,33 @@ impl FinalPull {
     /// Ends the pull: the block's own tasks come back. The caller then evaluates the nominal's
     /// real costs and asks [`Self::kept`] whether to keep it.
     pub(crate) fn end(&mut self, tasks: &mut [Box<dyn Task>]) {
+        self.stand_out(tasks);
+        self.state = PullState::Done;
+    }
+
+    /// The target and idle tasks in place of the block's (which it keeps); allocates nothing
+    /// (`saved` has the block's capacity, an idle task has no size).
+    fn stand_in(&mut self, tasks: &mut [Box<dyn Task>]) {
+        self.saved.clear();
+        for k in self.block.clone() {
+            self.saved.push(std::mem::replace(&mut tasks[k], Box::new(Idle)));
+        }
+        std::mem::swap(&mut tasks[self.block.start], &mut self.target_task);
+    }
+
+    /// The block's own tasks back.
+    fn stand_out(&mut self, tasks: &mut [Box<dyn Task>]) {
+        std::mem::swap(&mut tasks[self.block.start], &mut self.target_task);
         for (k, task) in self.block.clone().zip(self.saved.drain(..)) {
             tasks[k] = task;
         }
-        self.state = PullState::Done;
+    }
+
+    /// Calls `f` with the pulled hierarchy (the target in, for sizing buffers ahead of a pull).
+    pub(crate) fn with_target_in(&mut self, tasks: &mut [Box<dyn Task>], f: impl FnOnce(&[Box<dyn Task>])) {
+        self.stand_in(tasks);
+        f(tasks);
+        self.stand_out(tasks);
     }
 
     /// Whether the pulled nominal, with real costs `costs`, is no worse lexicographically than
@@ -185,6 +276,11 @@ impl FinalPull {
     /// Whether the tasks above the lowest had settled when the pull began.
     pub(crate) fn settled_before(&self) -> bool {
         self.before_settled
+    }
+
+    /// The target's position in the hierarchy while the pull stands in for the block.
+    pub(crate) fn target_task(&self) -> Option<usize> {
+        self.pulling().then_some(self.block.start)
     }
 
     /// Whether the pull stands in for the block's tasks now.

@@ -28,6 +28,14 @@ const TRUSTED_REGULARIZATION: f64 = 1e-6;
 /// falls back to Gauss-Newton (`Settings::lagrangian_curvature`).
 const CURVATURE_HALVINGS: usize = 4;
 
+/// The final pull's target raises its regularization after an accepted step shorter than
+/// `TARGET_STEP_RAISE` and keeps it after one shorter than `TARGET_STEP_RELAX` (Crocoddyl's
+/// rule, after its `th_stepInc` and `th_stepDec`): a target on the final velocities (the
+/// at-rest ending) crept at steps of 1/128 once its regularization had halved to zero, each
+/// undamped step putting the whole deceleration on the last controls.
+const TARGET_STEP_RAISE: f64 = 0.1;
+const TARGET_STEP_RELAX: f64 = 0.5;
+
 /// Tassa et al.'s (2012) multiplicative schedule for one regularization parameter.
 #[derive(Clone, Copy, Debug)]
 struct Schedule {
@@ -85,6 +93,9 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     stats: Vec<TaskStats>,
     lambda: Vec<Schedule>,
     mu: Vec<Schedule>,
+    /// The free hierarchy's regularization while the final pull stands in (restored when the
+    /// pull ends).
+    free_reg: Vec<(Schedule, Schedule)>,
     reg: Vec<TaskPass>,
     dx: DVector<f64>,
     linearized: bool,
@@ -119,6 +130,13 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             stats: vec![TaskStats::default(); tasks],
             lambda: vec![Schedule::new(settings.lambda_init, settings.lambda_min); tasks],
             mu: vec![Schedule::new(settings.mu_init, 0.0); tasks],
+            free_reg: vec![
+                (
+                    Schedule::new(settings.lambda_init, settings.lambda_min),
+                    Schedule::new(settings.mu_init, 0.0)
+                );
+                tasks
+            ],
             reg: vec![TaskPass::default(); tasks],
             dx: DVector::zeros(nx),
             linearized: false,
@@ -139,6 +157,12 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let (nx, nu) = (self.problem.dynamics.nx(), self.problem.dynamics.nu());
         if self.settings.final_pull {
             self.pull = FinalPull::new(&self.problem.tasks, nx, nu, self.problem.horizon);
+            // The multipliers' buffers for the pulled hierarchy too: a pull allocates nothing.
+            if let (Some(pull), Some(lag)) = (&mut self.pull, &mut self.lin.lagrangian) {
+                pull.with_target_in(&mut self.problem.tasks, |tasks| {
+                    lag.fit(tasks);
+                });
+            }
         }
         if self.settings.lock_final_state {
             let lock = FinalLock::new(&self.problem.tasks, nx, nu);
@@ -205,14 +229,25 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         };
         let (done, limit) = (self.log.len(), self.settings.max_iterations);
         let stopped = matches!(status, Some(Status::NoProgress | Status::Diverged));
+        // After the first iteration, the pull begins at once if the block's static optimum
+        // conflicts and no task above the block constrains the final state the static optimum
+        // ignores (docs/hddp-derivation.md 6.7).
+        let early = self.settings.pull_early
+            && done == 1
+            && pull.state == PullState::Ready
+            && pull.on_top()
+            && pull.conflicting(&mut self.problem.tasks, &self.nominal.states[self.problem.horizon], tol)?;
         match pull.state {
             PullState::Ready
                 if pull.worth_it(&self.costs, tol)
                     && done < limit
-                    && ((status.is_none() && self.settled) || stopped) =>
+                    && ((status.is_none() && (self.settled || early)) || stopped) =>
             {
                 pull.begin(&mut self.problem.tasks, &self.nominal, &self.costs, &self.gains, self.settled, tol)?;
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
+                for (saved, (l, m)) in self.free_reg.iter_mut().zip(self.lambda.iter().zip(&self.mu)) {
+                    *saved = (*l, *m);
+                }
                 // A new hierarchy: its tasks have not settled (the line search is sequential
                 // until they have, so the lowest task's step is sized apart from the target's).
                 self.settled = false;
@@ -223,9 +258,15 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 pull.end(&mut self.problem.tasks);
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
                 let kept = pull.kept(&mut self.nominal, &mut self.costs, &mut self.gains, tol);
-                // Kept, the reaches are at their static optimum; undone, where they were.
+                // Kept, the reaches are at their static optimum; undone, where they were. The
+                // free hierarchy goes on with its regularization as the pull found it: restarted
+                // from lambda_init, a solve with nothing left to improve had to regain trust in
+                // its model and ended "no progress" (measured on an unreachable linear task).
                 self.settled = kept || pull.settled_before();
                 self.restart();
+                for ((l, m), saved) in self.lambda.iter_mut().zip(self.mu.iter_mut()).zip(&self.free_reg) {
+                    (*l, *m) = *saved;
+                }
                 Ok(Some(match status {
                     Some(Status::Converged) if kept => status,
                     _ if done >= limit => Some(Status::IterationLimit),
@@ -620,10 +661,17 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             satisfied(k, (self.costs[k] - self.search.costs[k]).abs()) || self.search.costs[k] < settings.tol_abs
         });
         // Tasks that improved, or had nothing to improve, relax their regularization; tasks
-        // whose predicted progress the line search could not realise tighten it.
+        // whose predicted progress the line search could not realise tighten it. The final
+        // pull's target goes by its step size: a short step raises it, a middling one keeps it.
         let settings = &self.settings;
+        let target = self.pull.as_ref().and_then(|p| p.target_task());
         for k in 0..tasks {
-            if self.search.steps[k] > 0.0 || entry.predicted[k] <= negligible(self.costs[k]) {
+            let step = self.search.steps[k];
+            if target == Some(k) && step > 0.0 && step < TARGET_STEP_RAISE {
+                self.lambda[k].increase(settings);
+                self.mu[k].increase(settings);
+            } else if target == Some(k) && step > 0.0 && step < TARGET_STEP_RELAX {
+            } else if self.search.steps[k] > 0.0 || entry.predicted[k] <= negligible(self.costs[k]) {
                 self.lambda[k].decrease(settings);
                 self.mu[k].decrease(settings);
             } else {

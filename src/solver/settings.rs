@@ -121,23 +121,36 @@ pub struct Settings {
     /// iteration), or until it stops without progress.
     pub lock_iterations: usize,
     /// Whether the final-only least-squares tasks right above the lowest (the reaches) are
-    /// pulled to their static lexicographic optimum once the tasks above the lowest have
-    /// settled (`docs/hddp-derivation.md` section 6.7): that optimum is a prioritized inverse
-    /// kinematics over the final state, solved by Newton steps with the tasks' exact
-    /// Lagrangian curvature, and the solve goes on with one final target there standing in
-    /// for them, a compatible hierarchy that HDDP solves in tens of iterations. Judged on the
-    /// real costs when it ends: a pull that ends worse than where it began is undone. Only if
-    /// one of those tasks is outside `tol_abs` then, and every one has a residual
-    /// (`Task::final_residual`). Off by default.
+    /// pulled to their static lexicographic optimum (`docs/hddp-derivation.md` section 6.7):
+    /// that optimum is a prioritized inverse kinematics over the final state, solved by Newton
+    /// steps with the tasks' exact Lagrangian curvature, and the solve goes on with one final
+    /// target there standing in for them, a compatible hierarchy that HDDP solves in tens of
+    /// iterations. It begins after the first iteration when that optimum conflicts
+    /// (`pull_early`), else once the tasks above the lowest have settled with one of the
+    /// pulled tasks outside `tol_abs`. Judged on the real costs when it ends: a pull that ends
+    /// worse than where it began is undone. Only if every pulled task has a residual
+    /// (`Task::final_residual`). On by default: without it the paper's conflicting tests end
+    /// at the iteration limit with efforts a thousand times the optimum's (`docs/results.md`).
     pub final_pull: bool,
+    /// With `final_pull`: whether the pull may begin after the first iteration, when the static
+    /// optimum of the tasks it pulls, solved from the nominal's final state, leaves one of them
+    /// outside `tol_abs` (they conflict) and no task sits above them (`docs/hddp-derivation.md`
+    /// section 6.7). It skips the free iterations, whose first steps put the reaches on the last
+    /// controls: with `lagrangian_curvature` Tests 1 and 2 converge in 32 iterations instead of
+    /// 50 and 133, and 40 of Table I's first 40 trials instead of 22 (`docs/results.md`). The static optimum is
+    /// then the one nearest the first iterate, which can be a worse local optimum than the free
+    /// iterations reach (measured: a torso reach below two met wrist reaches ended at 3.3e-2
+    /// m^2 against 8.5e-3). On by default; without it the pull begins only once the tasks
+    /// above the lowest have settled.
+    pub pull_early: bool,
     /// Whether the lowest task (the effort), once every task above it is within `tol_abs`,
     /// steps with the curvature of its Lagrangian instead of Gauss-Newton's: the multipliers
     /// of the final least-squares tasks above it and DDP's second-order dynamics terms, by
     /// central differences of the exact Jacobians (`docs/hddp-derivation.md` section 6.8).
     /// Halved where it leaves the task's model indefinite, Gauss-Newton after four halvings.
-    /// HDDP's pass only (iLQR and dense POC ignore it). Off by default: with `final_pull` it
-    /// halves the iterations of the paper's Tests 1-2, but ends some of Table I's trials worse
-    /// (`docs/results.md`).
+    /// HDDP's pass only (iLQR and dense POC ignore it). On by default: with `final_pull` it
+    /// shortens the pulled phase of the paper's conflicting tests (`docs/results.md`); a
+    /// linearization with it costs `2 (nx + nu)` more Jacobian evaluations per step.
     pub lagrangian_curvature: bool,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
@@ -177,8 +190,9 @@ impl Default for Settings {
             gradient_in_range: false,
             lock_final_state: false,
             lock_iterations: 150,
-            final_pull: false,
-            lagrangian_curvature: false,
+            final_pull: true,
+            pull_early: true,
+            lagrangian_curvature: true,
             threads: 1,
             verbose: false,
         }
@@ -339,6 +353,8 @@ setters! {
     lock_iterations: usize,
     /// See [`Settings::final_pull`].
     final_pull: bool,
+    /// See [`Settings::pull_early`].
+    pull_early: bool,
     /// See [`Settings::lagrangian_curvature`].
     lagrangian_curvature: bool,
     /// See [`Settings::threads`].

@@ -38,6 +38,13 @@ impl StatePosture {
         Self::new("final velocity", Timing::Final, vec![0.0; 2 * nv], weights)
     }
 
+    /// Moves the task to a new `reference` with new `weights` (each of the state's length, the
+    /// weights `>= 0`) without allocating.
+    pub(crate) fn set_reference(&mut self, reference: &[f64], weights: &[f64]) {
+        self.reference.copy_from_slice(reference);
+        self.weights.copy_from_slice(weights);
+    }
+
     fn cost(&mut self, x: &[f64]) -> Result<f64> {
         check_vector("x", x, self.reference.len())?;
         Ok(x.iter().zip(&self.reference).zip(&self.weights).map(|((a, b), w)| w * (a - b) * (a - b)).sum())
