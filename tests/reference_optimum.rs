@@ -344,6 +344,39 @@ fn the_final_state_lock_takes_the_conflicting_tests_effort_from_thousands_to_nea
     }
 }
 
+/// A pulled solve of a conflicting test against its reference: task 1 met, task 2 within
+/// `tol_rel` (plus twice `tol_abs`) of the reference's stage optimum, task 3 (if `task3`) within
+/// that fraction of the reference's, the effort within `effort_ratio` times the reference's.
+/// Returns task 2's bound.
+fn assert_pulled_at_reference(
+    name: &str,
+    solution: &Solution,
+    spec: &ProblemSpec,
+    reference: &Value,
+    task3: Option<f64>,
+    effort_ratio: f64,
+) -> f64 {
+    assert_eq!(solution.status, hddp::solver::Status::Converged, "{name}: {:?}", solution.status);
+    let stages = reference["stages"].as_array().unwrap();
+    let optimum = |k: usize| stages[k]["optimum"].as_f64().unwrap();
+    let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
+    assert!(solution.costs[0] < tol_abs, "{name}: task 1 at {:e}", solution.costs[0]);
+    let bound = optimum(1) * (1.0 + tol_rel) + 2.0 * tol_abs;
+    assert!(solution.costs[1] <= bound, "{name}: task 2 at {:e}, the reference's bound {bound:e}", solution.costs[1]);
+    if let Some(rel) = task3 {
+        let (ours, theirs) = (solution.costs[2], optimum(2));
+        assert!((ours - theirs).abs() <= rel * theirs, "{name}: task 3 at {ours:e}, the reference's {theirs:e}");
+    }
+    let last = solution.costs.len() - 1;
+    assert!(
+        solution.costs[last] <= effort_ratio * optimum(last),
+        "{name}: effort {:e}, the reference's {:e}",
+        solution.costs[last],
+        optimum(last)
+    );
+    bound
+}
+
 #[test]
 fn the_final_pull_brings_the_conflicting_tests_reaches_to_the_references_optimum() {
     // With `final_pull` (defaults otherwise), from the paper's start: once the reaches have
@@ -367,31 +400,15 @@ fn the_final_pull_brings_the_conflicting_tests_reaches_to_the_references_optimum
         spec.settings.final_pull = true;
         spec.settings.pull_early = false;
         let solution = spec.solve().unwrap();
-        assert_eq!(solution.status, hddp::solver::Status::Converged, "{name}: {:?}", solution.status);
+        let bound = assert_pulled_at_reference(name, &solution, &spec, &reference, task3, effort_ratio);
         let first = solution.log.iter().position(|e| e.pulled).expect("the pull never began");
-        let stages = reference["stages"].as_array().unwrap();
-        let optimum = |k: usize| stages[k]["optimum"].as_f64().unwrap();
-        let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
-        assert!(solution.costs[0] < tol_abs, "{name}: task 1 at {:e}", solution.costs[0]);
-        let bound = optimum(1) * (1.0 + tol_rel) + 2.0 * tol_abs;
         assert!(
-            solution.costs[1] <= bound && solution.costs[1] < solution.log[first - 1].costs[1],
-            "{name}: task 2 at {:e}, the reference's bound {bound:e}, before the pull {:e}",
+            solution.costs[1] < solution.log[first - 1].costs[1],
+            "{name}: task 2 at {:e}, before the pull {:e}",
             solution.costs[1],
             solution.log[first - 1].costs[1]
         );
         assert!(free.costs[1] > bound, "{name}: without the pull task 2 reached {:e}", free.costs[1]);
-        if let Some(rel) = task3 {
-            let (ours, theirs) = (solution.costs[2], optimum(2));
-            assert!((ours - theirs).abs() <= rel * theirs, "{name}: task 3 at {ours:e}, the reference's {theirs:e}");
-        }
-        let last = solution.costs.len() - 1;
-        let effort = optimum(last);
-        assert!(
-            solution.costs[last] <= effort_ratio * effort,
-            "{name}: effort {:e}, the reference's {effort:e}",
-            solution.costs[last]
-        );
     }
 }
 
@@ -410,30 +427,9 @@ fn the_early_pull_converges_the_conflicting_tests_within_fifty_iterations() {
         spec.settings.final_pull = true;
         spec.settings.lagrangian_curvature = true;
         let solution = spec.solve().unwrap();
-        assert_eq!(solution.status, hddp::solver::Status::Converged, "{name}: {:?}", solution.status);
+        assert_pulled_at_reference(name, &solution, &spec, &reference, task3, effort_ratio);
         assert!(solution.iterations <= 50, "{name}: {} iterations", solution.iterations);
         assert!(!solution.log[0].pulled && solution.log[1].pulled, "{name}: the pull did not begin after iteration 1");
-        let stages = reference["stages"].as_array().unwrap();
-        let optimum = |k: usize| stages[k]["optimum"].as_f64().unwrap();
-        let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
-        assert!(solution.costs[0] < tol_abs, "{name}: task 1 at {:e}", solution.costs[0]);
-        let bound = optimum(1) * (1.0 + tol_rel) + 2.0 * tol_abs;
-        assert!(
-            solution.costs[1] <= bound,
-            "{name}: task 2 at {:e}, the reference's bound {bound:e}",
-            solution.costs[1]
-        );
-        if let Some(rel) = task3 {
-            let (ours, theirs) = (solution.costs[2], optimum(2));
-            assert!((ours - theirs).abs() <= rel * theirs, "{name}: task 3 at {ours:e}, the reference's {theirs:e}");
-        }
-        let last = solution.costs.len() - 1;
-        assert!(
-            solution.costs[last] <= effort_ratio * optimum(last),
-            "{name}: effort {:e}, the reference's {:e}",
-            solution.costs[last],
-            optimum(last)
-        );
     }
 }
 
