@@ -329,18 +329,22 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self
     }
 
-    /// Whether the next linearization gives the lowest task its Lagrangian curvature: when
-    /// every task above it is within `tol_abs` (the constraints it steps along are met), the
-    /// lowest task has a running cost (a final-only one is propagated by its factor, which the
-    /// curvature would not fit), and the final-state lock is not standing in for the tasks
-    /// above (its constraints are not their residuals).
+    /// Whether the next linearization gives the lowest task its Lagrangian curvature: while the
+    /// final pull stands in (its target is linear in the state, so the constraints add no
+    /// curvature of their own: with met reaches instead, whose curvature the model lacks, 19
+    /// of Table I's first 20 Test 3 trials ended "no progress" at the same costs, against 4
+    /// without it), when every task above it is within `tol_abs` (the constraints it steps
+    /// along are met), the lowest task has a running cost (a final-only one is propagated by
+    /// its factor, which the curvature would not fit), and the final-state lock is not
+    /// standing in for the tasks above (its constraints are not their residuals).
     fn mark_curvature(&mut self) {
         let tol = self.settings.tol_abs;
         let locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
         let running = self.problem.tasks.last().is_some_and(|t| t.timing().running());
+        let pulling = self.pull.as_ref().is_some_and(|p| p.pulling());
         if let Some(lag) = &mut self.lin.lagrangian {
             let higher = 0..self.costs.len() - 1;
-            lag.active = running && !locked && !higher.is_empty() && !any_unmet(&self.costs, &higher, tol);
+            lag.active = pulling && running && !locked && !higher.is_empty() && !any_unmet(&self.costs, &higher, tol);
             lag.weight = 1.0;
         }
     }

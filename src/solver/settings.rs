@@ -148,9 +148,11 @@ pub struct Settings {
     /// of the final least-squares tasks above it and DDP's second-order dynamics terms, by
     /// central differences of the exact Jacobians (`docs/hddp-derivation.md` section 6.8).
     /// Halved where it leaves the task's model indefinite, Gauss-Newton after four halvings.
-    /// HDDP's pass only (iLQR and dense POC ignore it). On by default: with `final_pull` it
-    /// shortens the pulled phase of the paper's conflicting tests (`docs/results.md`); a
-    /// linearization with it costs `2 (nx + nu)` more Jacobian evaluations per step.
+    /// Only while the final pull stands in (its target is linear in the state; with met
+    /// reaches the model would lack their own curvature). HDDP's pass only (iLQR and dense POC
+    /// ignore it). On by default: it shortens the pulled phase of the paper's conflicting tests
+    /// (`docs/results.md`); a linearization with it costs `2 (nx + nu)` more Jacobian
+    /// evaluations per step.
     pub lagrangian_curvature: bool,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
