@@ -82,9 +82,20 @@ fn check_solution(json: &Value, horizon: usize, tasks: usize) {
     assert!(json["solve_time_s"].as_f64().unwrap() > 0.0);
     let last = log.iter().rev().find(|e| e["accepted"].as_bool().unwrap()).expect("some iteration was accepted");
     // Unless the solve ended in the final pull, whose entries hold the costs of the tasks it
-    // stands in for them (flagged "pulled"); the solution's are the tasks' own.
+    // stands in for (flagged "pulled"); the solution's are the tasks' own, and the lowest task,
+    // the same in both hierarchies, has its last cost (the pull was kept) or its cost from
+    // before the pull (undone).
+    let logged = numbers(&last["costs"], "log costs");
     if !last["pulled"].as_bool().expect("log.pulled") {
-        assert_eq!(numbers(&last["costs"], "log costs"), costs, "costs are those of the last accepted iteration");
+        assert_eq!(logged, costs, "costs are those of the last accepted iteration");
+    } else {
+        let first = log.iter().position(|e| e["pulled"].as_bool().unwrap()).unwrap();
+        let before = numbers(&log[first.checked_sub(1).expect("the first iteration is free")]["costs"], "log costs");
+        let low = costs.len() - 1;
+        assert!(
+            logged[low] == costs[low] || before == costs,
+            "pulled {logged:?}, before {before:?}, solution {costs:?}"
+        );
     }
     for e in log {
         for key in ["costs", "steps", "lambda", "mu", "predicted"] {

@@ -379,7 +379,7 @@ fn assert_pulled_at_reference(
 
 #[test]
 fn the_final_pull_brings_the_conflicting_tests_reaches_to_the_references_optimum() {
-    // With `final_pull` (defaults otherwise), from the paper's start: once the reaches have
+    // With `final_pull` alone (no early start, no curvature), from the paper's start: once the reaches have
     // settled (iterations 22 and 32), their static lexicographic optimum is solved over the final
     // state and the solve goes on towards it. Measured: Test 1 converges after 66 iterations
     // with task 2 at 1.6369018e-2 (the reference's stage optimum 1.6368671e-2; the target keeps
@@ -475,7 +475,8 @@ fn the_early_pull_ends_the_conflicting_tests_at_rest() {
 #[test]
 fn the_final_pull_keeps_test3_bit_for_bit_and_the_references_fixed() {
     // Test 3's reaches are met when they settle, so the pull does not begin: the same solve bit
-    // for bit. Warm-started at the references of the conflicting tests, the pull keeps Test 1
+    // for bit. Warm-started at the references of the conflicting tests (the pull begins after
+    // the first iteration there: their static optimum conflicts), the pull keeps Test 1
     // there. Test 2 it does not keep: the reference's cascade lets task 3 spend task 2's
     // tolerance (task 2 ends 1e-8 above its stage optimum), the pull takes task 2 back to its
     // optimum (a decrease beyond tol_abs, which the solver counts as progress) and gives task 3

@@ -43,11 +43,24 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
     // costs its first iteration starts from.
     let mut best = s.log[0].costs_before.clone();
     let mut pulled = false;
+    // The tasks' own costs after the last free iteration, where a pull begins: where it ends
+    // must be no worse.
+    let mut before_pull = best.clone();
     for e in &s.log {
         let it = e.iteration;
         if e.pulled != pulled {
+            if pulled {
+                assert!(
+                    lexicographically_no_worse(&e.costs_before, &before_pull, settings.tol_abs),
+                    "{what}: the pull ended at {:?}, worse than where it began, {before_pull:?}",
+                    e.costs_before
+                );
+            }
             best.clone_from(&e.costs_before);
             pulled = e.pulled;
+        }
+        if !e.pulled {
+            before_pull.clone_from(&e.costs);
         }
         assert!(finite(&e.costs_before) && finite(&e.costs), "{what}: iteration {it} costs");
         assert!(e.after_task.iter().all(|r| finite(r)), "{what}: iteration {it} after_task {:?}", e.after_task);
@@ -77,11 +90,36 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
             *b = b.min(*c);
         }
     }
-    // A solve that ended in the pull has the tasks' own costs, its last entry the pull's.
+    // A solve that ended in the pull has the tasks' own costs, its last entry the pull's: kept,
+    // the lowest task (the same in both hierarchies) has its last cost; undone, every task its
+    // cost from before the pull. Either way no worse than where the pull began.
     let last = s.log.last().unwrap();
-    if !last.pulled {
+    if last.pulled {
+        let low = s.costs.len() - 1;
+        assert!(
+            s.costs[low] == last.costs[low] || s.costs == before_pull,
+            "{what}: the solution's costs {:?}, the last pulled entry's {:?}, before the pull {before_pull:?}",
+            s.costs,
+            last.costs
+        );
+        assert!(lexicographically_no_worse(&s.costs, &before_pull, settings.tol_abs), "{what}: {:?}", s.costs);
+    } else {
         assert_eq!(s.costs, last.costs, "{what}: the solution's costs are the last log entry's");
     }
+}
+
+/// Whether `after` is no worse than `before` in the hierarchy's order: each task within the
+/// line search's bound of its cost before, until one has fallen by more than `tol_abs`.
+fn lexicographically_no_worse(after: &[f64], before: &[f64], tol_abs: f64) -> bool {
+    for (&a, &b) in after.iter().zip(before) {
+        if a > higher_bound(b, b, b, tol_abs) {
+            return false;
+        }
+        if a < b - tol_abs {
+            return true;
+        }
+    }
+    true
 }
 
 /// Either a sane solution, or the one error a diverging *initial* rollout gives.

@@ -100,10 +100,17 @@ fn test2_reaches_task_one_and_never_trades_a_higher_task_for_a_lower_one() {
     assert!(solution.costs[0] < tol, "task 1 cost {:e}", solution.costs[0]);
     assert!(solution.costs[1] < tol, "task 2 (compatible with task 1 here) cost {:e}", solution.costs[1]);
     assert!(solution.costs[2] > 1e-3, "task 3 conflicts with tasks 1-2: {:e}", solution.costs[2]);
-    // (The effort is not claimed: the early final pull converges here with less effort than
-    // the start's gravity compensation, the torso reach at a worse local optimum of its static
-    // problem than the free iterations reach, docs/results.md.)
+    // The early final pull converges here with less effort than the start's gravity
+    // compensation: the torso reach ends at a worse local optimum of its static problem (3.3e-2
+    // m^2) than the late pull's, after free iterations (8.5e-3, with more effort than the
+    // start's; docs/results.md).
+    assert!(solution.costs[2] < 3.5e-2, "task 3 at {:e}", solution.costs[2]);
     let initial = &solution.log[0].costs_before;
+    let late = Settings::builder().max_iterations(150).pull_early(false).build().unwrap();
+    let late = Hddp::new(problem(robot, test2_tasks(robot)), late).unwrap().solve().unwrap();
+    assert!(late.costs[0] < tol && late.costs[1] < tol, "the late pull: {:?}", late.costs);
+    assert!(late.costs[2] < 1e-2, "the late pull: task 3 at {:e}", late.costs[2]);
+    assert!(late.costs[3] > initial[3], "the late pull: the effort pays for the reaching tasks above it");
     // The lowest cost of every task so far: a higher task may rise to it plus its tolerance.
     let mut best = initial.clone();
     for e in solution.log.iter().filter(|e| e.accepted) {

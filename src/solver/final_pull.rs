@@ -1,7 +1,8 @@
-//! The final pull (`Settings::final_pull`, `docs/hddp-derivation.md` section 6.7): once the
-//! tasks above the lowest have settled, the final-only least-squares tasks right above the
-//! lowest (the reaches) are brought to their static lexicographic optimum, and the lowest task
-//! to its optimum given that final state.
+//! The final pull (`Settings::final_pull`, `docs/hddp-derivation.md` section 6.7): the
+//! final-only least-squares tasks right above the lowest (the reaches) are brought to their
+//! static lexicographic optimum, and the lowest task to its optimum given that final state;
+//! after the first iteration if that optimum conflicts (`Settings::pull_early`), else once
+//! the tasks above the lowest have settled.
 //!
 //! Those tasks depend on the final state alone, so their lexicographic optimum is a problem
 //! over `x_N` ([`FinalOptimum`]): a prioritized inverse kinematics that Newton steps with

@@ -1,7 +1,8 @@
 //! The lowest task's Lagrangian curvature (`Settings::lagrangian_curvature`,
 //! `docs/hddp-derivation.md` section 6.8).
 //!
-//! Once every task above the lowest is within its tolerance, the lowest task (the effort)
+//! While the final pull stands in and every task above the lowest is within its tolerance
+//! (the solver's `mark_curvature`), the lowest task (the effort)
 //! steps in the null space of their models: to first order it keeps the final residuals
 //! `r(x_N)` of those tasks where they are, so for it they are equality constraints. Its
 //! Gauss-Newton model has no curvature of the constraints, nor of the dynamics, along that

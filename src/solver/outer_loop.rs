@@ -194,8 +194,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
 
     /// Restarts the regularization and the per-task bookkeeping when a solve begins or the
     /// hierarchy changed (the final pull began or ended): the tasks' lowest costs are the
-    /// nominal's, the regularization starts from its initial values, and the next iteration
-    /// linearizes.
+    /// nominal's, the regularization starts from its initial values (when a pull ends, the
+    /// caller then gives the free hierarchy its own back), and the next iteration linearizes.
     fn restart(&mut self) {
         let settings = &self.settings;
         self.lowest.copy_from_slice(&self.costs);
@@ -215,9 +215,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     }
 
     /// Moves the final pull on after an iteration whose verdict is `status` (see
-    /// `Settings::final_pull`): begins it once the tasks above the lowest have settled (or
-    /// stopped) with a pulled task outside its tolerance, and ends it when its hierarchy
-    /// stops: the pulled tasks' own models and costs come back, and a pull that ended
+    /// `Settings::final_pull`): begins it after the first iteration if the block's static
+    /// optimum conflicts (`Settings::pull_early`), or once the tasks above the lowest have
+    /// settled (or stopped) with a pulled task outside its tolerance, and ends it when its
+    /// hierarchy stops: the pulled tasks' own models and costs come back, and a pull that ended
     /// lexicographically worse than where it began is undone. `None` (the decision is the
     /// lock's) unless the pull decided; then the verdict for the whole solve: a kept pull that
     /// converged ends it, one that ended otherwise or was undone leaves the free iterations to
@@ -229,20 +230,24 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         };
         let (done, limit) = (self.log.len(), self.settings.max_iterations);
         let stopped = matches!(status, Some(Status::NoProgress | Status::Diverged));
+        let ready = pull.state == PullState::Ready && pull.worth_it(&self.costs, tol) && done < limit;
         // After the first iteration, the pull begins at once if the block's static optimum
         // conflicts and no task above the block constrains the final state the static optimum
-        // ignores (docs/hddp-derivation.md 6.7).
-        let early = self.settings.pull_early
-            && done == 1
-            && pull.state == PullState::Ready
-            && pull.on_top()
-            && pull.conflicting(&mut self.problem.tasks, &self.nominal.states[self.problem.horizon], tol)?;
+        // ignores (docs/hddp-derivation.md 6.7); solved only when it can decide.
+        let begin = ready
+            && (stopped
+                || (status.is_none()
+                    && (self.settled
+                        || (self.settings.pull_early
+                            && done == 1
+                            && pull.on_top()
+                            && pull.conflicting(
+                                &mut self.problem.tasks,
+                                &self.nominal.states[self.problem.horizon],
+                                tol,
+                            )?))));
         match pull.state {
-            PullState::Ready
-                if pull.worth_it(&self.costs, tol)
-                    && done < limit
-                    && ((status.is_none() && (self.settled || early)) || stopped) =>
-            {
+            PullState::Ready if begin => {
                 pull.begin(&mut self.problem.tasks, &self.nominal, &self.costs, &self.gains, self.settled, tol)?;
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
                 for (saved, (l, m)) in self.free_reg.iter_mut().zip(self.lambda.iter().zip(&self.mu)) {
@@ -259,14 +264,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
                 let kept = pull.kept(&mut self.nominal, &mut self.costs, &mut self.gains, tol);
                 // Kept, the reaches are at their static optimum; undone, where they were. The
-                // free hierarchy goes on with its regularization as the pull found it: restarted
-                // from lambda_init, a solve with nothing left to improve had to regain trust in
-                // its model and ended "no progress" (measured on an unreachable linear task).
+                // free hierarchy goes on with its regularization as the pull found it.
                 self.settled = kept || pull.settled_before();
                 self.restart();
-                for ((l, m), saved) in self.lambda.iter_mut().zip(self.mu.iter_mut()).zip(&self.free_reg) {
-                    (*l, *m) = *saved;
-                }
+                self.restore_free_reg();
                 Ok(Some(match status {
                     Some(Status::Converged) if kept => status,
                     _ if done >= limit => Some(Status::IterationLimit),
@@ -546,12 +547,29 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     }
 
     /// Ends a final pull that a solve left running (an error, an interruption): the problem's
-    /// own tasks come back and the nominal's costs are theirs again.
+    /// own tasks come back with their regularization, the nominal's costs are theirs again,
+    /// and the next iteration linearizes them.
     fn abandon_pull(&mut self) {
         if let Some(pull) = self.pull.as_mut().filter(|p| p.pulling()) {
             pull.end(&mut self.problem.tasks);
             if task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs).is_err() {
                 self.costs.fill(f64::INFINITY);
+            }
+            self.restore_free_reg();
+            self.linearized = false;
+        }
+    }
+
+    /// The free hierarchy's regularization as it was when the pull began (restarted from
+    /// `lambda_init`, a solve with nothing left to improve had to regain trust in its model and
+    /// ended "no progress": measured on an unreachable linear task), without the floor once the
+    /// tasks have settled under `release_floor`.
+    fn restore_free_reg(&mut self) {
+        let released = self.settled && self.settings.release_floor;
+        for ((l, m), saved) in self.lambda.iter_mut().zip(self.mu.iter_mut()).zip(&self.free_reg) {
+            (*l, *m) = *saved;
+            if released {
+                l.floor = 0.0;
             }
         }
     }
