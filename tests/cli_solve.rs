@@ -82,23 +82,22 @@ fn check_solution(json: &Value, horizon: usize, tasks: usize) {
     assert!(json["solve_time_s"].as_f64().unwrap() > 0.0);
     let last = log.iter().rev().find(|e| e["accepted"].as_bool().unwrap()).expect("some iteration was accepted");
     // Unless the solve ended in the final pull, whose entries hold the costs of the tasks it
-    // stands in for (flagged "pulled"); the solution's are the tasks' own, and the lowest task,
-    // the same in both hierarchies, has its last cost (the pull was kept) or its cost from
-    // before the pull (undone).
+    // stands in for (flagged "pulled"); the solution's are the tasks' own: the entry's
+    // "task_costs" (the pull was kept) or the costs from before the pull (undone).
     let logged = numbers(&last["costs"], "log costs");
     if !last["pulled"].as_bool().expect("log.pulled") {
         assert_eq!(logged, costs, "costs are those of the last accepted iteration");
     } else {
         let first = log.iter().position(|e| e["pulled"].as_bool().unwrap()).unwrap();
         let before = numbers(&log[first.checked_sub(1).expect("the first iteration is free")]["costs"], "log costs");
-        let low = costs.len() - 1;
+        let own = numbers(&last["task_costs"], "log task_costs");
         assert!(
-            logged[low] == costs[low] || before == costs,
-            "pulled {logged:?}, before {before:?}, solution {costs:?}"
+            own == costs || before == costs,
+            "pulled {logged:?} (own {own:?}), before {before:?}, solution {costs:?}"
         );
     }
     for e in log {
-        for key in ["costs", "steps", "lambda", "mu", "predicted"] {
+        for key in ["costs", "task_costs", "steps", "lambda", "mu", "predicted"] {
             assert_eq!(numbers(&e[key], key).len(), tasks, "log.{key}");
         }
         assert!(e["rollouts"].is_u64() && e["time_s"].as_f64().unwrap() >= 0.0);

@@ -60,6 +60,7 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
             pulled = e.pulled;
         }
         if !e.pulled {
+            assert_eq!(e.task_costs, e.costs, "{what}: iteration {it}: an unpulled entry's own task costs");
             before_pull.clone_from(&e.costs);
         }
         assert!(finite(&e.costs_before) && finite(&e.costs), "{what}: iteration {it} costs");
@@ -91,16 +92,15 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
         }
     }
     // A solve that ended in the pull has the tasks' own costs, its last entry the pull's: kept,
-    // the lowest task (the same in both hierarchies) has its last cost; undone, every task its
-    // cost from before the pull. Either way no worse than where the pull began.
+    // they are the entry's own task costs; undone, every task's cost from before the pull.
+    // Either way no worse than where the pull began.
     let last = s.log.last().unwrap();
     if last.pulled {
-        let low = s.costs.len() - 1;
         assert!(
-            s.costs[low] == last.costs[low] || s.costs == before_pull,
-            "{what}: the solution's costs {:?}, the last pulled entry's {:?}, before the pull {before_pull:?}",
+            s.costs == last.task_costs || s.costs == before_pull,
+            "{what}: the solution's costs {:?}, the last pulled entry's own {:?}, before the pull {before_pull:?}",
             s.costs,
-            last.costs
+            last.task_costs
         );
         assert!(lexicographically_no_worse(&s.costs, &before_pull, settings.tol_abs), "{what}: {:?}", s.costs);
     } else {

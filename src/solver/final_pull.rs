@@ -279,6 +279,15 @@ impl FinalPull {
         self.before_settled
     }
 
+    /// Writes into `costs` the pulled tasks' own costs at the final state `x_n` while the pull
+    /// stands in (they are final-only), leaving the other entries as they are.
+    pub(crate) fn own_costs(&mut self, x_n: &[f64], costs: &mut [f64]) -> Result<()> {
+        for (k, task) in self.block.clone().zip(self.saved.iter_mut()) {
+            costs[k] = task.final_cost(x_n)?;
+        }
+        Ok(())
+    }
+
     /// The target's position in the hierarchy while the pull stands in for the block.
     pub(crate) fn target_task(&self) -> Option<usize> {
         self.pulling().then_some(self.block.start)

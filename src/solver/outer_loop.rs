@@ -625,6 +625,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         entry.time = t0.elapsed();
         entry.locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
         entry.pulled = self.pull.as_ref().is_some_and(|p| p.pulling());
+        entry.task_costs.copy_from_slice(&entry.costs);
+        if let Some(pull) = self.pull.as_mut().filter(|p| p.pulling()) {
+            pull.own_costs(self.nominal.states[self.problem.horizon].as_slice(), &mut entry.task_costs)?;
+        }
         entry.curvature = self.lin.lagrangian.as_ref().filter(|l| l.active).map_or(0.0, |l| l.weight);
         report(&self.settings, &entry);
         self.log.push(entry);

@@ -74,6 +74,10 @@ pub struct IterationLog {
     /// Whether the final pull (`Settings::final_pull`) stood in for the final tasks in this
     /// iteration: its costs are then the pull's hierarchy's (the target's, idle tasks' zero).
     pub pulled: bool,
+    /// The problem's own tasks' costs after the line search: `costs`, except in a pulled
+    /// iteration, where the pulled tasks have their own costs at the new final state (what a
+    /// plot of the tasks' convergence needs).
+    pub task_costs: Vec<f64>,
     /// The weight of the lowest task's Lagrangian curvature in this iteration's backward pass
     /// (`Settings::lagrangian_curvature`): 1, halved where it left the task's model indefinite,
     /// 0 for Gauss-Newton.
@@ -98,6 +102,7 @@ impl IterationLog {
             phases: PhaseTimes::default(),
             locked: false,
             pulled: false,
+            task_costs: vec![0.0; tasks],
             curvature: 0.0,
         }
     }

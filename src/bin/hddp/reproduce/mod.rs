@@ -306,8 +306,9 @@ fn table1(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
                     let frames: Vec<&str> = test.reaches.iter().map(|r| r.0).collect();
                     let path = experiments::frame_paths(plan.robot, &frames, &solution.trajectory.states)?;
                     figures.paths = Some(plots::Paths { paths: path, test: test.clone(), offsets: off.clone() });
-                    figures.hddp_history =
-                        Some(solution.log.iter().map(|e| e.costs[..test.reaches.len()].to_vec()).collect::<Vec<_>>());
+                    figures.hddp_history = Some(
+                        solution.log.iter().map(|e| e.task_costs[..test.reaches.len()].to_vec()).collect::<Vec<_>>(),
+                    );
                 }
                 hddp.push(run);
                 bar.inc(1);
