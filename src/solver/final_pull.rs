@@ -101,8 +101,10 @@ pub(crate) struct FinalPull {
     /// The pulled tasks: the final-only tasks right above the lowest.
     block: Range<usize>,
     optimum: FinalOptimum,
-    /// `x_N*`, the static optimum the target holds.
+    /// `x_N*`, the static optimum the target holds, and whether [`Self::conflicting`] has just
+    /// solved it from the final state the pull begins at.
     target: DVector<f64>,
+    solved: bool,
     /// The block's tasks while the pull stands in for them (empty otherwise).
     saved: Vec<Box<dyn Task>>,
     /// The target task ([`Target`]) while the pull does not stand in, an idle one while it
@@ -141,6 +143,7 @@ impl FinalPull {
             saved: Vec::with_capacity(block.len()),
             block,
             target: DVector::zeros(nx),
+            solved: false,
             before: Trajectory::zeros(nx, nu, horizon),
             before_costs: vec![0.0; tasks.len()],
             before_gains: vec![DMatrix::zeros(nu, nx); horizon],
@@ -166,6 +169,7 @@ impl FinalPull {
     /// Whether the block's static optimum nearest the final state `x_n` leaves one of its
     /// tasks outside `tol_abs`: the tasks conflict, the target would pin only what they pin
     /// anyway, and the pull can begin at once.
+    /// A `true` leaves the optimum for the [`Self::begin`] that follows from the same state.
     pub(crate) fn conflicting(
         &mut self,
         tasks: &mut [Box<dyn Task>],
@@ -173,13 +177,14 @@ impl FinalPull {
         tol_abs: f64,
     ) -> Result<bool> {
         self.optimum.solve(tasks, x_n, tol_abs, &mut self.target)?;
-        Ok(self.optimum.unmet(tol_abs))
+        self.solved = self.optimum.unmet(tol_abs);
+        Ok(self.solved)
     }
 
     /// Begins the pull from the nominal `nominal` with task costs `costs` and feedback gains
     /// `gains` (`settled`: whether the tasks above the lowest had settled): solves the block's
-    /// static optimum from its final state and stands the target in for the block's tasks.
-    /// Allocates nothing.
+    /// static optimum from its final state (unless [`Self::conflicting`] just did) and stands
+    /// the target in for the block's tasks. Allocates nothing.
     pub(crate) fn begin(
         &mut self,
         tasks: &mut [Box<dyn Task>],
@@ -190,7 +195,9 @@ impl FinalPull {
         tol_abs: f64,
     ) -> Result<()> {
         let x_n = &nominal.states[nominal.states.len() - 1];
-        self.optimum.solve(tasks, x_n, tol_abs, &mut self.target)?;
+        if !std::mem::take(&mut self.solved) {
+            self.optimum.solve(tasks, x_n, tol_abs, &mut self.target)?;
+        }
         final_coords(tasks, &self.block, x_n.as_slice(), &mut self.probe, &mut self.coords)?;
         for (w, &c) in self.weights.iter_mut().zip(&self.coords) {
             *w = if c { PULL_WEIGHT } else { 0.0 };
