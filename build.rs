@@ -9,7 +9,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// The generated-code format this crate understands (`CODEGEN_VERSION` of the codegen stage).
-const CODEGEN_FORMAT: &str = "2";
+const CODEGEN_FORMAT: &str = "3";
 
 #[derive(Deserialize)]
 struct Manifest {
@@ -339,7 +339,7 @@ fn main() {
         let joints: Vec<String> = m.joints.iter().map(|j| rust_str(j)).collect();
         let dir_str = dir.display().to_string();
         registry.push(format!(
-            "RobotSpec {{\n    name: {name},\n    nv: {nv},\n    dt: {dt:?},\n    armature: &[{armature}],\n    joints: &[{joints}],\n    frames: &[{frames}],\n    step: {step},\n    derivatives: {deriv},\n    gravity: {grav},\n    model_urdf: include_str!({urdf}),\n    manifest: include_str!({manifest}),\n}}",
+            "RobotSpec {{\n    name: {name},\n    nv: {nv},\n    dt: {dt:?},\n    armature: &[{armature}],\n    joints: &[{joints}],\n    frames: &[{frames}],\n    step: {step},\n    derivatives: {deriv},\n    curvature: {curv},\n    gravity: {grav},\n    model_urdf: include_str!({urdf}),\n    manifest: include_str!({manifest}),\n}}",
             name = rust_str(&m.name),
             nv = m.nv,
             dt = m.dt,
@@ -348,6 +348,7 @@ fn main() {
             frames = frames.join(", "),
             step = function_spec(m, &format!("{}_step", m.name)),
             deriv = function_spec(m, &format!("{}_step_derivatives", m.name)),
+            curv = function_spec(m, &format!("{}_rnea_hessian", m.name)),
             grav = function_spec(m, &format!("{}_gravity", m.name)),
             urdf = rust_str(&format!("{dir_str}/model.urdf")),
             manifest = rust_str(&format!("{dir_str}/manifest.json")),

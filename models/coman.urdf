@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!--
-  coman: made by hddp codegen (format 2); do not edit.
+  coman: made by hddp codegen (format 3); do not edit.
   Command: scripts/codegen derive-model coman
   Source: ../shared/models/coman/coman.urdf (sha256 951f0ec299355b865f43a1b525b0388b0413f1d9322661a57486f8eacfe82d49), read with Pinocchio 4.1.0.
   Degrees of freedom (11): WaistLat, WaistSag, WaistYaw, LShSag, LShLat, LShYaw, LElbj, RShSag, RShLat, RShYaw, RElbj.

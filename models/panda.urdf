@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!--
-  panda: made by hddp codegen (format 2); do not edit.
+  panda: made by hddp codegen (format 3); do not edit.
   Command: scripts/codegen derive-model panda
   Source: example-robot-data:robots/panda_description/urdf/panda.urdf (sha256 63792d2679f22c4e41cda2c4d9d903644e628970ad0656b9eec8485113941555), read with Pinocchio 4.1.0.
   Degrees of freedom (9): panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7, panda_finger_joint1, panda_finger_joint2.

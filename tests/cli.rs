@@ -162,10 +162,16 @@ fn check_derivatives_passes_for_coman() {
     let robot = robots::robot("coman").unwrap();
     for f in robot.functions() {
         for o in f.outputs {
+            // A row names one output, or several checked together (`f.h,h_aq`).
             let what = format!("{}.{}", f.symbol, o.name);
+            let names = |w: &str| {
+                w == what
+                    || w.strip_prefix(&format!("{}.", f.symbol))
+                        .is_some_and(|outs| outs.split(',').any(|x| x == o.name))
+            };
             let line = text
                 .lines()
-                .find(|l| l.split_whitespace().next() == Some(what.as_str()))
+                .find(|l| l.split_whitespace().next().is_some_and(names))
                 .unwrap_or_else(|| panic!("no row {what}:\n{text}"));
             assert!(line.ends_with("PASS"), "{line}");
         }

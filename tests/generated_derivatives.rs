@@ -1,6 +1,7 @@
 //! Every generated robot against the native Rust model: values to 1e-12, derivatives against
-//! central finite differences of the native dynamics and kinematics to 1e-6 (relative, see
-//! `hddp::robots::check`), at 25 random states with non-zero velocities.
+//! central finite differences of the native dynamics and kinematics to 1e-6, the step's
+//! curvature from the generated RNEA Hessian against second differences of the native step to
+//! 1e-4 (relative, see `hddp::robots::check`), at 25 random states with non-zero velocities.
 
 use hddp::robots::{self, check};
 
@@ -19,8 +20,8 @@ fn every_generated_robot_matches_the_native_model() {
             robot.name(),
             report.rows.iter().filter(|r| !r.passed()).collect::<Vec<_>>()
         );
-        // step, derivatives (x_next, fx, fu), gravity; per frame: position, jacobian (h, J).
-        assert_eq!(report.rows.len(), 5 + 3 * robot.frame_names().count(), "one row per output");
+        // step, derivatives (x_next, fx, fu), curvature, gravity; per frame: position, jacobian (h, J).
+        assert_eq!(report.rows.len(), 6 + 3 * robot.frame_names().count(), "one row per output");
     }
 }
 

@@ -413,14 +413,15 @@ fn the_final_pull_brings_the_conflicting_tests_reaches_to_the_references_optimum
 }
 
 #[test]
-fn the_early_pull_converges_the_conflicting_tests_within_fifty_iterations() {
+fn the_early_pull_converges_the_conflicting_tests_within_thirty_iterations() {
     // With `final_pull` and `lagrangian_curvature` (and `pull_early`, on by default): after the
     // first iteration the reaches' static optimum conflicts, so the pull begins at once and the
     // free iterations that dump the reaches on the last controls never run. Measured: Test 1
-    // converges after 32 iterations (effort 0.865, reference 0.684), Test 2 after 32 (0.878,
+    // converges after 26 iterations (effort 0.865, reference 0.684), Test 2 after 25 (0.878,
     // reference 0.750), with the reaches where the late pull takes them (task 2 2.1e-5 above the
     // reference's stage optimum, relative, the price of task 1 at 0.98 of its tolerance; Test
-    // 2's task 3 0.13% above the reference's). The late pull: 50 and 133 iterations.
+    // 2's task 3 0.13% above the reference's). The late pull: 50 and 133 iterations; the
+    // curvature weighted by DDP's value gradient, by central differences: 32 and 32.
     for (name, effort_ratio, task3) in [("test1", 1.3, None), ("test2", 1.2, Some(0.002))] {
         let (mut spec, reference) = load(name);
         spec.settings.max_iterations = 500;
@@ -428,7 +429,7 @@ fn the_early_pull_converges_the_conflicting_tests_within_fifty_iterations() {
         spec.settings.lagrangian_curvature = true;
         let solution = spec.solve().unwrap();
         assert_pulled_at_reference(name, &solution, &spec, &reference, task3, effort_ratio);
-        assert!(solution.iterations <= 50, "{name}: {} iterations", solution.iterations);
+        assert!(solution.iterations <= 30, "{name}: {} iterations", solution.iterations);
         assert!(!solution.log[0].pulled && solution.log[1].pulled, "{name}: the pull did not begin after iteration 1");
     }
 }

@@ -8,4 +8,4 @@ Subcommands (``scripts/codegen --help``):
 """
 
 #: Version of the generated-code format; build.rs refuses manifests of another version.
-CODEGEN_VERSION = "2"
+CODEGEN_VERSION = "3"

@@ -78,8 +78,8 @@ def euler_jacobians(a, da_dq, da_dv, Minv, q, v, dt):
     return ca.vertcat(q + dt * v_next, v_next), fx, fu
 
 
-def step_derivatives(sym, q, v, u, dt, rnea_partials=None):
-    """``(x_next, fx, fu)`` of the semi-implicit Euler step of ``sym`` (a SymbolicModel).
+def acceleration_derivatives(sym, q, v, u, rnea_partials=None):
+    """``(a, da/dq, da/dv, M^-1)`` at ``a = ABA(q, v, u)``, from the RNEA partials at ``a``.
 
     ``rnea_partials(sym, q, v, a) -> (dtau/dq, dtau/dv, M)`` defaults to the analytic
     ``sym.rnea_derivatives``; the formulation benchmark swaps in alternatives."""
@@ -88,5 +88,29 @@ def step_derivatives(sym, q, v, u, dt, rnea_partials=None):
     dtau_dq, dtau_dv, M = (rnea_partials or type(sym).rnea_derivatives)(sym, q, v, a)
     parents = [j.parent for j in sym.joints]
     da = ltdl_solve(ltdl(M, parents), parents, ca.horzcat(-dtau_dq, -dtau_dv, ca.DM.eye(n)))
-    Minv = symmetric_from_upper(da[:, 2 * n :])
-    return euler_jacobians(a, da[:, :n], da[:, n : 2 * n], Minv, q, v, dt)
+    return a, da[:, :n], da[:, n : 2 * n], symmetric_from_upper(da[:, 2 * n :])
+
+
+def step_derivatives(sym, q, v, u, dt, rnea_partials=None):
+    """``(x_next, fx, fu)`` of the semi-implicit Euler step of ``sym`` (a SymbolicModel)."""
+    a, da_dq, da_dv, Minv = acceleration_derivatives(sym, q, v, u, rnea_partials)
+    return euler_jacobians(a, da_dq, da_dv, Minv, q, v, dt)
+
+
+def rnea_hessian(sym, q, v, a, y):
+    """``(K, K_aq)``: the second derivatives of ``y . ID(q, v, a)`` (RNEA) at fixed ``y``,
+    ``K`` over ``(q, v)`` (``2 nv x 2 nv``) and ``K_aq = d2 / da dq`` (``nv x nv``, rows ``a``);
+    the others are zero (ID is linear in ``a``, and ``M`` depends on ``q`` alone).
+
+    They give the curvature of the semi-implicit Euler step along a costate ``w`` of ``x'``
+    (what DDP's and Newton's models need beyond Gauss-Newton): only ``a = ABA(q, v, u)`` is
+    nonlinear in ``f``, ``w . f = w_q . q + c . (v + dt a)`` with ``c = dt w_q + w_v``, and
+    ``a`` is defined by ``ID(q, v, a) = u``; differentiated twice along ``p = (q, v, a)``,
+    ``dp/dz = D = [I 0 0; 0 I 0; da/dq da/dv M^-1]`` (``z = (x, u)``), that gives
+    ``M d2a = -D^T (d2 ID / dp2) D``, so ``d2 (w . f) / dz2 = -dt D^T K_p D`` with ``y = M^-1 c``.
+    The Rust side assembles it from the step's Jacobians (``D`` is in ``fx`` and ``fu``);
+    RNEA's second derivatives are about half the instructions of ABA's."""
+    s = ca.dot(y, sym.rnea(q, v, a))
+    K = ca.hessian(s, ca.vertcat(q, v))[0]
+    K_aq = ca.jacobian(ca.gradient(s, a), q)
+    return K, K_aq

@@ -7,6 +7,9 @@ all arguments dense, matrices column-major):
 
 - ``<name>_step(x, u) -> x_next``: semi-implicit Euler, ``x = (q, v)``, ``u = tau``;
 - ``<name>_step_derivatives(x, u) -> (x_next, fx, fu)``;
+- ``<name>_rnea_hessian(q, v, a, y) -> (h, h_aq)``: the second derivatives of ``y . RNEA(q, v, a)``
+  over ``(q, v)`` and over ``(a, q)``, from which the Rust side assembles the curvature of the
+  step along a costate (:func:`~hddp_codegen.derivatives.rnea_hessian`);
 - ``<name>_gravity(q) -> g``;
 - ``<name>_<frame>_position(q) -> h`` (world position of the frame origin);
 - ``<name>_<frame>_jacobian(q) -> (h, J)`` with ``J = dh/dq`` (3 x nv, world-aligned), from
@@ -27,7 +30,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import CODEGEN_VERSION
-from .derivatives import FORMULATION, step_derivatives
+from .derivatives import FORMULATION, rnea_hessian, step_derivatives
 from .io import replace_dir_atomic
 from .robots import ROOT, RobotError, load_reduced, resolve_urdf, sha256_file
 from .symbolic import SymbolicModel, UnknownFrameError
@@ -103,6 +106,9 @@ def build_functions(sym: SymbolicModel, spec: RobotSpec) -> dict[str, list[ca.Fu
         ca.Function(f"{p}_gravity", [q], [sym.gravity(q)], ["q"], ["g"], _options()),
     ]
     derivs = [ca.Function(f"{p}_step_derivatives", [x, u], [xn, ca.densify(fx), ca.densify(fu)], ["x", "u"], ["x_next", "fx", "fu"], _options())]
+    qs, vs, a, y = (ca.SX.sym(s, n) for s in ("q", "v", "a", "y"))
+    h, h_aq = rnea_hessian(sym, qs, vs, a, y)
+    curvature = [ca.Function(f"{p}_rnea_hessian", [qs, vs, a, y], [ca.densify(h), ca.densify(h_aq)], ["q", "v", "a", "y"], ["h", "h_aq"], _options())]
     tasks = []
     seen: dict[str, str] = {}
     for frame in spec.frames:
@@ -117,7 +123,7 @@ def build_functions(sym: SymbolicModel, spec: RobotSpec) -> dict[str, list[ca.Fu
             raise RobotError(str(e)) from None
         tasks.append(ca.Function(f"{p}_{ident}_position", [q], [h], ["q"], ["h"], _options()))
         tasks.append(ca.Function(f"{p}_{ident}_jacobian", [q], [h, ca.densify(jac)], ["q"], ["h", "J"], _options()))
-    return {f"{p}_dynamics.c": dynamics, f"{p}_derivatives.c": derivs, f"{p}_tasks.c": tasks}
+    return {f"{p}_dynamics.c": dynamics, f"{p}_derivatives.c": derivs, f"{p}_curvature.c": curvature, f"{p}_tasks.c": tasks}
 
 
 def _c_source(functions: list[ca.Function], prefix: str, banner: str) -> str:
@@ -239,6 +245,7 @@ def generate_files(spec: RobotSpec, root: Path = ROOT) -> dict[str, str]:
             "state": "x = (q, v); u = tau; matrices dense, column-major",
             "step": "semi-implicit Euler: v' = v + dt * aba(q, v, u), q' = q + dt * v'",
             "frame_jacobian": "J = dh/dq of the frame origin, 3 x nv, world-aligned",
+            "rnea_hessian": "h = d2 (y . rnea(q, v, a)) / d(q, v)2, 2 nv x 2 nv; h_aq = d2 / da dq, rows a",
         },
         "formulation": FORMULATION,
         "functions": functions,

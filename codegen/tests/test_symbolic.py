@@ -7,7 +7,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from hddp_codegen.derivatives import euler_jacobians
+from hddp_codegen.derivatives import euler_jacobians, rnea_hessian
 from hddp_codegen.formulations import step_function
 from hddp_codegen.robots import COMAN, catalog_source, load_reduced
 from hddp_codegen.symbolic import SymbolicModel, UnknownFrameError, UnsupportedJointError
@@ -101,6 +101,8 @@ class Robot:
             + list(self.sym.rnea_derivatives(q, v, a)),
         )
         self.step_jacobians = step_function(self.sym, DT)
+        y = ca.SX.sym("y", nv)
+        self.rnea_hessian = ca.Function("rnea_hessian", [q, v, a, y], list(rnea_hessian(self.sym, q, v, a, y)))
         outs = []
         for name in frames:
             R, p = self.sym.frame_placement(q, name)
@@ -180,6 +182,34 @@ def test_step_jacobians(robot):
         expected = euler_jacobians(pin.aba(m, d, qp, v, tau), da_dq, da_dv, symmetric(Minv), q, v, DT)
         for actual, ref in zip(robot.step_jacobians(np.concatenate([q, v]), tau), expected):
             assert_close(actual, ref)
+
+
+def test_rnea_hessian(robot):
+    """RNEA's second derivatives weighted by y (the step curvature's) against central
+    differences of Pinocchio's analytic computeRNEADerivatives."""
+    m, d = robot.model, robot.data
+    rng = np.random.default_rng(1)
+    nv, h = m.nv, 1e-6
+
+    def weighted(q, v, a, y):  # y^T [dtau/dq, dtau/dv] and M y
+        dq, dv, da = (np.array(r) for r in pin.computeRNEADerivatives(m, d, robot.pin_q(q), v, a))
+        return np.concatenate([y @ dq, y @ dv]), symmetric(da) @ y
+
+    for q, v, a in robot.points[:8]:
+        y = rng.normal(size=nv)
+        K, K_aq = (np.array(r) for r in robot.rnea_hessian(q, v, a, y))
+        expected, expected_aq = np.zeros((2 * nv, 2 * nv)), np.zeros((nv, nv))
+        for j in range(2 * nv):
+            step = np.zeros(2 * nv)
+            step[j] = h
+            (gp, mp), (gm, mm) = (weighted(q + s[:nv], v + s[nv:], a, y) for s in (step, -step))
+            expected[:, j] = (gp - gm) / (2 * h)
+            if j < nv:
+                expected_aq[:, j] = (mp - mm) / (2 * h)
+        scale = max(1.0, np.max(np.abs(expected)))
+        assert np.max(np.abs(K - expected)) <= 1e-6 * scale
+        assert np.max(np.abs(K_aq - expected_aq)) <= 1e-6 * max(1.0, np.max(np.abs(expected_aq)))
+        assert np.max(np.abs(K - K.T)) <= 1e-12 * scale
 
 
 def test_kinematics(robot):

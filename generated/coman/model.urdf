@@ -1,8 +1,8 @@
 <?xml version="1.0"?>
 <!--
-  coman: the lumped model of generated/coman, made by hddp codegen (format 2); do not edit.
+  coman: the lumped model of generated/coman, made by hddp codegen (format 3); do not edit.
   Command: scripts/codegen generate coman
-  Input: models/coman.urdf (sha256 c9e02e08f4121fefba13f5690dc606ee2b8f5bd1d199f2e94c0a28afeabd0ca2), read with Pinocchio 4.1.0.
+  Input: models/coman.urdf (sha256 13fc4acf8e993b0e34c2fede3a9ecef29b9fd6185b1a4ad3442bae959217c59f), read with Pinocchio 4.1.0.
 -->
 <robot name="coman">
   <link name="world"/>

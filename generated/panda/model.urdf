@@ -1,8 +1,8 @@
 <?xml version="1.0"?>
 <!--
-  panda: the lumped model of generated/panda, made by hddp codegen (format 2); do not edit.
+  panda: the lumped model of generated/panda, made by hddp codegen (format 3); do not edit.
   Command: scripts/codegen generate panda
-  Input: models/panda.urdf (sha256 c61a8c60ae13619a3dd1bccf20d58999a9e8aa0fbcd5dc8d03ad8195e1b2c806), read with Pinocchio 4.1.0.
+  Input: models/panda.urdf (sha256 ed79909dec804fa9b82046cae469b7b0e4bca5c9bc5c00ef77afdba9e136e2cd), read with Pinocchio 4.1.0.
 -->
 <robot name="panda">
   <link name="panda_link0"/>

@@ -40,6 +40,28 @@ pub trait DiscreteDynamics: Sync {
         fx: &mut DMatrix<f64>,
         fu: &mut DMatrix<f64>,
     ) -> Result<()>;
+
+    /// The curvature of the step along a costate `w` of `x'`: writes the Hessian of
+    /// `w . f(x, u)` over `z = (x, u)` (`nz x nz`, symmetric, `nz = nx + nu`) into `hessian`,
+    /// given this step's `x_next`, `fx` and `fu` (from [`Self::derivatives`] at `(x, u)`).
+    /// It is what the solver's Lagrangian curvature adds beyond Gauss-Newton
+    /// ([`crate::solver::Settings::lagrangian_curvature`]). `Ok(false)`, nothing written, if the
+    /// system has no exact second derivatives (the default): the solver then takes central
+    /// differences of its Jacobians, `2 nz` calls of [`Self::derivatives`] per step.
+    #[allow(clippy::too_many_arguments)]
+    fn curvature(
+        &self,
+        _ws: &mut Self::Workspace,
+        _x: &[f64],
+        _u: &[f64],
+        _x_next: &[f64],
+        _fx: &DMatrix<f64>,
+        _fu: &DMatrix<f64>,
+        _w: &[f64],
+        _hessian: &mut DMatrix<f64>,
+    ) -> Result<bool> {
+        Ok(false)
+    }
 }
 
 /// Checks that `fx` is `nx x nx` and `fu` is `nx x nu`.

@@ -4,7 +4,9 @@
 //!
 //! Error metric, per function and sample: `max |generated - reference| / max(1, max |reference|)`;
 //! the report keeps the worst sample. Finite differences use [`FD_STEP`] (relative) on every
-//! coordinate of `x = (q, v)` and `u`.
+//! coordinate of `x = (q, v)` and `u`; the RNEA Hessian is checked through the step's curvature
+//! it gives ([`DiscreteDynamics::curvature`]), along random directions and costates, against
+//! second differences of the native step.
 
 use super::Robot;
 use crate::dynamics::{self, DiscreteDynamics, FrameKinematics, SemiImplicitEuler, FD_STEP};
@@ -18,6 +20,12 @@ use rand::{RngExt, SeedableRng};
 pub const VALUE_TOLERANCE: f64 = 1e-12;
 /// Bound on derivatives compared with central finite differences.
 pub const DERIVATIVE_TOLERANCE: f64 = 1e-6;
+/// Bound on the step's curvature `d . (w . d2f/dz2) d` (from the generated RNEA Hessian)
+/// against second differences `w . (f(z + t d) - 2 f(z) + f(z - t d)) / t^2` of the native
+/// step, `t = SECOND_DIFFERENCE_STEP`: truncation `~t^2`, round-off `~1e-16 / t^2`.
+pub const CURVATURE_TOLERANCE: f64 = 1e-4;
+/// Step of those second differences (`d` has entries in [-1, 1]).
+pub const SECOND_DIFFERENCE_STEP: f64 = 2e-4;
 
 /// The worst error of one generated function output.
 #[derive(Clone, Debug)]
@@ -112,6 +120,7 @@ pub fn check_derivatives(robot: Robot, samples: usize, seed: u64) -> Result<Chec
     let (mut xg, mut xn) = (vec![0.0; 2 * n], vec![0.0; 2 * n]);
     let (mut fxg, mut fug) = (DMatrix::zeros(2 * n, 2 * n), DMatrix::zeros(2 * n, n));
     let (mut fxn, mut fun) = (fxg.clone(), fug.clone());
+    let mut hessian = DMatrix::zeros(3 * n, 3 * n);
     for _ in 0..samples {
         let (x, u) = random_state(&model, &mut rng)?;
         generated.step(&mut gws, &x, &u, &mut xg)?;
@@ -133,6 +142,28 @@ pub fn check_derivatives(robot: Robot, samples: usize, seed: u64) -> Result<Chec
             DERIVATIVE_TOLERANCE,
             relative_error(fug.as_slice(), fun.as_slice()),
         );
+        let w: Vec<f64> = (0..2 * n).map(|_| rng.random_range(-1.0..=1.0)).collect();
+        if generated.curvature(&mut gws, &x, &u, &xg, &fxg, &fug, &w, &mut hessian)? {
+            for _ in 0..4 {
+                let dz: Vec<f64> = (0..3 * n).map(|_| rng.random_range(-1.0..=1.0)).collect();
+                let mut along = |t: f64| -> Result<f64> {
+                    let xs: Vec<f64> = (0..2 * n).map(|j| x[j] + t * dz[j]).collect();
+                    let us: Vec<f64> = (0..n).map(|j| u[j] + t * dz[2 * n + j]).collect();
+                    native.step(&mut nws, &xs, &us, &mut xn)?;
+                    Ok(w.iter().zip(&xn).map(|(a, b)| a * b).sum())
+                };
+                let t = SECOND_DIFFERENCE_STEP;
+                let second = (along(t)? - 2.0 * along(0.0)? + along(-t)?) / (t * t);
+                let d = nalgebra::DVector::from_column_slice(&dz);
+                let model = d.dot(&(&hessian * &d));
+                worst.record(
+                    format!("{name}_rnea_hessian.h,h_aq"),
+                    "2nd differences of native step",
+                    CURVATURE_TOLERANCE,
+                    relative_error(&[model], &[second]),
+                );
+            }
+        }
         let mut g = vec![0.0; n];
         robot.gravity(&mut gravity_ws, &x[..n], &mut g)?;
         let gn = dynamics::gravity_torques(&model, &mut data, &x[..n])?;

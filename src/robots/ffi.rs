@@ -72,6 +72,9 @@ pub struct RobotSpec {
     pub step: FunctionSpec,
     /// `(x', fx, fu)`.
     pub derivatives: FunctionSpec,
+    /// `(q, v, a, y) -> (h, h_aq)`: RNEA's second derivatives weighted by `y`, from which
+    /// [`crate::DiscreteDynamics::curvature`] assembles the step's (codegen's `rnea_hessian`).
+    pub curvature: FunctionSpec,
     /// Gravity torques `g(q)`.
     pub gravity: FunctionSpec,
     /// The lumped model the code was generated from (for the native model).

@@ -135,7 +135,7 @@ impl Robot {
 
     /// Every generated function of this robot (for checks and listings).
     pub fn functions(&self) -> Vec<&'static FunctionSpec> {
-        let mut all = vec![&self.spec.step, &self.spec.derivatives, &self.spec.gravity];
+        let mut all = vec![&self.spec.step, &self.spec.derivatives, &self.spec.curvature, &self.spec.gravity];
         for f in self.spec.frames {
             all.push(&f.position);
             all.push(&f.jacobian);
@@ -208,6 +208,15 @@ pub struct RobotDynamics {
 pub struct DynamicsWorkspace {
     step: Workspace,
     derivatives: Workspace,
+    curvature: Workspace,
+    /// The curvature's `a`, `c`, `y` (nv each), `K` over `(q, v)` (2 nv x 2 nv), `K_aq` and
+    /// `K_qa [A_q A_v M^-1]` (nv x 3 nv).
+    accel: Vec<f64>,
+    c: Vec<f64>,
+    y: Vec<f64>,
+    k: DMatrix<f64>,
+    k_aq: DMatrix<f64>,
+    g: DMatrix<f64>,
 }
 
 impl RobotDynamics {
@@ -230,9 +239,17 @@ impl DiscreteDynamics for RobotDynamics {
 
     /// Fails if the compiled code does not match its manifest.
     fn workspace(&self) -> Result<DynamicsWorkspace> {
+        let n = self.robot.nv();
         Ok(DynamicsWorkspace {
             step: self.robot.spec.step.workspace()?,
             derivatives: self.robot.spec.derivatives.workspace()?,
+            curvature: self.robot.spec.curvature.workspace()?,
+            accel: vec![0.0; n],
+            c: vec![0.0; n],
+            y: vec![0.0; n],
+            k: DMatrix::zeros(2 * n, 2 * n),
+            k_aq: DMatrix::zeros(n, n),
+            g: DMatrix::zeros(n, 3 * n),
         })
     }
 
@@ -255,5 +272,85 @@ impl DiscreteDynamics for RobotDynamics {
             &[x, u],
             &mut [x_next, fx.as_mut_slice(), fu.as_mut_slice()],
         )
+    }
+
+    /// Exact, from the generated RNEA Hessian (codegen's `derivatives.rnea_hessian`): with
+    /// `c = dt w_q + w_v`, `y = M^-1 c`, `K` the Hessian of `y . RNEA(q, v, a)` over
+    /// `p = (q, v, a)` and `D = dp/dz = [I 0 0; 0 I 0; A_q A_v M^-1]` (`A = da/d(q, v)`, read
+    /// off `fx` and `fu`: `fx = [.; dt A_q, I + dt A_v]`, `fu = [.; dt M^-1]`), the Hessian is
+    /// `-dt D^T K D`; `K_aa = K_va = 0`, so with `G = K_qa [A_q A_v M^-1]` its blocks are
+    /// `qq: K_qq + G_q + G_q^T`, `qv: K_qv + G_v`, `qu: G_u`, `vv: K_vv`, `vu = uu = 0`.
+    fn curvature(
+        &self,
+        ws: &mut DynamicsWorkspace,
+        x: &[f64],
+        u: &[f64],
+        x_next: &[f64],
+        fx: &DMatrix<f64>,
+        fu: &DMatrix<f64>,
+        w: &[f64],
+        hessian: &mut DMatrix<f64>,
+    ) -> Result<bool> {
+        let (n, nx) = (self.nu(), self.nx());
+        crate::dynamics::check_jacobian_shapes(fx, fu, nx, n)?;
+        crate::error::check_vector("x", x, nx)?;
+        crate::error::check_vector("u", u, n)?;
+        crate::error::check_vector("x_next", x_next, nx)?;
+        crate::error::check_vector("w", w, nx)?;
+        if hessian.shape() != (nx + n, nx + n) {
+            return Err(crate::error::Error::invalid(
+                "curvature buffer",
+                format!("it is {:?}; it must be {}x{}", hessian.shape(), nx + n, nx + n),
+            ));
+        }
+        let dt = self.robot.dt();
+        let (q, v) = x.split_at(n);
+        for j in 0..n {
+            ws.accel[j] = (x_next[n + j] - v[j]) / dt;
+            ws.c[j] = dt * w[j] + w[n + j];
+        }
+        // y = M^-1 c, M^-1 = fu_v / dt.
+        for r in 0..n {
+            ws.y[r] = (0..n).map(|j| fu[(n + r, j)] * ws.c[j]).sum::<f64>() / dt;
+        }
+        let DynamicsWorkspace { curvature, accel, y, k, k_aq, g, .. } = ws;
+        self.robot.spec.curvature.call(curvature, &[q, v, accel, y], &mut [k.as_mut_slice(), k_aq.as_mut_slice()])?;
+        // G = K_aq^T [fx_v, fu_v] / dt - [0, K_aq^T / dt, 0]: K_qa A_q, K_qa A_v, K_qa M^-1.
+        for col in 0..3 * n {
+            for r in 0..n {
+                let mut sum = 0.0;
+                for j in 0..n {
+                    let d = if col < nx { fx[(n + j, col)] } else { fu[(n + j, col - nx)] };
+                    sum += k_aq[(j, r)] * d;
+                }
+                if (n..nx).contains(&col) {
+                    sum -= k_aq[(col - n, r)];
+                }
+                g[(r, col)] = sum / dt;
+            }
+        }
+        hessian.fill(0.0);
+        let s = -dt;
+        for c in 0..nx {
+            for r in 0..nx {
+                let mut h = k[(r, c)];
+                if r < n && c < n {
+                    h += g[(r, c)] + g[(c, r)];
+                } else if r < n {
+                    h += g[(r, c)];
+                } else if c < n {
+                    h += g[(c, r)];
+                }
+                hessian[(r, c)] = s * h;
+            }
+        }
+        for j in 0..n {
+            for r in 0..n {
+                let h = s * g[(r, nx + j)];
+                hessian[(r, nx + j)] = h;
+                hessian[(nx + j, r)] = h;
+            }
+        }
+        Ok(true)
     }
 }

@@ -381,10 +381,10 @@ mod tests {
         let mut calls = 0;
         let err = solver.solve_interruptible(&mut || {
             calls += 1;
-            calls <= 30
+            calls <= 10
         });
         assert!(err.is_err(), "the solve was not interrupted");
-        assert!(solver.log().iter().any(|e| e.pulled), "the pull had not begun after 30 iterations");
+        assert!(solver.log().iter().any(|e| e.pulled), "the pull had not begun after 10 iterations");
         assert_eq!(solver.problem().task_names(), names);
         let (_, costs) = solver.current();
         assert!(costs[1] > 1e-3, "task 2's cost is not its own: {costs:?}");

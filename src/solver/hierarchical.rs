@@ -95,13 +95,6 @@ pub struct Hierarchical {
     /// norm in the free directions at the steps processed so far.
     gradient_in_range: bool,
     grad_scale: Vec<f64>,
-    /// The lowest task's Lagrangian curvature (`lagrangian.rs`): the constraints' part of its
-    /// costate at the next step, the whole costate (or scratch), and scratch.
-    lag_costate: DVector<f64>,
-    lag_w: DVector<f64>,
-    lag_u: DVector<f64>,
-    lag_hessian: DMatrix<f64>,
-    lag_row: DVector<f64>,
     #[cfg(test)]
     pub(crate) fault: Fault,
 }
@@ -176,11 +169,6 @@ impl Hierarchical {
             clamps: Vec::with_capacity(4 * nu),
             gradient_in_range: false,
             grad_scale: vec![0.0; tasks],
-            lag_costate: DVector::zeros(nx),
-            lag_w: DVector::zeros(nx),
-            lag_u: DVector::zeros(nu),
-            lag_hessian: DMatrix::zeros(nx + nu, nx + nu),
-            lag_row: DVector::zeros(nx + nu),
             #[cfg(test)]
             fault: Fault::None,
         }
@@ -198,10 +186,6 @@ impl Hierarchical {
         let tasks = self.vx.len();
         self.gradient_in_range = settings.gradient_in_range;
         self.grad_scale.fill(0.0);
-        match lin.lagrangian.as_ref().filter(|l| l.active) {
-            Some(lag) => self.lag_costate.copy_from(&lag.final_costate),
-            None => self.lag_costate.fill(0.0),
-        }
         for k in 0..tasks {
             self.vx[k].copy_from(&lin.final_[k].x);
             self.stats[k] = TaskStats::default();
@@ -254,12 +238,9 @@ impl Hierarchical {
                 None => {
                     let running = lin.running[k].as_ref().map(|r| &r[i]);
                     q_terms(&mut self.q[k], &self.vx[k], &self.vxx[k], fx, fu, running, &mut self.scratch);
-                    // The lowest task's Lagrangian curvature, with its costate V_x + the
-                    // constraints' part (derivation 6.8).
+                    // The lowest task's Lagrangian curvature (derivation 6.8).
                     if let Some(lag) = lin.lagrangian.as_ref().filter(|l| l.active && k + 1 == tasks) {
-                        self.lag_w.copy_from(&self.vx[k]);
-                        self.lag_w += &self.lag_costate;
-                        lag.add_curvature(i, &self.lag_w, &mut self.q[k], &mut self.lag_hessian, &mut self.lag_row);
+                        lag.add_curvature(i, &mut self.q[k]);
                     }
                     self.lambda_eff[k] = reg[k].lambda * levenberg_scale(&self.vxx[k]);
                 }
@@ -305,14 +286,6 @@ impl Hierarchical {
         }
         policy.gains[i].copy_from(&self.b);
         policy.gains[i].neg_mut();
-        // The constraints' part of the Lagrangian's costate, one step back under the
-        // policy's closed loop: (fx + fu B)^T c.
-        if lin.lagrangian.as_ref().is_some_and(|l| l.active) {
-            self.lag_u.gemv_tr(1.0, fu, &self.lag_costate, 0.0);
-            self.lag_w.gemv_tr(1.0, fx, &self.lag_costate, 0.0);
-            self.lag_w.gemv_tr(1.0, &self.b, &self.lag_u, 1.0);
-            std::mem::swap(&mut self.lag_w, &mut self.lag_costate);
-        }
 
         // Value functions of every task under the policy of the whole hierarchy.
         #[cfg(test)]

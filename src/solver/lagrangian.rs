@@ -9,16 +9,18 @@
 //! null space; on the final pull of Test 2 the true curvature of the effort along its step was
 //! 5 to 9 times its model's, and the line search cut the step to 1/4 or 1/8 in every
 //! iteration. The model here is the Lagrangian of its subproblem, `E(U) + nu^T r(x_N(U))`,
-//! as in DDP with its second-order terms:
+//! with the second-order terms of Newton's method in the controls (Pantoja's stagewise
+//! Newton):
 //! - the multipliers solve the least-squares stationarity `min |grad_U E + J^T nu|`,
 //!   `J = dr(x_N)/dU`, by adjoint sweeps through the linearization ([`Lagrangian::multipliers`]);
-//! - the Lagrangian's costate is the task's value gradient `V_x` plus the constraints' part,
-//!   `J_x^T nu` at `x_N` carried back under the policy's closed loop (`(fx + fu B)^T`), kept
-//!   apart so that the task's gradient, and with it its first-order step, are unchanged;
-//! - its model at step `i` gains `w . d2f/dz2` (`z = (x, u)`, `w` that costate at `i + 1`), from
-//!   central differences of the exact Jacobians ([`Lagrangian::differentiate`]). The residuals'
-//!   own curvature (`nu . d2r/dx_N2`) is not added: it is zero for the final pull's target,
-//!   which is linear in the state.
+//! - the Lagrangian's adjoint, `lambda_N = E_x(x_N) + J_x^T nu`, `lambda_i = E_x(x_i) +
+//!   fx_i^T lambda_{i+1}`, weighs the dynamics' second derivatives: the model at step `i`
+//!   gains `lambda_{i+1} . d2f/dz2` (`z = (x, u)`), exact where the dynamics have them
+//!   ([`DiscreteDynamics::curvature`]: the generated robots), else from central differences
+//!   of the exact Jacobians ([`Lagrangian::differentiate`]). The task's gradient, and with it
+//!   its first-order step, are unchanged. The residuals' own curvature
+//!   (`nu . d2r/dx_N2`) is not added: it is zero for the final pull's target, which is
+//!   linear in the state.
 
 use super::linalg::{ridged_solve, transpose_into};
 use super::parallel::{lock, Disjoint, Workers};
@@ -45,8 +47,10 @@ pub(crate) struct Lagrangian {
     pub(crate) weight: f64,
     /// `J_x^T nu`: the constraints' part of the Lagrangian's costate at `x_N`.
     pub(crate) final_costate: DVector<f64>,
-    /// Per step and per coordinate `j` of `z = (x, u)`: `d [fx fu] / dz_j`, `nx x (nx + nu)`.
-    second: Vec<Vec<DMatrix<f64>>>,
+    /// Per step `i`: the Lagrangian's adjoint at the next step, `lambda_{i+1}`.
+    adjoints: Vec<DVector<f64>>,
+    /// Per step `i`: `lambda_{i+1} . d2f/dz2`, `nz x nz`, symmetric.
+    hessians: Vec<DMatrix<f64>>,
     /// The differences' scratch, one per thread of the linearization.
     scratch: Vec<Mutex<Differences>>,
     /// Per task position, a final residual and its Jacobian for each residual length seen
@@ -74,7 +78,8 @@ impl Lagrangian {
             active: false,
             weight: 1.0,
             final_costate: DVector::zeros(nx),
-            second: vec![vec![DMatrix::zeros(nx, nz); nz]; horizon],
+            adjoints: vec![DVector::zeros(nx); horizon],
+            hessians: vec![DMatrix::zeros(nz, nz); horizon],
             scratch: (0..threads).map(|_| Mutex::new(Differences::new(nx, nu))).collect(),
             buffers: Vec::new(),
             jt: DMatrix::zeros(nx, 0),
@@ -87,8 +92,9 @@ impl Lagrangian {
         }
     }
 
-    /// The dynamics' second derivatives at every step of `traj`, by central differences of
-    /// the exact Jacobians along each coordinate of `z = (x, u)`, the steps shared out to
+    /// The dynamics' curvature along the adjoint at every step of `traj` (after
+    /// [`Self::multipliers`]), exact where `dynamics` has it, else by central differences of
+    /// the Jacobians `fx`, `fu` along each coordinate of `z = (x, u)`; the steps shared out to
     /// `workers`' threads like the Jacobians (each thread with its own scratch: the same bits
     /// for any thread count).
     pub(crate) fn differentiate<D: DiscreteDynamics>(
@@ -96,12 +102,19 @@ impl Lagrangian {
         workers: &Workers<D>,
         dynamics: &D,
         traj: &Trajectory,
+        fx: &[DMatrix<f64>],
+        fu: &[DMatrix<f64>],
     ) -> Result<()> {
-        let (second, scratch) = (Disjoint::new(&mut self.second), &self.scratch);
+        let (hessians, scratch, adjoints) = (Disjoint::new(&mut self.hessians), &self.scratch, &self.adjoints);
         workers.for_each_step(traj.controls.len(), &|t, slot, i| {
             // SAFETY: `for_each_step` hands out each step once.
-            let out = unsafe { second.get(i) };
-            lock(&scratch[t]).step(dynamics, &mut slot.ws, &traj.states[i], &traj.controls[i], out)
+            let out = unsafe { hessians.get(i) };
+            let (x, u, w) = (traj.states[i].as_slice(), traj.controls[i].as_slice(), adjoints[i].as_slice());
+            let next = traj.states[i + 1].as_slice();
+            if !dynamics.curvature(&mut slot.ws, x, u, next, &fx[i], &fu[i], w, out)? {
+                lock(&scratch[t]).step(dynamics, &mut slot.ws, x, u, w, out)?;
+            }
+            Ok(())
         })
     }
 
@@ -191,48 +204,27 @@ impl Lagrangian {
             return Ok(false);
         }
         self.final_costate.gemv(1.0, &self.jt.columns(0, d), &self.rhs.view((0, 0), (d, 1)).column(0), 0.0);
+        // The Lagrangian's adjoint, backwards from lambda_N = E_x(x_N) + J_x^T nu.
+        let [lambda, lambda_prev] = &mut self.costate;
+        lambda.copy_from(&final_.x);
+        *lambda += &self.final_costate;
+        for i in (0..fx.len()).rev() {
+            self.adjoints[i].copy_from(lambda);
+            lambda_prev.gemv_tr(1.0, &fx[i], lambda, 0.0);
+            if let Some(running) = running {
+                *lambda_prev += &running[i].x;
+            }
+            std::mem::swap(lambda, lambda_prev);
+        }
         Ok(true)
     }
 
-    /// Adds `weight * w . d2f/dz2` at step `i` to the quadratic model `q` (`w`: the
-    /// Lagrangian's costate at step `i + 1`), symmetrised; `hessian` (`nz x nz`) and `row`
-    /// (`nz`) are scratch.
-    pub(crate) fn add_curvature(
-        &self,
-        i: usize,
-        w: &DVector<f64>,
-        q: &mut Quadratic,
-        hessian: &mut DMatrix<f64>,
-        row: &mut DVector<f64>,
-    ) {
-        let nx = self.nx;
-        let nz = nx + self.nu;
-        for (j, d) in self.second[i].iter().enumerate() {
-            row.gemv_tr(1.0, d, w, 0.0);
-            hessian.row_mut(j).tr_copy_from(row);
-        }
-        let half = 0.5 * self.weight;
-        for c in 0..nz {
-            for r in c..nz {
-                let h = half * (hessian[(r, c)] + hessian[(c, r)]);
-                match (r < nx, c < nx) {
-                    (true, true) => {
-                        q.xx[(r, c)] += h;
-                        if r != c {
-                            q.xx[(c, r)] += h;
-                        }
-                    }
-                    (false, true) => q.ux[(r - nx, c)] += h,
-                    (false, false) => {
-                        q.uu[(r - nx, c - nx)] += h;
-                        if r != c {
-                            q.uu[(c - nx, r - nx)] += h;
-                        }
-                    }
-                    (true, false) => unreachable!("r >= c"),
-                }
-            }
-        }
+    /// Adds `weight * lambda_{i+1} . d2f/dz2` of step `i` to the quadratic model `q`.
+    pub(crate) fn add_curvature(&self, i: usize, q: &mut Quadratic) {
+        let (nx, h, weight) = (self.nx, &self.hessians[i], self.weight);
+        q.xx.zip_apply(&h.view((0, 0), (nx, nx)), |e, v| *e += weight * v);
+        q.ux.zip_apply(&h.view((nx, 0), (self.nu, nx)), |e, v| *e += weight * v);
+        q.uu.zip_apply(&h.view((nx, nx), (self.nu, self.nu)), |e, v| *e += weight * v);
     }
 }
 
@@ -256,20 +248,21 @@ impl Differences {
         }
     }
 
-    /// `out[j] = d [fx fu] / dz_j` at `(x, u)` for every coordinate `j` of `z = (x, u)`, by
-    /// central differences of the exact Jacobians (step `STEP max(1, |z_j|)`).
+    /// `out = w . d2f/dz2` at `(x, u)`: row `j` is `w . d [fx fu] / dz_j` by central
+    /// differences of the exact Jacobians (step `STEP max(1, |z_j|)`), then symmetrised.
     fn step<D: DiscreteDynamics>(
         &mut self,
         dynamics: &D,
         ws: &mut D::Workspace,
-        x: &DVector<f64>,
-        u: &DVector<f64>,
-        out: &mut [DMatrix<f64>],
+        x: &[f64],
+        u: &[f64],
+        w: &[f64],
+        out: &mut DMatrix<f64>,
     ) -> Result<()> {
         let (nx, nu) = (self.x.len(), self.u.len());
-        self.x.copy_from_slice(x.as_slice());
-        self.u.copy_from_slice(u.as_slice());
-        for (j, d) in out.iter_mut().enumerate().take(nx + nu) {
+        self.x.copy_from_slice(x);
+        self.u.copy_from_slice(u);
+        for j in 0..nx + nu {
             let at = if j < nx { self.x[j] } else { self.u[j - nx] };
             let h = STEP * at.abs().max(1.0);
             for (s, sign) in [1.0, -1.0].into_iter().enumerate() {
@@ -283,8 +276,20 @@ impl Differences {
                 self.u[j - nx] = at;
             }
             let inv = 0.5 / h;
-            d.columns_mut(0, nx).zip_zip_apply(&self.fx[0], &self.fx[1], |e, p, m| *e = (p - m) * inv);
-            d.columns_mut(nx, nu).zip_zip_apply(&self.fu[0], &self.fu[1], |e, p, m| *e = (p - m) * inv);
+            for c in 0..nx + nu {
+                let (plus, minus) = match c < nx {
+                    true => (self.fx[0].column(c), self.fx[1].column(c)),
+                    false => (self.fu[0].column(c - nx), self.fu[1].column(c - nx)),
+                };
+                out[(j, c)] = (0..nx).map(|r| w[r] * (plus[r] - minus[r])).sum::<f64>() * inv;
+            }
+        }
+        for c in 0..nx + nu {
+            for r in c + 1..nx + nu {
+                let mean = 0.5 * (out[(r, c)] + out[(c, r)]);
+                out[(r, c)] = mean;
+                out[(c, r)] = mean;
+            }
         }
         Ok(())
     }
@@ -295,35 +300,37 @@ mod tests {
     use super::*;
     use crate::solver::final_optimum::tests::example;
 
-    /// CoMan's dynamics, a state (q, v) and controls away from zero, where the arm is
-    /// nonlinear, and the second derivatives there.
-    fn differentiated() -> (crate::problem::Problem<crate::robots::RobotDynamics>, Vec<f64>, Vec<f64>, Lagrangian) {
+    /// CoMan's dynamics at a state (q, v) and controls away from zero, where the arm is
+    /// nonlinear, a costate `w`, and the curvature `w . d2f/dz2` there: exact (generated) and
+    /// by central differences of the Jacobians.
+    #[allow(clippy::type_complexity)]
+    fn curvatures(
+    ) -> (crate::problem::Problem<crate::robots::RobotDynamics>, Vec<f64>, Vec<f64>, Vec<f64>, DMatrix<f64>, DMatrix<f64>)
+    {
         let problem = example("test1").problem().unwrap();
         let dynamics = &problem.dynamics;
         let (nx, nu) = (dynamics.nx(), dynamics.nu());
         let nq = nx / 2;
         let x: Vec<f64> = (0..nx).map(|j| (0.7 * j as f64).sin() * if j < nq { 0.6 } else { 8.0 }).collect();
         let u: Vec<f64> = (0..nu).map(|j| 3.0 * (1.3 * j as f64).cos()).collect();
-        let mut lag = Lagrangian::new(nx, nu, 1, 1);
-        let mut traj = Trajectory::zeros(nx, nu, 1);
-        traj.states[0].copy_from_slice(&x);
-        traj.controls[0].copy_from_slice(&u);
-        lag.differentiate(&Workers::new(dynamics, 1).unwrap(), dynamics, &traj).unwrap();
-        (problem, x, u, lag)
+        let w: Vec<f64> = (0..nx).map(|j| (2.1 * j as f64).cos()).collect();
+        let mut ws = dynamics.workspace().unwrap();
+        let (mut next, mut fx, mut fu) = (vec![0.0; nx], DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nu));
+        dynamics.derivatives(&mut ws, &x, &u, &mut next, &mut fx, &mut fu).unwrap();
+        let (mut exact, mut differenced) = (DMatrix::zeros(nx + nu, nx + nu), DMatrix::zeros(nx + nu, nx + nu));
+        assert!(dynamics.curvature(&mut ws, &x, &u, &next, &fx, &fu, &w, &mut exact).unwrap());
+        Differences::new(nx, nu).step(dynamics, &mut ws, &x, &u, &w, &mut differenced).unwrap();
+        (problem, x, u, w, exact, differenced)
     }
 
     #[test]
     fn the_dynamics_curvature_matches_second_differences_of_the_next_state() {
-        // An independent check: d^T (w . d2f/dz2) d from the Jacobians' differences against
+        // An independent check of both: d^T (w . d2f/dz2) d against
         // w . (f(z + t d) - 2 f(z) + f(z - t d)) / t^2 from the next states alone.
-        let (problem, x, u, lag) = differentiated();
+        let (problem, x, u, w, exact, differenced) = curvatures();
         let dynamics = &problem.dynamics;
         let (nx, nu) = (dynamics.nx(), dynamics.nu());
         let mut ws = dynamics.workspace().unwrap();
-        let w = DVector::from_fn(nx, |j, _| (2.1 * j as f64).cos());
-        let mut q = Quadratic::zeros(nx, nu);
-        let (mut hessian, mut row) = (DMatrix::zeros(nx + nu, nx + nu), DVector::zeros(nx + nu));
-        lag.add_curvature(0, &w, &mut q, &mut hessian, &mut row);
         let next = |ws: &mut _, dz: &[f64], t: f64| -> DVector<f64> {
             let xs: Vec<f64> = (0..nx).map(|j| x[j] + t * dz[j]).collect();
             let us: Vec<f64> = (0..nu).map(|j| u[j] + t * dz[nx + j]).collect();
@@ -331,38 +338,36 @@ mod tests {
             dynamics.step(ws, &xs, &us, &mut out).unwrap();
             DVector::from_vec(out)
         };
+        let w = DVector::from_vec(w);
         for seed in 0..4 {
-            let dz: Vec<f64> = (0..nx + nu).map(|j| (0.37 * (j + 5 * seed) as f64).sin()).collect();
-            let (dx, du) = (DVector::from_column_slice(&dz[..nx]), DVector::from_column_slice(&dz[nx..]));
-            let model = dx.dot(&(&q.xx * &dx)) + 2.0 * du.dot(&(&q.ux * &dx)) + du.dot(&(&q.uu * &du));
+            let dz = DVector::from_fn(nx + nu, |j, _| (0.37 * (j + 5 * seed) as f64).sin());
             let t = 1e-3;
-            let second = (next(&mut ws, &dz, t) - 2.0 * next(&mut ws, &dz, 0.0) + next(&mut ws, &dz, -t)) / (t * t);
+            let second = (next(&mut ws, dz.as_slice(), t) - 2.0 * next(&mut ws, dz.as_slice(), 0.0)
+                + next(&mut ws, dz.as_slice(), -t))
+                / (t * t);
             let direct = w.dot(&second);
-            assert!((model - direct).abs() <= 1e-4 * direct.abs().max(1e-3), "seed {seed}: {model} against {direct}");
+            for (what, h) in [("exact", &exact), ("differenced", &differenced)] {
+                let model = dz.dot(&(h * &dz));
+                assert!(
+                    (model - direct).abs() <= 1e-4 * direct.abs().max(1e-3),
+                    "{what}, seed {seed}: {model} against {direct}"
+                );
+            }
         }
     }
 
     #[test]
-    fn the_curvature_is_symmetric_and_the_controls_enter_the_arm_linearly() {
-        // ABA is affine in the torques: d2f/du2 = 0 (measured exactly 0, the differences of
-        // equal Jacobians; held to 1e-9 of the scale), and the mixed derivatives agree in
-        // either order.
-        let (problem, _, _, lag) = differentiated();
-        let (nx, nu) = (problem.dynamics.nx(), problem.dynamics.nu());
-        let d = &lag.second[0];
-        let (mut asymmetry, mut scale, mut uu) = (0.0_f64, 0.0_f64, 0.0_f64);
-        for j in 0..nx + nu {
-            for c in 0..nx + nu {
-                for r in 0..nx {
-                    asymmetry = asymmetry.max((d[j][(r, c)] - d[c][(r, j)]).abs());
-                    scale = scale.max(d[j][(r, c)].abs());
-                    if j >= nx && c >= nx {
-                        uu = uu.max(d[j][(r, c)].abs());
-                    }
-                }
-            }
-        }
-        assert!(asymmetry <= 1e-8 * scale, "asymmetry {asymmetry:e} of {scale:e}");
-        assert!(scale > 0.0 && uu <= 1e-9 * scale, "d2f/du2 {uu:e} of {scale:e}");
+    fn the_exact_curvature_is_the_differences_and_the_controls_enter_the_arm_linearly() {
+        // The generated RNEA Hessian assembled against central differences of the generated
+        // Jacobians (measured 1e-9 of the scale); ABA is affine in the torques, so d2f/du2 is
+        // exactly 0 in the exact curvature, and the assembly is symmetric.
+        let (problem, _, _, _, exact, differenced) = curvatures();
+        let nx = problem.dynamics.nx();
+        let scale = exact.amax();
+        assert!(scale > 0.0);
+        let gap = (&exact - &differenced).amax();
+        assert!(gap <= 1e-7 * scale, "exact and differenced differ by {gap:e} of {scale:e}");
+        assert_eq!(exact.view((nx, nx), (nx / 2, nx / 2)).amax(), 0.0, "d2f/du2");
+        assert!((&exact - exact.transpose()).amax() <= 1e-14 * scale);
     }
 }

@@ -123,7 +123,7 @@ impl Linearization {
             let running = self.running[low].as_deref();
             lag.active = lag.multipliers(&mut problem.tasks, x_n, &self.fx, &self.fu, running, &self.final_[low])?;
             if lag.active {
-                lag.differentiate(workers, &problem.dynamics, traj)?;
+                lag.differentiate(workers, &problem.dynamics, traj, &self.fx, &self.fu)?;
             }
         }
         Ok(())

@@ -136,8 +136,8 @@ pub struct Settings {
     /// optimum of the tasks it pulls, solved from the nominal's final state, leaves one of them
     /// outside `tol_abs` (they conflict) and no task sits above them (`docs/hddp-derivation.md`
     /// section 6.7). It skips the free iterations, whose first steps put the reaches on the last
-    /// controls: with `lagrangian_curvature` Tests 1 and 2 converge in 32 iterations instead of
-    /// 50 and 133, and 40 of Table I's first 40 trials instead of 22 (`docs/results.md`). The static optimum is
+    /// controls: with `lagrangian_curvature` Tests 1 and 2 converge in 26 and 25 iterations
+    /// instead of 50 and 133, and 40 of Table I's first 40 trials instead of 22 (`docs/results.md`). The static optimum is
     /// then the one nearest the first iterate, which can be a worse local optimum than the free
     /// iterations reach (measured: a torso reach below two met wrist reaches ended at 3.3e-2
     /// m^2 against 8.5e-3). On by default; without it the pull begins only once the tasks
@@ -145,14 +145,17 @@ pub struct Settings {
     pub pull_early: bool,
     /// Whether the lowest task (the effort), once every task above it is within `tol_abs`,
     /// steps with the curvature of its Lagrangian instead of Gauss-Newton's: the multipliers
-    /// of the final least-squares tasks above it and DDP's second-order dynamics terms, by
-    /// central differences of the exact Jacobians (`docs/hddp-derivation.md` section 6.8).
+    /// of the final least-squares tasks above it and the dynamics' second derivatives weighted
+    /// by the Lagrangian's adjoint, Newton's terms (`docs/hddp-derivation.md` section 6.8),
+    /// exact where the dynamics have them ([`crate::DiscreteDynamics::curvature`]: the
+    /// generated robots), else by central differences of the exact Jacobians.
     /// Halved where it leaves the task's model indefinite, Gauss-Newton after four halvings.
     /// Only while the final pull stands in (its target is linear in the state; with met
     /// reaches the model would lack their own curvature). HDDP's pass only (iLQR and dense POC
     /// ignore it). On by default: it shortens the pulled phase of the paper's conflicting tests
-    /// (`docs/results.md`); a linearization with it costs `2 (nx + nu)` more Jacobian
-    /// evaluations per step.
+    /// (Table I: 36 and 39 iterations on average instead of 75 and 96, `docs/results.md`); a
+    /// linearization with it costs one generated RNEA Hessian per step (21 us on CoMan), or
+    /// `2 (nx + nu)` more Jacobian evaluations per step without one.
     pub lagrangian_curvature: bool,
     /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
     /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
