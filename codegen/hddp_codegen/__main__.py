@@ -130,6 +130,17 @@ def cmd_reference(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_reach(args: argparse.Namespace) -> int:
+    from .reach import reach_optimum
+
+    best = reach_optimum(args.robot, args.frame, args.target, args.starts, args.seed, args.within_limits)
+    joints = "within the URDF's position limits" if args.within_limits else "without joint limits"
+    print(f"{args.robot} {args.frame}, target {list(args.target)} m, {joints}, best of {best.starts} starts:")
+    print(f"  min |h(q) - t|^2 = {best.cost:.4e} m^2 ({1e3 * best.distance:.3f} mm), frame at {best.position.round(4).tolist()} m")
+    print("  q = " + " ".join(f"{v:.4f}" for v in best.q))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="scripts/codegen", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -180,6 +191,20 @@ def main(argv: list[str] | None = None) -> int:
                    help="start the cascade from the controls of a solution (hddp solve --out, or a reference) instead "
                    "of the problem's initial controls: a local lexicographic optimum near it (one problem only)")
     p.set_defaults(run=cmd_reference)
+
+    p = sub.add_parser(
+        "reach",
+        help="how close a frame can get to a target at all (static optimum over every posture, IPOPT)",
+        description="The least |h(q) - t|^2 of a frame of a generated robot over its postures: the floor under a "
+        "reaching task's cost, solved by IPOPT from random postures on the generated code's kinematics.",
+    )
+    p.add_argument("robot", help="a generated robot (generated/<robot>/)")
+    p.add_argument("frame", help="the task frame")
+    p.add_argument("target", nargs=3, type=float, metavar=("X", "Y", "Z"), help="target, m, world frame")
+    p.add_argument("--starts", type=int, default=40, help="random starting postures (default 40)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the starting postures (default 0)")
+    p.add_argument("--within-limits", action="store_true", help="bound each joint by the URDF's position limits")
+    p.set_defaults(run=cmd_reach)
 
     args = parser.parse_args(argv)
     try:

@@ -202,7 +202,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         // The pull's hierarchy is compatible: no floor (with one, the damped target keeps rank
         // at every step and leaves the lowest task no direction: measured, the effort of Test 1
         // did not move in 50 pulled iterations with lambda_min = 1e-2).
-        let pulling = self.pull.as_ref().is_some_and(|p| p.pulling());
+        let pulling = self.pulling();
         let released = pulling || (self.settled && settings.release_floor);
         let floor = if released { 0.0 } else { settings.lambda_min };
         self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init, floor));
@@ -330,6 +330,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self
     }
 
+    /// Whether the final pull stands in for its tasks now.
+    fn pulling(&self) -> bool {
+        self.pull.as_ref().is_some_and(|p| p.pulling())
+    }
+
     /// Whether the next linearization gives the lowest task its Lagrangian curvature: while the
     /// final pull stands in (its target is linear in the state, so the constraints add no
     /// curvature of their own: with met reaches instead, whose curvature the model lacks, 19
@@ -342,7 +347,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let tol = self.settings.tol_abs;
         let locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
         let running = self.problem.tasks.last().is_some_and(|t| t.timing().running());
-        let pulling = self.pull.as_ref().is_some_and(|p| p.pulling());
+        let pulling = self.pulling();
         if let Some(lag) = &mut self.lin.lagrangian {
             let higher = 0..self.costs.len() - 1;
             lag.active = pulling && running && !locked && !higher.is_empty() && !any_unmet(&self.costs, &higher, tol);
@@ -353,7 +358,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// Which tasks shift their target onto their tolerance at the next linearization: once the
     /// higher tasks have settled, a satisfied final least-squares task above an unsatisfied one.
     fn mark_shifts(&mut self) {
-        let pulling = self.pull.as_ref().is_some_and(|p| p.pulling());
+        let pulling = self.pulling();
         let (settled, tol, costs) = (self.settled && !pulling, self.settings.tol_abs, &self.costs);
         for lin in [&mut self.lin, self.search.restoration_lin()] {
             if let Some(slack) = &mut lin.slack {
@@ -624,7 +629,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         };
         entry.time = t0.elapsed();
         entry.locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
-        entry.pulled = self.pull.as_ref().is_some_and(|p| p.pulling());
+        entry.pulled = self.pulling();
         entry.task_costs.copy_from_slice(&entry.costs);
         if let Some(pull) = self.pull.as_mut().filter(|p| p.pulling()) {
             pull.own_costs(self.nominal.states[self.problem.horizon].as_slice(), &mut entry.task_costs)?;
