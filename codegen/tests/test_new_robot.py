@@ -68,7 +68,7 @@ def test_a_new_urdf_is_generated_built_and_checked(tmp_path):
     assert run.returncode == 0, run.stdout + run.stderr
     rows = {line.split()[0]: line.split()[-1] for line in run.stdout.splitlines()[2:] if line.strip()}
     expected = ["synth_step.x_next", "synth_step_derivatives.x_next", "synth_step_derivatives.fx", "synth_step_derivatives.fu",
-                "synth_gravity.g"]
+                "synth_rnea_hessian.h,h_aq", "synth_gravity.g"]
     for frame in FRAMES:
         expected += [f"synth_{frame}_position.h", f"synth_{frame}_jacobian.h", f"synth_{frame}_jacobian.J"]
     assert sorted(rows) == sorted(expected), run.stdout
