@@ -420,7 +420,7 @@ fn the_early_pull_converges_the_conflicting_tests_within_thirty_iterations() {
     // converges after 26 iterations (effort 0.865, reference 0.684), Test 2 after 25 (0.878,
     // reference 0.750), with the reaches where the late pull takes them (task 2 2.1e-5 above the
     // reference's stage optimum, relative, the price of task 1 at 0.98 of its tolerance; Test
-    // 2's task 3 0.13% above the reference's). The late pull: 50 and 133 iterations; the
+    // 2's task 3 0.13% above the reference's). The late pull: 42 and 93 iterations; the
     // curvature weighted by DDP's value gradient, by central differences: 32 and 32.
     for (name, effort_ratio, task3) in [("test1", 1.3, None), ("test2", 1.2, Some(0.002))] {
         let (mut spec, reference) = load(name);
@@ -523,9 +523,9 @@ fn the_lowest_tasks_lagrangian_curvature_shortens_the_final_pull_to_the_same_opt
     // With `final_pull` and `lagrangian_curvature`: once the pull's target is met, the effort
     // steps with the curvature of its Lagrangian (the target's multipliers, the dynamics' second
     // derivatives) instead of Gauss-Newton's, whose curvature along its step was 5 to 9 times
-    // too low there (docs/hddp-derivation.md 6.8). Measured: Test 1 converges after 50
-    // iterations instead of 66, Test 2 after 133 instead of 270, at the same costs (the late
-    // pull, `pull_early` off).
+    // too low there (docs/hddp-derivation.md 6.8). Measured: Test 1 converges after 42
+    // iterations instead of 66, Test 2 after 93 instead of 270, at the same costs (the late
+    // pull, `pull_early` off; 50 and 133 with the first form of the curvature).
     for name in ["test1", "test2"] {
         let (mut spec, _) = load(name);
         unpulled(&mut spec);

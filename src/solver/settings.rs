@@ -137,7 +137,7 @@ pub struct Settings {
     /// outside `tol_abs` (they conflict) and no task sits above them (`docs/hddp-derivation.md`
     /// section 6.7). It skips the free iterations, whose first steps put the reaches on the last
     /// controls: with `lagrangian_curvature` Tests 1 and 2 converge in 26 and 25 iterations
-    /// instead of 50 and 133, and 40 of Table I's first 40 trials instead of 22 (`docs/results.md`). The static optimum is
+    /// instead of 42 and 93, and 40 of Table I's first 40 trials instead of 22 (`docs/results.md`). The static optimum is
     /// then the one nearest the first iterate, which can be a worse local optimum than the free
     /// iterations reach (measured: a torso reach below two met wrist reaches ended at 3.3e-2
     /// m^2 against 8.5e-3). On by default; without it the pull begins only once the tasks
