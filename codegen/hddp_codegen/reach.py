@@ -20,6 +20,8 @@ import numpy as np
 import pinocchio as pin
 
 from .fixtures import pinocchio_q
+from .generate import joint_limits
+from .reference import generated_robots
 from .robots import ROOT, RobotError
 from .symbolic import SymbolicModel, UnknownFrameError
 
@@ -45,9 +47,9 @@ class ReachOptimum:
 def reach_optimum(robot: str, frame: str, target, starts: int = STARTS, seed: int = 0,
                   within_limits: bool = False) -> ReachOptimum:
     """The least ``|h(q) - t|^2`` of ``frame`` over the postures of ``robot`` (module docs)."""
+    if robot not in generated_robots():
+        raise RobotError(f"robot '{robot}' is not generated; give one of {', '.join(generated_robots())} (scripts/codegen generate adds one)")
     urdf = ROOT / "generated" / robot / "model.urdf"
-    if not urdf.is_file():
-        raise RobotError(f"robot '{robot}' is not generated (no {urdf.relative_to(ROOT)}); see scripts/codegen generate")
     target = np.asarray(target, dtype=float)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
         raise RobotError(f"target {target.tolist()}: give three finite numbers (m, world frame)")
@@ -63,8 +65,9 @@ def reach_optimum(robot: str, frame: str, target, starts: int = STARTS, seed: in
     solver = ca.nlpsol("reach", "ipopt", {"x": q, "f": ca.sumsqr(h - ca.DM(target))},
                        {"ipopt.print_level": 0, "print_time": 0, "ipopt.tol": 1e-14, "ipopt.sb": "yes",
                         "ipopt.bound_relax_factor": 0.0})
-    lower = np.array([j.lower if within_limits and j.lower is not None else -np.inf for j in _limits(model)])
-    upper = np.array([j.upper if within_limits and j.upper is not None else np.inf for j in _limits(model)])
+    limits = joint_limits(model)
+    lower = np.array([j["lower"] if within_limits and j["lower"] is not None else -np.inf for j in limits])
+    upper = np.array([j["upper"] if within_limits and j["upper"] is not None else np.inf for j in limits])
     low, high = np.maximum(lower, -np.pi), np.minimum(upper, np.pi)
     rng = np.random.default_rng(seed)
     best = None
@@ -77,19 +80,3 @@ def reach_optimum(robot: str, frame: str, target, starts: int = STARTS, seed: in
     pin.framesForwardKinematics(model, data, pinocchio_q(model, best[1]))
     position = np.array(data.oMf[model.getFrameId(frame)].translation)
     return ReachOptimum(float(np.sum((position - target) ** 2)), best[1], position, starts)
-
-
-@dataclass(frozen=True)
-class _Range:
-    lower: float | None
-    upper: float | None
-
-
-def _limits(model: pin.Model) -> list[_Range]:
-    """Each joint's URDF position range (``None`` where unbounded), in the model's order."""
-    out = []
-    for joint in list(model.joints)[1:]:
-        lo, hi = model.lowerPositionLimit[joint.idx_q], model.upperPositionLimit[joint.idx_q]
-        finite = joint.nq == 1 and math.isfinite(lo) and math.isfinite(hi) and abs(lo) < 1e300 and abs(hi) < 1e300
-        out.append(_Range(float(lo), float(hi)) if finite else _Range(None, None))
-    return out

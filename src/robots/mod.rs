@@ -209,10 +209,9 @@ pub struct DynamicsWorkspace {
     step: Workspace,
     derivatives: Workspace,
     curvature: Workspace,
-    /// The curvature's `a`, `c`, `y` (nv each), `K` over `(q, v)` (2 nv x 2 nv), `K_aq` and
+    /// The curvature's `a`, `y` (nv each), `K` over `(q, v)` (2 nv x 2 nv), `K_aq` and
     /// `K_qa [A_q A_v M^-1]` (nv x 3 nv).
     accel: Vec<f64>,
-    c: Vec<f64>,
     y: Vec<f64>,
     k: DMatrix<f64>,
     k_aq: DMatrix<f64>,
@@ -245,7 +244,6 @@ impl DiscreteDynamics for RobotDynamics {
             derivatives: self.robot.spec.derivatives.workspace()?,
             curvature: self.robot.spec.curvature.workspace()?,
             accel: vec![0.0; n],
-            c: vec![0.0; n],
             y: vec![0.0; n],
             k: DMatrix::zeros(2 * n, 2 * n),
             k_aq: DMatrix::zeros(n, n),
@@ -307,11 +305,10 @@ impl DiscreteDynamics for RobotDynamics {
         let (q, v) = x.split_at(n);
         for j in 0..n {
             ws.accel[j] = (x_next[n + j] - v[j]) / dt;
-            ws.c[j] = dt * w[j] + w[n + j];
         }
-        // y = M^-1 c, M^-1 = fu_v / dt.
+        // y = M^-1 c with c = dt w_q + w_v and M^-1 = fu_v / dt.
         for r in 0..n {
-            ws.y[r] = (0..n).map(|j| fu[(n + r, j)] * ws.c[j]).sum::<f64>() / dt;
+            ws.y[r] = (0..n).map(|j| fu[(n + r, j)] * (dt * w[j] + w[n + j])).sum::<f64>() / dt;
         }
         let DynamicsWorkspace { curvature, accel, y, k, k_aq, g, .. } = ws;
         self.robot.spec.curvature.call(curvature, &[q, v, accel, y], &mut [k.as_mut_slice(), k_aq.as_mut_slice()])?;
