@@ -1,5 +1,5 @@
 //! The solvers on the paper's Test 2 (CoMan, N = 50, K = 4: three reaches and effort):
-//! one linearization (on one and two threads), one backward pass (also with torque bounds,
+//! one linearization (on one and two threads, also pulled, with the Lagrangian curvature), one backward pass (also with torque bounds,
 //! and with `gradient_in_range`), one forward pass, and whole solves.
 //! `cargo bench --bench solver`.
 
@@ -38,7 +38,9 @@ fn bench(c: &mut Criterion) {
     g.bench_function("forward_pass", |b| b.iter(|| ilqr.forward_pass(&[0.0]).unwrap()[0]));
     g.finish();
 
-    // The same linearization on 1 and 2 threads (Settings::threads), in the same run.
+    // The same linearization on 1 and 2 threads (Settings::threads), in the same run: at the
+    // start, and at the first iterate whose linearization includes the effort's Lagrangian
+    // curvature (the final pull's target met: iteration 18 of 25).
     let mut g = c.benchmark_group("test2_linearize_threads");
     for threads in [1, 2] {
         let st = Settings::builder().threads(threads).build().unwrap();
@@ -47,6 +49,10 @@ fn bench(c: &mut Criterion) {
                 .unwrap();
         solver.reset().unwrap();
         g.bench_function(format!("{threads}_threads"), |b| b.iter(|| solver.linearize().unwrap()));
+        while solver.log().last().is_none_or(|l| l.curvature == 0.0) {
+            assert_eq!(solver.iterate().unwrap(), None, "Test 2 stopped before its curvature began");
+        }
+        g.bench_function(format!("pulled_{threads}_threads"), |b| b.iter(|| solver.linearize().unwrap()));
     }
     g.finish();
 

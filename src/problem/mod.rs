@@ -1,5 +1,5 @@
 //! The optimal-control problem with a task hierarchy (eq. 3): dynamics, initial state, horizon,
-//! tasks in priority order and the initial control trajectory; and [`file`], the problem
+//! tasks in priority order and the initial control trajectory; and [`mod@file`], the problem
 //! files that describe one on a compiled robot ([`ProblemSpec`]).
 
 pub mod file;

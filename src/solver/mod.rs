@@ -39,7 +39,7 @@ pub use backward::{BackwardOutcome, BackwardPass};
 pub use hierarchical::Hierarchical;
 pub use line_search::{higher_bound, COST_ROUNDOFF};
 pub use outer_loop::Solver;
-pub use parallel::MAX_THREADS;
+pub use parallel::{MAX_THREADS, SPIN_BEFORE_PARKING};
 pub use poc::{memory_gib as dense_poc_memory_gib, DenseCascade, MAX_MEMORY_GIB as DENSE_POC_MAX_MEMORY_GIB};
 pub use riccati::Riccati;
 pub use settings::{LineSearchKind, Settings, SettingsBuilder};

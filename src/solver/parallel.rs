@@ -13,6 +13,12 @@
 //! never waits for a thread that has not started, so a fork-join is never much slower than the
 //! work done alone.
 //!
+//! Why the threads spin before they park: for that wake-up latency. After a job a thread
+//! watches the job counter for [`SPIN_BEFORE_PARKING`] (yielding the core to any other runnable
+//! thread as it does) before it sleeps on the condition variable, as OpenMP runtimes do (their
+//! "block time"). A solve linearizes every few milliseconds, so its threads stay awake from one
+//! linearization to the next and join each at once; they park when the solve ends.
+//!
 //! Determinism: every step's derivatives are computed by the same code on the same inputs
 //! whichever thread runs them, so the linearization is bitwise identical for any thread count.
 
@@ -20,12 +26,16 @@ use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
 use std::marker::PhantomData;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 /// The most threads a solver may use.
 pub const MAX_THREADS: usize = 64;
+
+/// How long a thread watches for the next job after one before it parks (module doc).
+pub const SPIN_BEFORE_PARKING: Duration = Duration::from_millis(20);
 
 /// Locks `m`; a lock poisoned by a panic is still usable (the panic is re-raised by the fork-join).
 pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
@@ -53,6 +63,8 @@ struct State {
 
 struct Shared {
     state: Mutex<State>,
+    /// `State::epoch`, readable without the lock by a spinning thread.
+    posted: AtomicU64,
     work: Condvar,
     done: Condvar,
     panicked: AtomicBool,
@@ -71,6 +83,7 @@ impl ForkJoin {
     pub(crate) fn new(threads: usize) -> Result<Self> {
         let shared = Arc::new(Shared {
             state: Mutex::new(State { job: None, epoch: 0, running: 0, started: 0, stop: false }),
+            posted: AtomicU64::new(0),
             work: Condvar::new(),
             done: Condvar::new(),
             panicked: AtomicBool::new(false),
@@ -112,6 +125,7 @@ impl ForkJoin {
             let mut state = lock(&self.shared.state);
             state.job = Some(Job(erased));
             state.epoch += 1;
+            self.shared.posted.store(state.epoch, Ordering::Release);
         }
         self.shared.work.notify_all();
         let here = catch_unwind(AssertUnwindSafe(|| f(0)));
@@ -130,14 +144,22 @@ impl ForkJoin {
     }
 }
 
-/// A helper thread's loop: wait for a job it has not run, run it, report.
+/// A helper thread's loop: watch, then wait, for a job it has not run; run it; report.
 fn work(shared: &Shared, id: usize) {
     let mut seen = 0;
     let mut state = lock(&shared.state);
     state.started += 1;
     shared.done.notify_all();
+    let runnable = |state: &State, seen: u64| state.stop || (state.job.is_some() && state.epoch != seen);
     loop {
-        while !state.stop && (state.job.is_none() || state.epoch == seen) {
+        if !runnable(&state, seen) {
+            // A job withdrawn before this thread saw it is skipped for good.
+            seen = state.epoch;
+            drop(state);
+            spin_for_job(shared, seen);
+            state = lock(&shared.state);
+        }
+        while !runnable(&state, seen) {
             state = shared.work.wait(state).unwrap_or_else(PoisonError::into_inner);
         }
         if state.stop {
@@ -160,9 +182,33 @@ fn work(shared: &Shared, id: usize) {
     }
 }
 
+/// Watches `shared.posted` for a job after `seen` for at most [`SPIN_BEFORE_PARKING`],
+/// offering the core to other runnable threads between looks.
+fn spin_for_job(shared: &Shared, seen: u64) {
+    let start = Instant::now();
+    let mut looks = 0u32;
+    while shared.posted.load(Ordering::Acquire) == seen {
+        looks = looks.wrapping_add(1);
+        if looks.is_multiple_of(64) {
+            if start.elapsed() >= SPIN_BEFORE_PARKING {
+                return;
+            }
+            std::thread::yield_now();
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
 impl Drop for ForkJoin {
     fn drop(&mut self) {
-        lock(&self.shared.state).stop = true;
+        {
+            let mut state = lock(&self.shared.state);
+            state.stop = true;
+            // Wakes a spinning thread too: it then finds `stop`.
+            state.epoch += 1;
+            self.shared.posted.store(state.epoch, Ordering::Release);
+        }
         self.shared.work.notify_all();
         for handle in self.handles.drain(..) {
             let _ = handle.join();

@@ -147,7 +147,7 @@ pub struct Settings {
     /// steps with the curvature of its Lagrangian instead of Gauss-Newton's: the multipliers
     /// of the final least-squares tasks above it and the dynamics' second derivatives weighted
     /// by the Lagrangian's adjoint, Newton's terms (`docs/hddp-derivation.md` section 6.8),
-    /// exact where the dynamics have them ([`crate::DiscreteDynamics::curvature`]: the
+    /// exact where the dynamics have them ([`crate::dynamics::DiscreteDynamics::curvature`]: the
     /// generated robots), else by central differences of the exact Jacobians.
     /// Halved where it leaves the task's model indefinite, Gauss-Newton after four halvings.
     /// Only while the final pull stands in (its target is linear in the state; with met
@@ -157,10 +157,14 @@ pub struct Settings {
     /// linearization with it costs one generated RNEA Hessian per step (21 us on CoMan), or
     /// `2 (nx + nu)` more Jacobian evaluations per step without one.
     pub lagrangian_curvature: bool,
-    /// Threads of the linearization (the dynamics derivatives of the horizon's steps, shared
-    /// out step by step between the caller and the other threads; `1..=64`). One by default: a linearization of the paper's tests takes
-    /// about a millisecond, and on a machine shared with other work extra threads compete for
-    /// its cores; the results are bitwise identical for any count, so asking for more is safe.
+    /// Threads of the linearization (the dynamics derivatives and the Lagrangian curvature of
+    /// the horizon's steps, shared out step by step between the caller and the other threads;
+    /// `1..=64`). Between linearizations the other threads watch for the next one for
+    /// [`SPIN_BEFORE_PARKING`](super::SPIN_BEFORE_PARKING) before they sleep, so
+    /// during a solve they keep their cores busy. One by default: a linearization of the
+    /// paper's tests takes 0.5-2 ms, and on a machine shared with other work extra threads
+    /// compete for its cores; the results are bitwise identical for any count, so asking for
+    /// more is safe.
     pub threads: usize,
     /// Print one line per iteration to standard error (a run-time choice, not serialised).
     #[serde(skip)]
