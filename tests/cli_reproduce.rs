@@ -273,3 +273,104 @@ fn a_settings_file_reaches_every_solve_and_is_echoed() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("--settings") && err.contains("final_pul"), "{err}");
 }
+
+/// `--problems` writes Table I's trials and Table II's weighted costs as the problem files of
+/// the committed references (`tests/reference/tables/`, made by `scripts/codegen reference`
+/// from them), byte for byte, and `--references` compares each with the reference of its name.
+#[test]
+fn trial_problem_files_are_the_committed_references_problems_and_are_compared_with_them() {
+    let dir = tempdir("problems");
+    let out = dir.join("r.json");
+    let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/reference/tables");
+    let o = reproduce(&[
+        "--test",
+        "1",
+        "--test",
+        "2",
+        "--test",
+        "3",
+        "--table",
+        "1",
+        "--table",
+        "2",
+        "--trials",
+        "10",
+        "--poc-trials",
+        "0",
+        "--max-iterations",
+        "1",
+        "--problems",
+        dir.to_str().unwrap(),
+        "--references",
+        committed.to_str().unwrap(),
+        "--json",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut files = 0;
+    for entry in std::fs::read_dir(&committed).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let name = path.file_name().unwrap();
+            let written = std::fs::read_to_string(dir.join(name)).expect("a trial's problem file written");
+            assert_eq!(written, std::fs::read_to_string(&path).unwrap(), "{name:?} differs from the committed one");
+            files += 1;
+        }
+    }
+    assert_eq!(files, 32, "the committed problems: 10 trials per test, Table II at w = 10 and 100");
+    let r = json(&out);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    for t in r["table1"].as_array().unwrap() {
+        let n = t["test"].as_u64().unwrap();
+        assert!(stdout.contains(&format!("Test {n}, HDDP against the reference solutions")), "{stdout}");
+        let comparisons = t["references"].as_array().unwrap();
+        assert_eq!(comparisons.len(), 10, "Test {n}");
+        for (k, c) in comparisons.iter().enumerate() {
+            assert_eq!(c["trial"], k);
+            let reference = json(&committed.join(format!("test{n}_trial{k}.json")));
+            let (want, hddp) = (numbers(&reference["costs"]), numbers(&t["hddp"]["runs"][k]["costs"]));
+            assert_eq!(numbers(&c["reference_costs"]), want);
+            assert_eq!(numbers(&c["hddp_costs"]), hddp);
+            for (j, rel) in c["relative"].as_array().unwrap().iter().enumerate() {
+                match rel.as_f64() {
+                    Some(rel) => assert_eq!(rel, (hddp[j] - want[j]) / want[j]),
+                    None => assert!(want[j] <= 1.01 * r["config"]["tol_abs"].as_f64().unwrap(), "{c}"),
+                }
+            }
+        }
+    }
+    // Table II: each weight against the reference of its weighted cost.
+    assert!(stdout.contains("Table II against the reference solutions"), "{stdout}");
+    // IPOPT solves the weighted costs up to w = 100 (docs/results.md, Table II).
+    let rows = r["table2"].as_array().unwrap();
+    assert_eq!(rows.iter().filter(|row| !row["reference"].is_null()).count(), 2);
+    for row in rows.iter().filter(|row| row["w"].as_f64().unwrap() <= 100.0) {
+        let w = row["w"].as_f64().unwrap();
+        let f = &row["reference"];
+        let reference = json(&committed.join(format!("table2_w{w:e}.json")));
+        let cost: f64 = numbers(&reference["costs"]).iter().sum();
+        assert_eq!(f["cost"].as_f64(), Some(cost), "w = {w}");
+        for (method, key) in [("weighted_hddp", "hddp_relative"), ("weighted_ilqr", "ilqr_relative")] {
+            let c = numbers(&row[method]["costs"])[0];
+            assert_eq!(f[key].as_f64(), Some((c - cost) / cost), "w = {w}, {method}");
+        }
+        assert_eq!(numbers(&f["errors"]).len(), 3);
+    }
+    // A reference of another problem is refused, naming the file.
+    let wrong = tempdir("wrong-reference");
+    std::fs::copy(committed.join("test1_trial0.json"), wrong.join("test2_trial0.json")).unwrap();
+    let o = reproduce(&[
+        "--test",
+        "2",
+        "--trials",
+        "1",
+        "--poc-trials",
+        "0",
+        "--max-iterations",
+        "1",
+        "--references",
+        wrong.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("--references") && err.contains("test2_trial0.json"), "{err}");
+}

@@ -1093,6 +1093,8 @@ def solve_file(path: Path, out: Path, verbose: bool = False, tol_abs: float | No
     log(f"{path.name}: {problem.robot}, N = {problem.horizon}, solver {problem.solver}, tasks: {names}"
         + (f", from the controls of {start.path}" if start is not None else ""))
     reference = solve(problem, verbose, max_iter, log, rho_starts, start)
+    if Path(out).resolve().parent != REFERENCE_DIR.resolve():
+        reference["made_by"] += f" --out-dir {_display_path(Path(out).parent)}"
     faults = check(reference)
     if faults:
         raise SolveError(f"{path.name}: the solution fails its checks: {'; '.join(faults)}")

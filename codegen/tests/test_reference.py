@@ -15,7 +15,10 @@ from hddp_codegen import reference as ref
 from hddp_codegen.__main__ import main
 from hddp_codegen.robots import ROOT
 
-COMMITTED = sorted((ROOT / "tests" / "reference").glob("*.json"))
+# The nominal tests and their variants, and Table I's first trials (`table1/`, problems
+# written by `hddp reproduce --problems`).
+TABLES = ROOT / "tests" / "reference" / "tables"
+COMMITTED = sorted((ROOT / "tests" / "reference").glob("*.json")) + sorted(TABLES.glob("*.json"))
 EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest", "test3_bounded",
             "test1_limits", "test2_limits", "test3_limits"}
 
@@ -39,6 +42,9 @@ def _load(path):
 
 def test_every_reference_is_committed():
     assert {p.stem for p in COMMITTED} >= EXPECTED
+    trials = sorted(p.stem for p in TABLES.glob("*.toml"))
+    assert len(trials) >= 32, "Table I's first 10 trials of each test, Table II at w = 10 and 100"
+    assert sorted(p.stem for p in TABLES.glob("*.json")) == trials, "a problem of Tables I-II without its reference"
 
 
 @pytest.mark.parametrize("path", COMMITTED, ids=lambda p: p.stem)
@@ -218,7 +224,7 @@ def test_a_start_from_a_solution_finds_that_optimum_again(tmp_path, capsys, monk
     assert np.array_equal(rollouts[0], np.array(first["controls"])), "the cascade did not start from the solution"
     again = _load(tmp_path / "out" / "small.json")
     assert ref.check(again) == []
-    assert again["made_by"].endswith(f"--start {solution}")
+    assert again["made_by"].endswith(f"--start {solution} --out-dir {tmp_path / 'out'}")
     assert abs(again["costs"][0] - first["costs"][0]) <= 1e-8 + ref.TOL_HIERARCHY
     assert abs(again["costs"][1] - first["costs"][1]) <= 1e-6 * first["costs"][1]
     assert "from the controls of" in capsys.readouterr().out
@@ -285,7 +291,7 @@ def test_command_reproduces_the_committed_test3(tmp_path, capsys):
         assert a == pytest.approx(b, rel=1e-6, abs=1e-13), name
     out = capsys.readouterr().out
     assert "[1/1] test3.toml" in out and "wrote" in out
-    assert fresh["made_by"] == committed["made_by"] + " --starts 10"
+    assert fresh["made_by"] == committed["made_by"] + f" --starts 10 --out-dir {tmp_path}"
 
 
 BAD = [

@@ -8,6 +8,7 @@
 //! every trial shifts each target by an offset drawn uniformly in [0, 5 cm] per axis.
 
 use crate::error::Result;
+use crate::problem::file::{ProblemFile, SolverKind, TaskFile, TaskKind, TimingName, Values};
 use crate::problem::Problem;
 use crate::robots::{Robot, RobotDynamics};
 use crate::tasks::{Effort, FrameReach, StatePosture, Task, Timing, WeightedSum};
@@ -100,6 +101,54 @@ pub fn hierarchy(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], ending: E
     Ok(tasks)
 }
 
+/// The problem file of [`problem`] with [`hierarchy`]`(robot, test, offsets, ending)`: the
+/// same problem for `hddp solve` and for solvers outside the crate (the reference cascade of
+/// `scripts/codegen reference`). Targets are the nominal ones plus the offsets, summed as
+/// [`reach_tasks`] sums them.
+pub fn problem_file(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], ending: Ending) -> ProblemFile {
+    let mut tasks: Vec<TaskFile> = test
+        .reaches
+        .iter()
+        .zip(offsets.iter().chain(std::iter::repeat(&[0.0; 3])))
+        .map(|((frame, target), off)| TaskFile {
+            kind: Some(TaskKind::Reach),
+            frame: Some(frame.to_string()),
+            target: Some(vec![target[0] + off[0], target[1] + off[1], target[2] + off[2]]),
+            timing: Some(TimingName::Final),
+            weight: Some(1.0),
+            ..TaskFile::default()
+        })
+        .collect();
+    if ending == Ending::AtRest {
+        tasks.push(TaskFile { kind: Some(TaskKind::FinalVelocity), weight: Some(1.0), ..TaskFile::default() });
+    }
+    tasks.push(TaskFile { kind: Some(TaskKind::Effort), weight: Some(EFFORT_WEIGHT), ..TaskFile::default() });
+    ProblemFile {
+        robot: Some(robot.name().to_string()),
+        horizon: Some(HORIZON),
+        dt: Some(robot.dt()),
+        x0: Some(vec![0.0; robot.nx()]),
+        initial_controls: Some(Values::Named("gravity".into())),
+        solver: Some(SolverKind::Hddp),
+        tasks: Some(tasks),
+        ..ProblemFile::default()
+    }
+}
+
+/// The problem file of [`problem`] with [`weighted`]`(robot, test, offsets, w)`: solver
+/// `"ilqr"`, whose single cost sums the file's tasks with their weights, the reaches both
+/// running and final with weights `w^K, .., w`, the effort last.
+pub fn weighted_problem_file(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], w: f64) -> ProblemFile {
+    let mut file = problem_file(robot, test, offsets, Ending::Paper);
+    file.solver = Some(SolverKind::Ilqr);
+    let k = test.reaches.len() as i32;
+    for (j, task) in file.tasks.iter_mut().flatten().take(test.reaches.len()).enumerate() {
+        task.timing = Some(TimingName::Both);
+        task.weight = Some(w.powi(k - j as i32));
+    }
+    file
+}
+
 /// The weighted single cost of Table II, `w^K g_1 + ... + w g_K + g_e`, with the reaching
 /// costs used "both as running cost and as final cost" (section V.D).
 pub fn weighted(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], w: f64) -> Result<Vec<Box<dyn Task>>> {
@@ -134,4 +183,48 @@ pub fn physical_problem(robot: Robot, test: &PaperTest, horizon: usize) -> Resul
     tasks.extend(hierarchy(robot, test, &[], Ending::Paper)?);
     let bounds = crate::problem::ControlBounds::from_effort_limits(&model)?;
     problem_with_horizon(robot, tasks, horizon)?.with_control_bounds(bounds)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::problem::file::{parse, Overrides};
+    use crate::solver::{Hddp, Ilqr, Settings};
+
+    /// A trial's problem file, written as TOML and read back, is the problem that
+    /// `problem(hierarchy(..))` builds: the same first iterations, bit for bit.
+    #[test]
+    fn a_trials_problem_file_is_the_trials_problem() {
+        let robot = crate::robots::robot("coman").expect("generated/coman");
+        let offsets = [[0.01, -0.02, 0.03], [0.04, 0.0, -0.01], [0.0, 0.02, 0.05]];
+        let settings = Settings::builder().max_iterations(3).build().unwrap();
+        for (test, ending) in [(test2(), Ending::Paper), (test3(), Ending::AtRest)] {
+            let text = toml::to_string(&problem_file(robot, &test, &offsets, ending)).unwrap();
+            let spec = parse(&text).unwrap().resolve(Overrides::default()).unwrap();
+            let from_file = Hddp::new(spec.problem().unwrap(), settings.clone()).unwrap().solve().unwrap();
+            let built = problem(robot, hierarchy(robot, &test, &offsets, ending).unwrap()).unwrap();
+            let direct = Hddp::new(built, settings.clone()).unwrap().solve().unwrap();
+            assert_eq!(from_file.costs, direct.costs, "Test {}", test.number);
+            assert_eq!(from_file.trajectory.controls, direct.trajectory.controls, "Test {}", test.number);
+        }
+    }
+
+    /// Table II's problem file is its weighted cost: the same total cost along the same
+    /// iterations of iLQR (to round-off: the file's reaches carry their weights inside).
+    #[test]
+    fn a_weighted_problem_file_is_table_twos_cost() {
+        let robot = crate::robots::robot("coman").expect("generated/coman");
+        let settings = Settings::builder().max_iterations(3).build().unwrap();
+        for w in [10.0, 1e4] {
+            let text = toml::to_string(&weighted_problem_file(robot, &test2(), &[], w)).unwrap();
+            let spec = parse(&text).unwrap().resolve(Overrides::default()).unwrap();
+            assert_eq!(spec.solver, SolverKind::Ilqr);
+            let from_file = Ilqr::new(spec.problem().unwrap(), settings.clone()).unwrap().solve().unwrap();
+            let built = problem(robot, weighted(robot, &test2(), &[], w).unwrap()).unwrap();
+            let direct = Ilqr::new(built, settings.clone()).unwrap().solve().unwrap();
+            let (a, b) = (from_file.costs[0], direct.costs[0]);
+            assert!((a - b).abs() <= 1e-12 * b.abs(), "w = {w}: {a} against {b}");
+            assert_eq!(from_file.iterations, direct.iterations);
+        }
+    }
 }

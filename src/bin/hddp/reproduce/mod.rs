@@ -12,14 +12,14 @@ mod plots;
 
 use crate::output::write_atomic;
 use crate::view::{motion::Reach, Solved};
-use experiments::{Config, MethodResult, PhysicalResult, ScalingRow, TestResult, WeightResult};
+use experiments::{Config, MethodResult, PhysicalResult, ReferenceComparison, ScalingRow, TestResult, WeightResult};
 use hddp::experiments::paper::{self, Ending};
 use hddp::robots::{self, Robot};
 use hddp::solver::Settings;
 use hddp::{Error, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Which hierarchy ending Table I uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -100,6 +100,17 @@ pub struct Args {
     /// Print a per-iteration table of every solve (to standard error).
     #[arg(long)]
     verbose: bool,
+    /// Write each Table I trial as a problem file into this folder, `testN_trialK.toml`
+    /// (`testN_at_rest_trialK.toml` for the at-rest ending), K from 0, and each Table II row
+    /// as `table2_wW.toml`: the same problem for `hddp solve` and for other solvers, such as
+    /// `scripts/codegen reference`.
+    #[arg(long, value_name = "DIR")]
+    problems: Option<PathBuf>,
+    /// Compare each Table I HDDP trial and each Table II row with the reference solution
+    /// `DIR/<name>.json` where there is one (`scripts/codegen reference` on the files of
+    /// --problems): the final costs against the reference's, printed and written to --json.
+    #[arg(long, value_name = "DIR")]
+    references: Option<PathBuf>,
 }
 
 /// The settings of `--settings FILE` (the library's defaults without it), with the iteration
@@ -295,6 +306,9 @@ fn table1(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
         for &n in &plan.tests {
             let test = paper::test(n)?;
             let offsets = experiments::offsets(a.seed, n, a.trials, test.reaches.len());
+            if let Some(dir) = &a.problems {
+                write_problems(plan, dir, &test, ending, &offsets)?;
+            }
             let mut hddp = Vec::new();
             for (t, off) in offsets.iter().enumerate() {
                 bar.set_message(format!("Test {n} HDDP trial {}", t + 1));
@@ -325,10 +339,81 @@ fn table1(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
                 ending: ending_name(ending).to_string(),
                 targets: test.reaches.iter().map(|(f, t)| (f.to_string(), *t)).collect(),
                 offsets,
+                references: match &a.references {
+                    Some(dir) => compare_with_references(dir, n, ending, &hddp, plan.settings.tol_abs)?,
+                    None => Vec::new(),
+                },
                 hddp: MethodResult::new("HDDP", hddp),
                 poc: (!poc.is_empty()).then(|| MethodResult::new("POC", poc)),
             });
         }
+    }
+    Ok(())
+}
+
+/// The file name (without extension) of Table I's trial `t` of test `n` with `ending`.
+pub fn trial_name(n: u8, ending: Ending, t: usize) -> String {
+    match ending {
+        Ending::Paper => format!("test{n}_trial{t}"),
+        Ending::AtRest => format!("test{n}_at_rest_trial{t}"),
+    }
+}
+
+/// `--references DIR`: the trials of test `n` that have a reference solution there.
+fn compare_with_references(
+    dir: &Path,
+    n: u8,
+    ending: Ending,
+    runs: &[experiments::Run],
+    tol_abs: f64,
+) -> Result<Vec<ReferenceComparison>> {
+    if !dir.is_dir() {
+        return Err(Error::invalid("--references", format!("{} is not a folder", dir.display())));
+    }
+    let mut out = Vec::new();
+    for (t, run) in runs.iter().enumerate() {
+        let file = dir.join(format!("{}.json", trial_name(n, ending, t)));
+        if file.is_file() {
+            out.push(ReferenceComparison::new(t, &file, run, tol_abs)?);
+        }
+    }
+    Ok(out)
+}
+
+/// The file name (without extension) of Table II's row with weight `w`.
+pub fn weighted_name(w: f64) -> String {
+    format!("table2_w{w:e}")
+}
+
+/// `--problems DIR`: each trial of `test` as a problem file.
+fn write_problems(
+    plan: &Plan,
+    dir: &Path,
+    test: &paper::PaperTest,
+    ending: Ending,
+    offsets: &[Vec<[f64; 3]>],
+) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| Error::invalid("--problems", format!("cannot create {}: {e}", dir.display())))?;
+    let a = &plan.args;
+    let ending_arg = match ending {
+        Ending::Paper => "",
+        Ending::AtRest => " --ending at-rest",
+    };
+    for (t, off) in offsets.iter().enumerate() {
+        let file = paper::problem_file(plan.robot, test, off, ending);
+        let body = toml::to_string(&file).map_err(|e| Error::invalid("--problems", e.to_string()))?;
+        let text = format!(
+            "# Table I, trial {t} of Test {n} (seed {seed}): {desc}, the nominal targets plus\n\
+             # the trial's offsets (hddp::experiments::paper).\n\
+             # Written by `hddp reproduce --table 1 --test {n}{ending_arg} --trials {trials} --seed {seed} --problems DIR`.\n\
+             # Solve it with `hddp solve FILE`, or with the reference cascade, `scripts/codegen reference FILE`.\n\n{body}",
+            n = test.number,
+            desc = test.description,
+            seed = a.seed,
+            trials = a.trials,
+        );
+        write_atomic(&dir.join(format!("{}.toml", trial_name(test.number, ending, t))), text.as_bytes())?;
     }
     Ok(())
 }
@@ -343,7 +428,27 @@ fn table2(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
     bar.inc(1);
     for w in WEIGHTS {
         bar.set_message(format!("Table II: w = {w:e}"));
-        let (row, _) = experiments::weighted_pair(plan.robot, &test, w, &plan.settings)?;
+        let name = weighted_name(w);
+        if let Some(dir) = &plan.args.problems {
+            let file = paper::weighted_problem_file(plan.robot, &test, &[], w);
+            let body = toml::to_string(&file).map_err(|e| Error::invalid("--problems", e.to_string()))?;
+            let text = format!(
+                "# Table II: Test 2 (nominal targets) with one weighted cost, w = {w:e}: w^3 g_1 + w^2 g_2 + w g_3\n\
+                 # + g_e, the reaches both running and final (hddp::experiments::paper::weighted).\n\
+                 # Written by `hddp reproduce --table 2 --problems DIR`. Solve it with `hddp solve FILE`, or\n\
+                 # with the reference NLP, `scripts/codegen reference FILE`.\n\n{body}"
+            );
+            std::fs::create_dir_all(dir)
+                .map_err(|e| Error::invalid("--problems", format!("cannot create {}: {e}", dir.display())))?;
+            write_atomic(&dir.join(format!("{name}.toml")), text.as_bytes())?;
+        }
+        let (mut row, _) = experiments::weighted_pair(plan.robot, &test, w, &plan.settings)?;
+        if let Some(dir) = &plan.args.references {
+            let file = dir.join(format!("{name}.json"));
+            if file.is_file() {
+                row.reference = Some(experiments::WeightedReference::new(&file, &row, &test)?);
+            }
+        }
         report.table2.push(row);
         bar.inc(2);
     }
@@ -465,6 +570,48 @@ fn errors_cell(errors: &[f64], width: usize) -> String {
     cells.join(" ")
 }
 
+/// The trials of `t` against their references: each task's final cost relative to the
+/// reference's ("met" where both meet it), then per task how many end at most 1 % above it.
+fn render_references(out: &mut String, t: &TestResult) {
+    let label = format!("Test {}{}", t.test, if t.ending == "paper" { "" } else { " (rest)" });
+    let _ = writeln!(
+        out,
+        "\n{label}, HDDP against the reference solutions: final cost of each task, (HDDP - reference) / reference"
+    );
+    let tasks = t.references[0].relative.len();
+    for c in &t.references {
+        let cells: Vec<String> = (0..tasks)
+            .map(|k| match (c.relative[k], c.met[k]) {
+                (Some(rel), _) => format!("{:>+9.3}%", 100.0 * rel),
+                (None, Some(true)) => format!("{:>10}", "met"),
+                _ => format!("{:>10}", format!("{:.1e}", c.hddp_costs[k])),
+            })
+            .collect();
+        let _ = writeln!(out, "  trial {:<3} {}", c.trial, cells.join(" "));
+    }
+    let summary: Vec<String> = (0..tasks)
+        .map(|k| {
+            let rel: Vec<f64> = t.references.iter().filter_map(|c| c.relative[k]).collect();
+            let met = t.references.iter().filter(|c| c.met[k] == Some(true)).count();
+            let asked = t.references.iter().filter(|c| c.met[k].is_some()).count();
+            match rel.is_empty() {
+                true => format!("task {}: met in {met} of {asked}", k + 1),
+                false => {
+                    let within = rel.iter().filter(|r| **r <= 0.01).count();
+                    let worst = rel.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                    format!(
+                        "task {}: at most 1 % above in {within} of {}, worst {:+.2}%",
+                        k + 1,
+                        rel.len(),
+                        100.0 * worst
+                    )
+                }
+            }
+        })
+        .collect();
+    let _ = writeln!(out, "  {} trials: {}", t.references.len(), summary.join("; "));
+}
+
 fn render(r: &Report) -> String {
     let mut out = String::new();
     let c = &r.config;
@@ -505,6 +652,9 @@ fn render(r: &Report) -> String {
                 );
             }
         }
+        for t in r.table1.iter().filter(|t| !t.references.is_empty()) {
+            render_references(&mut out, t);
+        }
     }
     if !r.table2.is_empty() {
         let _ =
@@ -533,6 +683,30 @@ fn render(r: &Report) -> String {
         }
         if let Some(strict) = &r.table2_strict_hddp {
             let _ = writeln!(out, "{:<8} {:<14} {}", "strict", "HDDP", errors_cell(strict, 3));
+        }
+        if r.table2.iter().any(|row| row.reference.is_some()) {
+            let _ = writeln!(
+                out,
+                "\nTable II against the reference solutions of the same weighted costs: (cost - reference) / reference"
+            );
+            let _ = writeln!(
+                out,
+                "{:<8} {:>12} {:>14} {:>10}   reference's final errors [m^2]",
+                "w", "reference", "weighted HDDP", "iLQR"
+            );
+            for row in &r.table2 {
+                if let Some(f) = &row.reference {
+                    let _ = writeln!(
+                        out,
+                        "{:<8.0e} {:>12.6e} {:>+13.3}% {:>+9.3}%   {}",
+                        row.w,
+                        f.cost,
+                        100.0 * f.hddp_relative,
+                        100.0 * f.ilqr_relative,
+                        errors_cell(&f.errors, 3)
+                    );
+                }
+            }
         }
     }
     if !r.scaling.is_empty() {
