@@ -104,6 +104,24 @@ pub struct ReferenceComparison {
     pub met: Vec<Option<bool>>,
 }
 
+/// The `--references` error about `file`.
+fn reference_error(file: &std::path::Path, what: String) -> Error {
+    Error::invalid("--references", format!("{}: {what}", file.display()))
+}
+
+/// A reference solution (`scripts/codegen reference`'s JSON) and its final task costs.
+fn read_reference(file: &std::path::Path) -> Result<(serde_json::Value, Vec<f64>)> {
+    let bad = |what: String| reference_error(file, what);
+    let text = std::fs::read_to_string(file).map_err(|e| bad(format!("cannot read it ({e})")))?;
+    let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON ({e})")))?;
+    let costs = json
+        .get("costs")
+        .and_then(|c| c.as_array())
+        .and_then(|c| c.iter().map(|v| v.as_f64()).collect::<Option<Vec<_>>>())
+        .ok_or_else(|| bad("no `costs` list of numbers (is it a `scripts/codegen reference` solution?)".into()))?;
+    Ok((json, costs))
+}
+
 /// A task whose cost is at most `MET * tol_abs` counts as met when trials are compared with
 /// their references: the cascade keeps each met task at its `tol_abs` bound, and the solvers'
 /// final costs of a met task differ within it.
@@ -112,14 +130,8 @@ pub const MET: f64 = 1.01;
 impl ReferenceComparison {
     /// Compares `run` with the reference solution in `file` (`costs`: one per task).
     pub fn new(trial: usize, file: &std::path::Path, run: &Run, tol_abs: f64) -> Result<Self> {
-        let bad = |what: String| Error::invalid("--references", format!("{}: {what}", file.display()));
-        let text = std::fs::read_to_string(file).map_err(|e| bad(format!("cannot read it ({e})")))?;
-        let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON ({e})")))?;
-        let reference_costs: Vec<f64> = json
-            .get("costs")
-            .and_then(|c| c.as_array())
-            .and_then(|c| c.iter().map(|v| v.as_f64()).collect::<Option<Vec<_>>>())
-            .ok_or_else(|| bad("no `costs` list of numbers (is it a `scripts/codegen reference` solution?)".into()))?;
+        let (_, reference_costs) = read_reference(file)?;
+        let bad = |what: String| reference_error(file, what);
         if reference_costs.len() != run.costs.len() {
             return Err(bad(format!(
                 "{} task costs, the trial has {} tasks: a reference of another problem",
@@ -179,14 +191,8 @@ pub struct WeightedReference {
 impl WeightedReference {
     /// Reads the reference in `file` of `row`'s weighted Test 2 (nominal targets).
     pub fn new(file: &std::path::Path, row: &WeightResult, test: &PaperTest) -> Result<Self> {
-        let bad = |what: String| Error::invalid("--references", format!("{}: {what}", file.display()));
-        let text = std::fs::read_to_string(file).map_err(|e| bad(format!("cannot read it ({e})")))?;
-        let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON ({e})")))?;
-        let costs: Vec<f64> = json
-            .get("costs")
-            .and_then(|c| c.as_array())
-            .and_then(|c| c.iter().map(|v| v.as_f64()).collect::<Option<Vec<_>>>())
-            .ok_or_else(|| bad("no `costs` list of numbers (is it a `scripts/codegen reference` solution?)".into()))?;
+        let (json, costs) = read_reference(file)?;
+        let bad = |what: String| reference_error(file, what);
         if json.get("solver").and_then(|s| s.as_str()) != Some("ilqr") || costs.len() != test.reaches.len() + 1 {
             return Err(bad(format!(
                 "not a weighted Test {} (solver \"ilqr\", {} tasks): a reference of another problem",

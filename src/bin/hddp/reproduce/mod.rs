@@ -393,29 +393,34 @@ fn write_problems(
     ending: Ending,
     offsets: &[Vec<[f64; 3]>],
 ) -> Result<()> {
-    std::fs::create_dir_all(dir)
-        .map_err(|e| Error::invalid("--problems", format!("cannot create {}: {e}", dir.display())))?;
     let a = &plan.args;
     let ending_arg = match ending {
         Ending::Paper => "",
         Ending::AtRest => " --ending at-rest",
     };
     for (t, off) in offsets.iter().enumerate() {
-        let file = paper::problem_file(plan.robot, test, off, ending);
-        let body = toml::to_string(&file).map_err(|e| Error::invalid("--problems", e.to_string()))?;
-        let text = format!(
+        let header = format!(
             "# Table I, trial {t} of Test {n} (seed {seed}): {desc}, the nominal targets plus\n\
              # the trial's offsets (hddp::experiments::paper).\n\
              # Written by `hddp reproduce --table 1 --test {n}{ending_arg} --trials {trials} --seed {seed} --problems DIR`.\n\
-             # Solve it with `hddp solve FILE`, or with the reference cascade, `scripts/codegen reference FILE`.\n\n{body}",
+             # Solve it with `hddp solve FILE`, or with the reference cascade, `scripts/codegen reference FILE`.\n",
             n = test.number,
             desc = test.description,
             seed = a.seed,
             trials = a.trials,
         );
-        write_atomic(&dir.join(format!("{}.toml", trial_name(test.number, ending, t))), text.as_bytes())?;
+        let file = paper::problem_file(plan.robot, test, off, ending);
+        write_problem(dir, &trial_name(test.number, ending, t), &header, &file)?;
     }
     Ok(())
+}
+
+/// Writes `file` as `dir/name.toml` after the comment lines `header`.
+fn write_problem(dir: &Path, name: &str, header: &str, file: &hddp::problem::file::ProblemFile) -> Result<()> {
+    std::fs::create_dir_all(dir)
+        .map_err(|e| Error::invalid("--problems", format!("cannot create {}: {e}", dir.display())))?;
+    let body = toml::to_string(file).map_err(|e| Error::invalid("--problems", e.to_string()))?;
+    write_atomic(&dir.join(format!("{name}.toml")), format!("{header}\n{body}").as_bytes())
 }
 
 /// Table II: Test 2 with one weighted cost, weighted HDDP and iLQR at every weight, beside
@@ -430,17 +435,13 @@ fn table2(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
         bar.set_message(format!("Table II: w = {w:e}"));
         let name = weighted_name(w);
         if let Some(dir) = &plan.args.problems {
-            let file = paper::weighted_problem_file(plan.robot, &test, &[], w);
-            let body = toml::to_string(&file).map_err(|e| Error::invalid("--problems", e.to_string()))?;
-            let text = format!(
+            let header = format!(
                 "# Table II: Test 2 (nominal targets) with one weighted cost, w = {w:e}: w^3 g_1 + w^2 g_2 + w g_3\n\
                  # + g_e, the reaches both running and final (hddp::experiments::paper::weighted).\n\
                  # Written by `hddp reproduce --table 2 --problems DIR`. Solve it with `hddp solve FILE`, or\n\
-                 # with the reference NLP, `scripts/codegen reference FILE`.\n\n{body}"
+                 # with the reference NLP, `scripts/codegen reference FILE`.\n"
             );
-            std::fs::create_dir_all(dir)
-                .map_err(|e| Error::invalid("--problems", format!("cannot create {}: {e}", dir.display())))?;
-            write_atomic(&dir.join(format!("{name}.toml")), text.as_bytes())?;
+            write_problem(dir, &name, &header, &paper::weighted_problem_file(plan.robot, &test, &[], w))?;
         }
         let (mut row, _) = experiments::weighted_pair(plan.robot, &test, w, &plan.settings)?;
         if let Some(dir) = &plan.args.references {
