@@ -331,10 +331,14 @@ fn trial_problem_files_are_the_committed_references_problems_and_are_compared_wi
             let (want, hddp) = (numbers(&reference["costs"]), numbers(&t["hddp"]["runs"][k]["costs"]));
             assert_eq!(numbers(&c["reference_costs"]), want);
             assert_eq!(numbers(&c["hddp_costs"]), hddp);
+            let tol = r["config"]["tol_abs"].as_f64().unwrap();
             for (j, rel) in c["relative"].as_array().unwrap().iter().enumerate() {
                 match rel.as_f64() {
                     Some(rel) => assert_eq!(rel, (hddp[j] - want[j]) / want[j]),
-                    None => assert!(want[j] <= 1.01 * r["config"]["tol_abs"].as_f64().unwrap(), "{c}"),
+                    None => {
+                        assert!(want[j] <= 1.01 * reference["tol_abs"].as_f64().unwrap(), "{c}");
+                        assert_eq!(c["met"][j].as_bool(), Some(hddp[j] <= 1.01 * tol), "{c}");
+                    }
                 }
             }
         }
@@ -356,21 +360,23 @@ fn trial_problem_files_are_the_committed_references_problems_and_are_compared_wi
         }
         assert_eq!(numbers(&f["errors"]).len(), 3);
     }
-    // A reference of another problem is refused, naming the file.
+    // A reference of another problem is refused, naming the file and what differs: another
+    // test's, another seed's trial (the same tasks, other targets), another weight's.
     let wrong = tempdir("wrong-reference");
     std::fs::copy(committed.join("test1_trial0.json"), wrong.join("test2_trial0.json")).unwrap();
-    let o = reproduce(&[
-        "--test",
-        "2",
-        "--trials",
-        "1",
-        "--poc-trials",
-        "0",
-        "--max-iterations",
-        "1",
-        "--references",
-        wrong.to_str().unwrap(),
-    ]);
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("--references") && err.contains("test2_trial0.json"), "{err}");
+    std::fs::copy(committed.join("table2_w1e2.json"), wrong.join("table2_w1e1.json")).unwrap();
+    let (wrong, committed) = (wrong.to_str().unwrap(), committed.to_str().unwrap());
+    let quick = ["--poc-trials", "0", "--max-iterations", "1", "--references"];
+    for (args, folder, file, what) in [
+        (&["--test", "2", "--trials", "1"][..], wrong, "test2_trial0.json", "tasks where the problem has 4"),
+        (&["--test", "3", "--trials", "1", "--seed", "7"][..], committed, "test3_trial0.json", "tasks[0].target"),
+        (&["--table", "2"][..], wrong, "table2_w1e1.json", "tasks[0].weight"),
+        (&["--test", "3", "--trials", "1"][..], "no-such-folder", "no-such-folder", "not a folder"),
+    ] {
+        let all: Vec<&str> = args.iter().chain(&quick).copied().chain([folder]).collect();
+        let o = reproduce(&all);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{all:?} accepted a wrong reference");
+        assert!(err.contains("--references") && err.contains(file) && err.contains(what), "{all:?}: {err}");
+    }
 }

@@ -15,8 +15,8 @@ from hddp_codegen import reference as ref
 from hddp_codegen.__main__ import main
 from hddp_codegen.robots import ROOT
 
-# The nominal tests and their variants, and Table I's first trials (`table1/`, problems
-# written by `hddp reproduce --problems`).
+# The nominal tests and their variants, and Table I's first trials and two rows of Table II
+# (`tables/`, problems written by `hddp reproduce --problems`).
 TABLES = ROOT / "tests" / "reference" / "tables"
 COMMITTED = sorted((ROOT / "tests" / "reference").glob("*.json")) + sorted(TABLES.glob("*.json"))
 EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest", "test3_bounded",

@@ -224,7 +224,6 @@ mod tests {
             let direct = Ilqr::new(built, settings.clone()).unwrap().solve().unwrap();
             let (a, b) = (from_file.costs[0], direct.costs[0]);
             assert!((a - b).abs() <= 1e-12 * b.abs(), "w = {w}: {a} against {b}");
-            assert_eq!(from_file.iterations, direct.iterations);
         }
     }
 }

@@ -5,7 +5,8 @@
 //! Why not a thread-pool crate: a fork-join from a thread outside rayon's pool pushes its job
 //! through a segmented injector queue that allocates a block every 63 jobs (measured: 159
 //! allocations in 10,000 fork-joins), and an iteration must allocate nothing. Here a fork-join
-//! is a mutex, two condition variables and an atomic counter: no allocation.
+//! is a mutex, two condition variables, an atomic job counter and an atomic step counter: no
+//! allocation.
 //!
 //! Why a counter rather than fixed chunks: a parked thread takes long to wake on a virtual
 //! machine (measured: 2 ms on the reference machine, longer than a whole linearization of the
@@ -13,11 +14,13 @@
 //! never waits for a thread that has not started, so a fork-join is never much slower than the
 //! work done alone.
 //!
-//! Why the threads spin before they park: for that wake-up latency. After a job a thread
-//! watches the job counter for [`SPIN_BEFORE_PARKING`] (yielding the core to any other runnable
-//! thread as it does) before it sleeps on the condition variable, as OpenMP runtimes do (their
-//! "block time"). A solve linearizes every few milliseconds, so its threads stay awake from one
-//! linearization to the next and join each at once; they park when the solve ends.
+//! Why the threads spin before they park: for that wake-up latency. After a job (or a wake-up
+//! that found none) a thread watches the job counter for [`SPIN_BEFORE_PARKING`], calling
+//! `sched_yield` every 64 looks, before it sleeps on the condition variable, as OpenMP
+//! runtimes do (their "block time"). A solve linearizes every few milliseconds, so its threads
+//! stay awake from one linearization to the next; they park when the solve ends. The price: on
+//! a machine shared with other work, a solver with more than one thread keeps those cores busy
+//! during its solve.
 //!
 //! Determinism: every step's derivatives are computed by the same code on the same inputs
 //! whichever thread runs them, so the linearization is bitwise identical for any thread count.
@@ -70,7 +73,7 @@ struct Shared {
     panicked: AtomicBool,
 }
 
-/// `threads - 1` parked threads that help the caller with a closure.
+/// `threads - 1` threads, watching or parked, that help the caller with a closure.
 pub(crate) struct ForkJoin {
     shared: Arc<Shared>,
     handles: Vec<JoinHandle<()>>,
@@ -158,9 +161,12 @@ fn work(shared: &Shared, id: usize) {
             drop(state);
             spin_for_job(shared, seen);
             state = lock(&shared.state);
-        }
-        while !runnable(&state, seen) {
-            state = shared.work.wait(state).unwrap_or_else(PoisonError::into_inner);
+            if !runnable(&state, seen) {
+                // Parks once; woken (for a job, maybe already withdrawn, or spuriously), it
+                // goes back to watching from the top.
+                state = shared.work.wait(state).unwrap_or_else(PoisonError::into_inner);
+            }
+            continue;
         }
         if state.stop {
             return;
@@ -183,7 +189,7 @@ fn work(shared: &Shared, id: usize) {
 }
 
 /// Watches `shared.posted` for a job after `seen` for at most [`SPIN_BEFORE_PARKING`],
-/// offering the core to other runnable threads between looks.
+/// calling `sched_yield` every 64 looks.
 fn spin_for_job(shared: &Shared, seen: u64) {
     let start = Instant::now();
     let mut looks = 0u32;

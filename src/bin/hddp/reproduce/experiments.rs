@@ -4,7 +4,7 @@ use hddp::experiments::paper::{self, Ending, PaperTest};
 use hddp::robots::Robot;
 use hddp::solver::{DensePoc, Hddp, Ilqr, Settings, Solution};
 use hddp::tasks::{FrameReach, Timing};
-use hddp::{Error, Result};
+use hddp::Result;
 use rand::rngs::StdRng;
 use rand::{RngExt, SeedableRng};
 use serde::Serialize;
@@ -82,81 +82,7 @@ pub struct TestResult {
     pub poc: Option<MethodResult>,
     /// HDDP's trials against reference solutions (`--references`), where there is one.
     #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub references: Vec<ReferenceComparison>,
-}
-
-/// One Table I trial of HDDP against an independent reference solution of the same problem
-/// (`scripts/codegen reference`).
-#[derive(Clone, Debug, Serialize)]
-pub struct ReferenceComparison {
-    /// The trial (from 0).
-    pub trial: usize,
-    /// The reference file read.
-    pub file: String,
-    /// The reference's final cost of every task.
-    pub reference_costs: Vec<f64>,
-    /// HDDP's final cost of every task.
-    pub hddp_costs: Vec<f64>,
-    /// Per task: `(hddp - reference) / reference` where the reference leaves the task above
-    /// [`MET`] `tol_abs`; `None` where it meets it (then [`Self::met`] tells about HDDP).
-    pub relative: Vec<Option<f64>>,
-    /// Per task the reference meets: whether HDDP meets it too (cost at most [`MET`] `tol_abs`).
-    pub met: Vec<Option<bool>>,
-}
-
-/// The `--references` error about `file`.
-fn reference_error(file: &std::path::Path, what: String) -> Error {
-    Error::invalid("--references", format!("{}: {what}", file.display()))
-}
-
-/// A reference solution (`scripts/codegen reference`'s JSON) and its final task costs.
-fn read_reference(file: &std::path::Path) -> Result<(serde_json::Value, Vec<f64>)> {
-    let bad = |what: String| reference_error(file, what);
-    let text = std::fs::read_to_string(file).map_err(|e| bad(format!("cannot read it ({e})")))?;
-    let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(format!("not JSON ({e})")))?;
-    let costs = json
-        .get("costs")
-        .and_then(|c| c.as_array())
-        .and_then(|c| c.iter().map(|v| v.as_f64()).collect::<Option<Vec<_>>>())
-        .ok_or_else(|| bad("no `costs` list of numbers (is it a `scripts/codegen reference` solution?)".into()))?;
-    Ok((json, costs))
-}
-
-/// A task whose cost is at most `MET * tol_abs` counts as met when trials are compared with
-/// their references: the cascade keeps each met task at its `tol_abs` bound, and the solvers'
-/// final costs of a met task differ within it.
-pub const MET: f64 = 1.01;
-
-impl ReferenceComparison {
-    /// Compares `run` with the reference solution in `file` (`costs`: one per task).
-    pub fn new(trial: usize, file: &std::path::Path, run: &Run, tol_abs: f64) -> Result<Self> {
-        let (_, reference_costs) = read_reference(file)?;
-        let bad = |what: String| reference_error(file, what);
-        if reference_costs.len() != run.costs.len() {
-            return Err(bad(format!(
-                "{} task costs, the trial has {} tasks: a reference of another problem",
-                reference_costs.len(),
-                run.costs.len()
-            )));
-        }
-        let limit = MET * tol_abs;
-        let (relative, met) = reference_costs
-            .iter()
-            .zip(&run.costs)
-            .map(|(&r, &h)| match r <= limit {
-                true => (None, Some(h <= limit)),
-                false => (Some((h - r) / r), None),
-            })
-            .unzip();
-        Ok(ReferenceComparison {
-            trial,
-            file: file.display().to_string(),
-            reference_costs,
-            hddp_costs: run.costs.clone(),
-            relative,
-            met,
-        })
-    }
+    pub references: Vec<super::references::ReferenceComparison>,
 }
 
 /// One weight of Table II.
@@ -170,58 +96,7 @@ pub struct WeightResult {
     pub weighted_ilqr: Run,
     /// The reference solution of the same weighted cost (`--references`), if there is one.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub reference: Option<WeightedReference>,
-}
-
-/// A Table II row's weighted cost against an independent reference solution of it
-/// (`scripts/codegen reference`, one NLP).
-#[derive(Clone, Debug, Serialize)]
-pub struct WeightedReference {
-    /// The reference file read.
-    pub file: String,
-    /// The reference's weighted cost (the sum of its tasks' weighted costs).
-    pub cost: f64,
-    /// The reference's final squared error of each reach, m^2.
-    pub errors: Vec<f64>,
-    /// `(cost - reference) / reference` of weighted HDDP and of iLQR.
-    pub hddp_relative: f64,
-    pub ilqr_relative: f64,
-}
-
-impl WeightedReference {
-    /// Reads the reference in `file` of `row`'s weighted Test 2 (nominal targets).
-    pub fn new(file: &std::path::Path, row: &WeightResult, test: &PaperTest) -> Result<Self> {
-        let (json, costs) = read_reference(file)?;
-        let bad = |what: String| reference_error(file, what);
-        if json.get("solver").and_then(|s| s.as_str()) != Some("ilqr") || costs.len() != test.reaches.len() + 1 {
-            return Err(bad(format!(
-                "not a weighted Test {} (solver \"ilqr\", {} tasks): a reference of another problem",
-                test.number,
-                test.reaches.len() + 1
-            )));
-        }
-        let errors = test
-            .reaches
-            .iter()
-            .map(|(frame, target)| {
-                let p = json["final_frame_positions"][frame]
-                    .as_array()
-                    .and_then(|p| p.iter().map(|v| v.as_f64()).collect::<Option<Vec<_>>>())
-                    .filter(|p| p.len() == 3)
-                    .ok_or_else(|| bad(format!("no final position of {frame}")))?;
-                Ok(p.iter().zip(target).map(|(a, b)| (a - b) * (a - b)).sum())
-            })
-            .collect::<Result<Vec<f64>>>()?;
-        let cost: f64 = costs.iter().sum();
-        let relative = |run: &Run| (run.costs[0] - cost) / cost;
-        Ok(WeightedReference {
-            file: file.display().to_string(),
-            cost,
-            errors,
-            hddp_relative: relative(&row.weighted_hddp),
-            ilqr_relative: relative(&row.weighted_ilqr),
-        })
-    }
+    pub reference: Option<super::references::WeightedReference>,
 }
 
 /// Time per iteration at one horizon.

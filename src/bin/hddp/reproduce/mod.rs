@@ -9,15 +9,17 @@
 mod experiments;
 mod paper_figures;
 mod plots;
+mod references;
 
 use crate::output::write_atomic;
 use crate::view::{motion::Reach, Solved};
-use experiments::{Config, MethodResult, PhysicalResult, ReferenceComparison, ScalingRow, TestResult, WeightResult};
+use experiments::{Config, MethodResult, PhysicalResult, ScalingRow, TestResult, WeightResult};
 use hddp::experiments::paper::{self, Ending};
 use hddp::robots::{self, Robot};
 use hddp::solver::Settings;
 use hddp::{Error, Result};
 use indicatif::{ProgressBar, ProgressStyle};
+use references::{Reference, ReferenceComparison, WeightedReference};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -183,6 +185,9 @@ impl Plan {
             (true, true) => vec![1, 2],
             (true, false) => vec![1],
         };
+        if let Some(dir) = a.references.as_ref().filter(|d| !d.is_dir()) {
+            return Err(Error::invalid("--references", format!("{} is not a folder", dir.display())));
+        }
         if a.limits && a.limits_horizon == 0 {
             return Err(Error::invalid("--limits-horizon", "0; give at least one step"));
         }
@@ -309,6 +314,11 @@ fn table1(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
             if let Some(dir) = &a.problems {
                 write_problems(plan, dir, &test, ending, &offsets)?;
             }
+            // Read and checked before the solves, so that a wrong one stops the run at once.
+            let references = match &a.references {
+                Some(dir) => trial_references(plan, dir, &test, ending, &offsets)?,
+                None => Vec::new(),
+            };
             let mut hddp = Vec::new();
             for (t, off) in offsets.iter().enumerate() {
                 bar.set_message(format!("Test {n} HDDP trial {}", t + 1));
@@ -339,10 +349,14 @@ fn table1(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
                 ending: ending_name(ending).to_string(),
                 targets: test.reaches.iter().map(|(f, t)| (f.to_string(), *t)).collect(),
                 offsets,
-                references: match &a.references {
-                    Some(dir) => compare_with_references(dir, n, ending, &hddp, plan.settings.tol_abs)?,
-                    None => Vec::new(),
-                },
+                references: references
+                    .iter()
+                    .zip(&hddp)
+                    .enumerate()
+                    .filter_map(|(t, (r, run))| {
+                        r.as_ref().map(|r| ReferenceComparison::new(t, r, run, plan.settings.tol_abs))
+                    })
+                    .collect(),
                 hddp: MethodResult::new("HDDP", hddp),
                 poc: (!poc.is_empty()).then(|| MethodResult::new("POC", poc)),
             });
@@ -352,36 +366,35 @@ fn table1(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
 }
 
 /// The file name (without extension) of Table I's trial `t` of test `n` with `ending`.
-pub fn trial_name(n: u8, ending: Ending, t: usize) -> String {
+fn trial_name(n: u8, ending: Ending, t: usize) -> String {
     match ending {
         Ending::Paper => format!("test{n}_trial{t}"),
         Ending::AtRest => format!("test{n}_at_rest_trial{t}"),
     }
 }
 
-/// `--references DIR`: the trials of test `n` that have a reference solution there.
-fn compare_with_references(
+/// `--references DIR`: the reference solution of each trial of `test` that has one there,
+/// checked to be of that trial's problem.
+fn trial_references(
+    plan: &Plan,
     dir: &Path,
-    n: u8,
+    test: &paper::PaperTest,
     ending: Ending,
-    runs: &[experiments::Run],
-    tol_abs: f64,
-) -> Result<Vec<ReferenceComparison>> {
-    if !dir.is_dir() {
-        return Err(Error::invalid("--references", format!("{} is not a folder", dir.display())));
-    }
-    let mut out = Vec::new();
-    for (t, run) in runs.iter().enumerate() {
-        let file = dir.join(format!("{}.json", trial_name(n, ending, t)));
-        if file.is_file() {
-            out.push(ReferenceComparison::new(t, &file, run, tol_abs)?);
-        }
-    }
-    Ok(out)
+    offsets: &[Vec<[f64; 3]>],
+) -> Result<Vec<Option<Reference>>> {
+    offsets
+        .iter()
+        .enumerate()
+        .map(|(t, off)| {
+            let file = dir.join(format!("{}.json", trial_name(test.number, ending, t)));
+            let problem = paper::problem_file(plan.robot, test, off, ending);
+            file.is_file().then(|| Reference::read(&file, &problem)).transpose()
+        })
+        .collect()
 }
 
 /// The file name (without extension) of Table II's row with weight `w`.
-pub fn weighted_name(w: f64) -> String {
+fn weighted_name(w: f64) -> String {
     format!("table2_w{w:e}")
 }
 
@@ -443,12 +456,17 @@ fn table2(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
             );
             write_problem(dir, &name, &header, &paper::weighted_problem_file(plan.robot, &test, &[], w))?;
         }
-        let (mut row, _) = experiments::weighted_pair(plan.robot, &test, w, &plan.settings)?;
-        if let Some(dir) = &plan.args.references {
-            let file = dir.join(format!("{name}.json"));
-            if file.is_file() {
-                row.reference = Some(experiments::WeightedReference::new(&file, &row, &test)?);
+        let reference = match &plan.args.references {
+            Some(dir) => {
+                let file = dir.join(format!("{name}.json"));
+                let problem = paper::weighted_problem_file(plan.robot, &test, &[], w);
+                file.is_file().then(|| Reference::read(&file, &problem)).transpose()?
             }
+            None => None,
+        };
+        let (mut row, _) = experiments::weighted_pair(plan.robot, &test, w, &plan.settings)?;
+        if let Some(r) = &reference {
+            row.reference = Some(WeightedReference::new(r, &row, &test)?);
         }
         report.table2.push(row);
         bar.inc(2);
@@ -572,20 +590,23 @@ fn errors_cell(errors: &[f64], width: usize) -> String {
 }
 
 /// The trials of `t` against their references: each task's final cost relative to the
-/// reference's ("met" where both meet it), then per task how many end at most 1 % above it.
+/// reference's ("met" where both meet it), then per task how many end within 1 % of it, and
+/// how many more than 1 % above or below.
 fn render_references(out: &mut String, t: &TestResult) {
     let label = format!("Test {}{}", t.test, if t.ending == "paper" { "" } else { " (rest)" });
     let _ = writeln!(
         out,
-        "\n{label}, HDDP against the reference solutions: final cost of each task, (HDDP - reference) / reference"
+        "\n{label}, HDDP against the reference solutions: final cost of each task, (HDDP - reference) / reference;\n\
+         \x20 met: both at most {MET} tol_abs; missed COST: the reference meets the task, HDDP ends at COST",
+        MET = references::MET
     );
     let tasks = t.references[0].relative.len();
     for c in &t.references {
         let cells: Vec<String> = (0..tasks)
             .map(|k| match (c.relative[k], c.met[k]) {
-                (Some(rel), _) => format!("{:>+9.3}%", 100.0 * rel),
-                (None, Some(true)) => format!("{:>10}", "met"),
-                _ => format!("{:>10}", format!("{:.1e}", c.hddp_costs[k])),
+                (Some(rel), _) => format!("{:>+12.3}%", 100.0 * rel),
+                (None, Some(true)) => format!("{:>13}", "met"),
+                _ => format!("{:>13}", format!("missed {:.1e}", c.hddp_costs[k])),
             })
             .collect();
         let _ = writeln!(out, "  trial {:<3} {}", c.trial, cells.join(" "));
@@ -595,19 +616,20 @@ fn render_references(out: &mut String, t: &TestResult) {
             let rel: Vec<f64> = t.references.iter().filter_map(|c| c.relative[k]).collect();
             let met = t.references.iter().filter(|c| c.met[k] == Some(true)).count();
             let asked = t.references.iter().filter(|c| c.met[k].is_some()).count();
-            match rel.is_empty() {
-                true => format!("task {}: met in {met} of {asked}", k + 1),
-                false => {
-                    let within = rel.iter().filter(|r| **r <= 0.01).count();
-                    let worst = rel.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                    format!(
-                        "task {}: at most 1 % above in {within} of {}, worst {:+.2}%",
-                        k + 1,
-                        rel.len(),
-                        100.0 * worst
-                    )
+            let mut parts = Vec::new();
+            if asked > 0 {
+                parts.push(format!("met in {met} of {asked}"));
+            }
+            if !rel.is_empty() {
+                let count = |f: &dyn Fn(f64) -> bool| rel.iter().filter(|&&r| f(r)).count();
+                let within = count(&|r| r.abs() <= 0.01);
+                let (above, below, odd) = (count(&|r| r > 0.01), count(&|r| r < -0.01), count(&|r| !r.is_finite()));
+                parts.push(format!("within 1 % in {within} of {}, {above} above, {below} below", rel.len()));
+                if odd > 0 {
+                    parts.push(format!("{odd} not finite"));
                 }
             }
+            format!("task {}: {}", k + 1, parts.join(", "))
         })
         .collect();
     let _ = writeln!(out, "  {} trials: {}", t.references.len(), summary.join("; "));
