@@ -79,15 +79,22 @@ pub enum Ending {
     AtRest,
 }
 
-/// The reaching tasks of `test` with targets shifted by `offsets` (one per reach).
-pub fn reach_tasks(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], timing: Timing) -> Result<Vec<Box<dyn Task>>> {
+/// The reaches of `test` as (frame, target) with the targets shifted by `offsets` (one per
+/// reach, missing ones zero): the one place a trial's targets are summed.
+pub fn trial_targets<'a>(
+    test: &'a PaperTest,
+    offsets: &'a [[f64; 3]],
+) -> impl Iterator<Item = (&'static str, [f64; 3])> + 'a {
     test.reaches
         .iter()
         .zip(offsets.iter().chain(std::iter::repeat(&[0.0; 3])))
-        .map(|((frame, target), off)| {
-            let t = [target[0] + off[0], target[1] + off[1], target[2] + off[2]];
-            Ok(Box::new(FrameReach::new(robot.frame(frame)?, t, timing, 1.0)?) as Box<dyn Task>)
-        })
+        .map(|((frame, t), o)| (*frame, [t[0] + o[0], t[1] + o[1], t[2] + o[2]]))
+}
+
+/// The reaching tasks of `test` with targets shifted by `offsets` (one per reach).
+pub fn reach_tasks(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], timing: Timing) -> Result<Vec<Box<dyn Task>>> {
+    trial_targets(test, offsets)
+        .map(|(frame, t)| Ok(Box::new(FrameReach::new(robot.frame(frame)?, t, timing, 1.0)?) as Box<dyn Task>))
         .collect()
 }
 
@@ -106,14 +113,11 @@ pub fn hierarchy(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], ending: E
 /// `scripts/codegen reference`). Targets are the nominal ones plus the offsets, summed as
 /// [`reach_tasks`] sums them.
 pub fn problem_file(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], ending: Ending) -> ProblemFile {
-    let mut tasks: Vec<TaskFile> = test
-        .reaches
-        .iter()
-        .zip(offsets.iter().chain(std::iter::repeat(&[0.0; 3])))
-        .map(|((frame, target), off)| TaskFile {
+    let mut tasks: Vec<TaskFile> = trial_targets(test, offsets)
+        .map(|(frame, target)| TaskFile {
             kind: Some(TaskKind::Reach),
             frame: Some(frame.to_string()),
-            target: Some(vec![target[0] + off[0], target[1] + off[1], target[2] + off[2]]),
+            target: Some(target.to_vec()),
             timing: Some(TimingName::Final),
             weight: Some(1.0),
             ..TaskFile::default()
@@ -141,10 +145,10 @@ pub fn problem_file(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], ending
 pub fn weighted_problem_file(robot: Robot, test: &PaperTest, offsets: &[[f64; 3]], w: f64) -> ProblemFile {
     let mut file = problem_file(robot, test, offsets, Ending::Paper);
     file.solver = Some(SolverKind::Ilqr);
-    let k = test.reaches.len() as i32;
-    for (j, task) in file.tasks.iter_mut().flatten().take(test.reaches.len()).enumerate() {
+    let reaches = file.tasks.iter_mut().flatten().take(test.reaches.len());
+    for (task, weight) in reaches.zip(WeightedSum::hierarchy_weights(w, test.reaches.len())) {
         task.timing = Some(TimingName::Both);
-        task.weight = Some(w.powi(k - j as i32));
+        task.weight = Some(weight);
     }
     file
 }

@@ -30,12 +30,17 @@ impl WeightedSum {
         Ok(WeightedSum { name: name.into(), terms, timing })
     }
 
+    /// The paper's weights of `k` tasks in priority order, `w^k, .., w` (the last task of
+    /// [`Self::of_hierarchy`] has weight 1).
+    pub fn hierarchy_weights(w: f64, k: usize) -> impl Iterator<Item = f64> {
+        (0..k).map(move |j| w.powi((k - j) as i32))
+    }
+
     /// `w^(K-k+1) G_k` for the tasks in priority order (`k = 1..K`), plus an unweighted
     /// `last` task (the effort): the paper's weighting of a hierarchy.
     pub fn of_hierarchy(w: f64, tasks: Vec<Box<dyn Task>>, last: Box<dyn Task>) -> Result<Self> {
-        let k = tasks.len() as i32;
-        let mut terms: Vec<(f64, Box<dyn Task>)> =
-            tasks.into_iter().enumerate().map(|(j, t)| (w.powi(k - j as i32), t)).collect();
+        let weights = Self::hierarchy_weights(w, tasks.len());
+        let mut terms: Vec<(f64, Box<dyn Task>)> = weights.zip(tasks).collect();
         terms.push((1.0, last));
         Self::new(format!("weighted (w = {w:e})"), terms)
     }

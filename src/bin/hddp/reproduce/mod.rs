@@ -311,14 +311,7 @@ fn table1(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
         for &n in &plan.tests {
             let test = paper::test(n)?;
             let offsets = experiments::offsets(a.seed, n, a.trials, test.reaches.len());
-            if let Some(dir) = &a.problems {
-                write_problems(plan, dir, &test, ending, &offsets)?;
-            }
-            // Read and checked before the solves, so that a wrong one stops the run at once.
-            let references = match &a.references {
-                Some(dir) => trial_references(plan, dir, &test, ending, &offsets)?,
-                None => Vec::new(),
-            };
+            let references = trial_files(plan, &test, ending, &offsets)?;
             let mut hddp = Vec::new();
             for (t, off) in offsets.iter().enumerate() {
                 bar.set_message(format!("Test {n} HDDP trial {}", t + 1));
@@ -373,59 +366,55 @@ fn trial_name(n: u8, ending: Ending, t: usize) -> String {
     }
 }
 
-/// `--references DIR`: the reference solution of each trial of `test` that has one there,
-/// checked to be of that trial's problem.
-fn trial_references(
-    plan: &Plan,
-    dir: &Path,
-    test: &paper::PaperTest,
-    ending: Ending,
-    offsets: &[Vec<[f64; 3]>],
-) -> Result<Vec<Option<Reference>>> {
-    offsets
-        .iter()
-        .enumerate()
-        .map(|(t, off)| {
-            let file = dir.join(format!("{}.json", trial_name(test.number, ending, t)));
-            let problem = paper::problem_file(plan.robot, test, off, ending);
-            file.is_file().then(|| Reference::read(&file, &problem)).transpose()
-        })
-        .collect()
-}
-
 /// The file name (without extension) of Table II's row with weight `w`.
 fn weighted_name(w: f64) -> String {
     format!("table2_w{w:e}")
 }
 
-/// `--problems DIR`: each trial of `test` as a problem file.
-fn write_problems(
+/// Each trial of `test` as a problem file: written to `--problems DIR`, and its reference
+/// solution in `--references DIR`, where there is one, read and checked to be of that problem
+/// (before the solves, so that a wrong one stops the run at once).
+fn trial_files(
     plan: &Plan,
-    dir: &Path,
     test: &paper::PaperTest,
     ending: Ending,
     offsets: &[Vec<[f64; 3]>],
-) -> Result<()> {
+) -> Result<Vec<Option<Reference>>> {
     let a = &plan.args;
+    if a.problems.is_none() && a.references.is_none() {
+        return Ok(Vec::new());
+    }
     let ending_arg = match ending {
         Ending::Paper => "",
         Ending::AtRest => " --ending at-rest",
     };
+    let mut references = Vec::with_capacity(offsets.len());
     for (t, off) in offsets.iter().enumerate() {
-        let header = format!(
-            "# Table I, trial {t} of Test {n} (seed {seed}): {desc}, the nominal targets plus\n\
-             # the trial's offsets (hddp::experiments::paper).\n\
-             # Written by `hddp reproduce --table 1 --test {n}{ending_arg} --trials {trials} --seed {seed} --problems DIR`.\n\
-             # Solve it with `hddp solve FILE`, or with the reference cascade, `scripts/codegen reference FILE`.\n",
-            n = test.number,
-            desc = test.description,
-            seed = a.seed,
-            trials = a.trials,
-        );
-        let file = paper::problem_file(plan.robot, test, off, ending);
-        write_problem(dir, &trial_name(test.number, ending, t), &header, &file)?;
+        let (name, file) = (trial_name(test.number, ending, t), paper::problem_file(plan.robot, test, off, ending));
+        if let Some(dir) = &a.problems {
+            let header = format!(
+                "# Table I, trial {t} of Test {n} (seed {seed}): {desc}, the nominal targets plus\n\
+                 # the trial's offsets (hddp::experiments::paper).\n\
+                 # Written by `hddp reproduce --table 1 --test {n}{ending_arg} --trials {trials} --seed {seed} --problems DIR`.\n\
+                 # Solve it with `hddp solve FILE`, or with the reference cascade, `scripts/codegen reference FILE`.\n",
+                n = test.number,
+                desc = test.description,
+                seed = a.seed,
+                trials = a.trials,
+            );
+            write_problem(dir, &name, &header, &file)?;
+        }
+        references.push(reference_of(a.references.as_deref(), &name, &file)?);
     }
-    Ok(())
+    Ok(references)
+}
+
+/// The reference solution `dir/name.json` of the problem `file`, if `dir` has one.
+fn reference_of(dir: Option<&Path>, name: &str, file: &hddp::problem::file::ProblemFile) -> Result<Option<Reference>> {
+    let Some(path) = dir.map(|d| d.join(format!("{name}.json"))).filter(|p| p.is_file()) else {
+        return Ok(None);
+    };
+    Reference::read(&path, file).map(Some)
 }
 
 /// Writes `file` as `dir/name.toml` after the comment lines `header`.
@@ -446,7 +435,7 @@ fn table2(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
     bar.inc(1);
     for w in WEIGHTS {
         bar.set_message(format!("Table II: w = {w:e}"));
-        let name = weighted_name(w);
+        let (name, file) = (weighted_name(w), paper::weighted_problem_file(plan.robot, &test, &[], w));
         if let Some(dir) = &plan.args.problems {
             let header = format!(
                 "# Table II: Test 2 (nominal targets) with one weighted cost, w = {w:e}: w^3 g_1 + w^2 g_2 + w g_3\n\
@@ -454,19 +443,12 @@ fn table2(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut Fig
                  # Written by `hddp reproduce --table 2 --problems DIR`. Solve it with `hddp solve FILE`, or\n\
                  # with the reference NLP, `scripts/codegen reference FILE`.\n"
             );
-            write_problem(dir, &name, &header, &paper::weighted_problem_file(plan.robot, &test, &[], w))?;
+            write_problem(dir, &name, &header, &file)?;
         }
-        let reference = match &plan.args.references {
-            Some(dir) => {
-                let file = dir.join(format!("{name}.json"));
-                let problem = paper::weighted_problem_file(plan.robot, &test, &[], w);
-                file.is_file().then(|| Reference::read(&file, &problem)).transpose()?
-            }
-            None => None,
-        };
+        let reference = reference_of(plan.args.references.as_deref(), &name, &file)?;
         let (mut row, _) = experiments::weighted_pair(plan.robot, &test, w, &plan.settings)?;
         if let Some(r) = &reference {
-            row.reference = Some(WeightedReference::new(r, &row, &test)?);
+            row.reference = Some(WeightedReference::new(r, &row, &test, plan.robot)?);
         }
         report.table2.push(row);
         bar.inc(2);
@@ -549,16 +531,9 @@ fn outputs(a: &Args, report: &Report, figures: &FigureData) -> Result<()> {
 /// The motion page's data of one HDDP trial of `test` with target `offsets`.
 fn motion_of(robot: Robot, test: &paper::PaperTest, offsets: &[[f64; 3]], solution: &hddp::solver::Solution) -> Solved {
     let rows = |v: &[nalgebra::DVector<f64>]| v.iter().map(|x| x.as_slice().to_vec()).collect();
-    let reaches = test
-        .reaches
-        .iter()
-        .zip(offsets.iter().chain(std::iter::repeat(&[0.0; 3])))
+    let reaches = paper::trial_targets(test, offsets)
         .enumerate()
-        .map(|(k, ((frame, t), o))| Reach {
-            frame: frame.to_string(),
-            target: [t[0] + o[0], t[1] + o[1], t[2] + o[2]],
-            priority: k + 1,
-        })
+        .map(|(k, (frame, target))| Reach { frame: frame.to_string(), target, priority: k + 1 })
         .collect();
     Solved {
         title: format!("hddp reproduce: Test {}, trial 1 ({})", test.number, test.description),

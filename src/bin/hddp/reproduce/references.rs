@@ -2,9 +2,10 @@
 //! reference solutions of the same problems (`scripts/codegen reference` on the files that
 //! `--problems` writes), each checked to be a solution of that very problem before it is used.
 
-use super::experiments::{Run, WeightResult};
+use super::experiments::{reach_errors, Run, WeightResult};
 use hddp::experiments::paper::PaperTest;
 use hddp::problem::file::ProblemFile;
+use hddp::robots::Robot;
 use hddp::{Error, Result};
 use serde::Serialize;
 use serde_json::Value;
@@ -123,20 +124,17 @@ pub struct WeightedReference {
 }
 
 impl WeightedReference {
-    /// `row` (the weighted `test` at its nominal targets) against `reference`.
-    pub fn new(reference: &Reference, row: &WeightResult, test: &PaperTest) -> Result<Self> {
-        let errors = test
-            .reaches
-            .iter()
-            .map(|(frame, target)| {
-                let p = reference.json["final_frame_positions"][frame]
-                    .as_array()
-                    .and_then(|p| p.iter().map(|v| v.as_f64()).collect::<Option<Vec<_>>>())
-                    .filter(|p| p.len() == 3)
-                    .ok_or_else(|| error(Path::new(&reference.file), format!("no final position of {frame}")))?;
-                Ok(p.iter().zip(target).map(|(a, b)| (a - b) * (a - b)).sum())
-            })
-            .collect::<Result<Vec<f64>>>()?;
+    /// `row` (the weighted `test` at its nominal targets) against `reference`; the reference's
+    /// reach errors are those of its final state, by the robot's own reach tasks.
+    pub fn new(reference: &Reference, row: &WeightResult, test: &PaperTest, robot: Robot) -> Result<Self> {
+        let x_n = reference.json["states"]
+            .as_array()
+            .and_then(|s| s.last())
+            .and_then(|x| x.as_array())
+            .and_then(|x| x.iter().map(Value::as_f64).collect::<Option<Vec<_>>>())
+            .filter(|x| x.len() == robot.nx())
+            .ok_or_else(|| error(Path::new(&reference.file), format!("no final state of {} numbers", robot.nx())))?;
+        let errors = reach_errors(robot, test, &[], &x_n)?;
         let cost: f64 = reference.costs.iter().sum();
         let relative = |run: &Run| (run.costs[0] - cost) / cost;
         Ok(WeightedReference {
