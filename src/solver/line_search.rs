@@ -208,10 +208,15 @@ impl LineSearch {
             };
             let mut judged = judge(&self.trial_costs, &self.model);
             // Every task above the lowest is restored (the lowest holds); a lone task has
-            // none above it, so its trial is only backtracked, as in plain iLQR.
+            // none above it, so its trial is only backtracked, as in plain iLQR. A trial that
+            // only the lowest task can decide is not restored once the lowest has missed its
+            // sufficient decrease ([`hopeless`]), as the sequential search does not restore a
+            // trial whose own task has.
+            let hopeless = hopeless(&self.trial_costs, at.nominal_costs, &self.model, alpha, settings);
             for _ in 0..settings.corrections {
                 if judged != Verdict::Worse
                     || tasks < 2
+                    || hopeless
                     || !self.restore(problem, workers, &mut at, tasks - 2, settings)?
                 {
                     break;
@@ -382,6 +387,19 @@ fn verdict(
         }
     }
     Verdict::Unchanged
+}
+
+/// Whether a joint trial is not worth restoring: every task above the lowest is within
+/// `tol_abs` at the nominal, so none of them can decide the verdict ([`significant`]), and the
+/// lowest task has already missed its Armijo decrease. A restoration holds the lowest task's
+/// model (pull 0), so it changes that task only at second order and would rescue the trial
+/// only by chance: on the pulled tails of Table I's slow trials (Test 1's trial 62, Test 2's
+/// trial 25) it did in 10 of about 2,000 restorations, each of which costs a linearization, a
+/// backward pass and a rollout.
+fn hopeless(trial: &[f64], nominal: &[f64], model: &ModelChange, alpha: f64, settings: &Settings) -> bool {
+    let low = trial.len() - 1;
+    nominal[..low].iter().all(|&c| c <= settings.tol_abs)
+        && trial[low] > nominal[low] - settings.armijo * model.decrease(low, alpha)
 }
 
 /// The change of every task's model along the whole policy's step in the linear model: for
