@@ -3,7 +3,8 @@
 //! paper's start, to the reference optimum; on every test the reference optimum is a fixed
 //! point: warm-started there, HDDP keeps every higher task within its bound and the lowest
 //! task within 1% of the reference after 100 iterations (it does not walk away from the
-//! lexicographic optimum).
+//! lexicographic optimum); Table I's Test 3 trials that Gauss-Newton's effort model left
+//! "no progress" converge.
 
 use hddp::problem::file::{parse, Overrides, ProblemSpec};
 use hddp::solver::{Solution, COST_ROUNDOFF};
@@ -109,6 +110,26 @@ fn test3_converges_to_the_reference_optimum_from_the_papers_start() {
     assert_eq!(solution.status.to_string(), "converged", "{:?}", solution.costs);
     assert!(solution.iterations <= 50, "{} iterations", solution.iterations);
     assert_at_reference("test 3 from gravity compensation", &solution, &spec, &reference, 0.01);
+}
+
+#[test]
+fn with_met_reaches_the_efforts_curvature_converges_test3s_trials() {
+    // Table I's Test 3 trials 4 and 7 (seed 2015, `tests/reference/tables/`) stopped "no
+    // progress" with Gauss-Newton's effort model once the reaches were met (after 26 and 112
+    // iterations); with the Lagrangian curvature, the reaches' own included, they converge.
+    // Trial 4 ends at its reference; trial 7's effort is in another basin (docs/results.md), so
+    // only its reaches are held to the reference.
+    for (k, at_optimum) in [(4, true), (7, false)] {
+        let (spec, reference) = load(&format!("tables/test3_trial{k}"));
+        let solution = spec.solve().unwrap();
+        let what = format!("Test 3, trial {k}");
+        assert_eq!(solution.status.to_string(), "converged", "{what}: {:?}", solution.costs);
+        assert!(solution.iterations <= 50, "{what}: {} iterations", solution.iterations);
+        match at_optimum {
+            true => assert_at_reference(&what, &solution, &spec, &reference, 0.01),
+            false => assert_higher_at_reference(&what, &solution, &spec, &reference),
+        }
+    }
 }
 
 #[test]

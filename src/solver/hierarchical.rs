@@ -205,6 +205,10 @@ impl Hierarchical {
                 }
             }
             self.vxx[k].copy_from(lxx);
+            // The constraints' own curvature at x_N in the lowest task's Lagrangian (6.8).
+            if let Some(lag) = lin.lagrangian.as_ref().filter(|l| l.active && k + 1 == tasks) {
+                lag.add_final_curvature(&mut self.vxx[k]);
+            }
         }
         for i in (0..lin.fx.len()).rev() {
             if let Some(task) = self.step(lin, i, reg, settings, policy) {

@@ -1,9 +1,9 @@
 //! The lowest task's Lagrangian curvature (`Settings::lagrangian_curvature`,
 //! `docs/hddp-derivation.md` section 6.8).
 //!
-//! While the final pull stands in and every task above the lowest is within its tolerance
-//! (the solver's `mark_curvature`), the lowest task (the effort)
-//! steps in the null space of their models: to first order it keeps the final residuals
+//! Once every task above the lowest is within its tolerance (the solver's `mark_curvature`:
+//! in the final pull, or with met reaches near the lowest task's optimum), the lowest task
+//! (the effort) steps in the null space of their models: to first order it keeps the final residuals
 //! `r(x_N)` of those tasks where they are, so for it they are equality constraints. Its
 //! Gauss-Newton model has no curvature of the constraints, nor of the dynamics, along that
 //! null space; on the final pull of Test 2 the true curvature of the effort along its step was
@@ -17,10 +17,12 @@
 //!   fx_i^T lambda_{i+1}`, weighs the dynamics' second derivatives: the model at step `i`
 //!   gains `lambda_{i+1} . d2f/dz2` (`z = (x, u)`), exact where the dynamics have them
 //!   ([`DiscreteDynamics::curvature`]: the generated robots), else from central differences
-//!   of the exact Jacobians ([`Lagrangian::differentiate`]). The task's gradient, and with it
-//!   its first-order step, are unchanged. The residuals' own curvature
-//!   (`nu . d2r/dx_N2`) is not added: it is zero for the final pull's target, which is
-//!   linear in the state.
+//!   of the exact Jacobians ([`Lagrangian::differentiate`]);
+//! - the constraints' own curvature, `nu . d2r/dx_N2`, joins the task's final value Hessian,
+//!   from central differences of the residuals' exact Jacobians (exactly zero for the final
+//!   pull's target, which is linear in the state).
+//!
+//! The task's gradient, and with it its first-order step, are unchanged.
 
 use super::linalg::{ridged_solve, transpose_into};
 use super::parallel::{lock, Disjoint, Workers};
@@ -51,11 +53,19 @@ pub(crate) struct Lagrangian {
     adjoints: Vec<DVector<f64>>,
     /// Per step `i`: `lambda_{i+1} . d2f/dz2`, `nz x nz`, symmetric.
     hessians: Vec<DMatrix<f64>>,
+    /// `nu . d2r/dx_N2`: the constraints' own curvature at `x_N`, `nx x nx`, symmetric (zero
+    /// for a residual linear in the state, as the final pull's target).
+    pub(crate) final_hessian: DMatrix<f64>,
+    /// Whether `final_hessian` has a non-zero entry.
+    pub(crate) final_curved: bool,
+    /// Scratch of `final_hessian`'s differences: the perturbed final state.
+    probe_x: Vec<f64>,
     /// The differences' scratch, one per thread of the linearization.
     scratch: Vec<Mutex<Differences>>,
     /// Per task position, a final residual and its Jacobian for each residual length seen
-    /// there (the final pull swaps the tasks and back: after both, nothing is allocated).
-    buffers: Vec<Vec<(DVector<f64>, DMatrix<f64>)>>,
+    /// there (the final pull swaps the tasks and back: after both, nothing is allocated), with
+    /// the Jacobians at the two sides of a central difference.
+    buffers: Vec<Vec<Residual>>,
     /// With `d` the constraints' dimension: `J_x^T` at `x_N` (`nx x d`), `(dr/dx_i)^T` swept
     /// backwards (`nx x d`, two buffers), `(dr/du_i)^T` (`nu x d`), the normal equations.
     jt: DMatrix<f64>,
@@ -80,6 +90,9 @@ impl Lagrangian {
             final_costate: DVector::zeros(nx),
             adjoints: vec![DVector::zeros(nx); horizon],
             hessians: vec![DMatrix::zeros(nz, nz); horizon],
+            final_hessian: DMatrix::zeros(nx, nx),
+            final_curved: false,
+            probe_x: vec![0.0; nx],
             scratch: (0..threads).map(|_| Mutex::new(Differences::new(nx, nu))).collect(),
             buffers: Vec::new(),
             jt: DMatrix::zeros(nx, 0),
@@ -138,8 +151,8 @@ impl Lagrangian {
         }
         for (k, task) in tasks[..low].iter().enumerate() {
             let l = task.final_residual_len();
-            if is_final_square(task.as_ref()) && !self.buffers[k].iter().any(|(r, _)| r.len() == l) {
-                self.buffers[k].push((DVector::zeros(l), DMatrix::zeros(l, nx)));
+            if is_final_square(task.as_ref()) && !self.buffers[k].iter().any(|b| b.r.len() == l) {
+                self.buffers[k].push(Residual::new(l, nx));
             }
         }
         d
@@ -169,9 +182,9 @@ impl Lagrangian {
                 continue;
             }
             let l = task.final_residual_len();
-            let (r, jx) = self.buffers[k].iter_mut().find(|(r, _)| r.len() == l).expect("fitted");
-            task.final_residual(x_n, r, jx)?;
-            m = transpose_into(jx, &mut self.jt, m);
+            let b = self.buffers[k].iter_mut().find(|b| b.r.len() == l).expect("fitted");
+            task.final_residual(x_n, &mut b.r, &mut b.jx)?;
+            m = transpose_into(&b.jx, &mut self.jt, m);
         }
         // Backwards: S_N = J_x^T, (dr/du_i)^T = fu_i^T S_{i+1}, S_i = fx_i^T S_{i+1}; the
         // task's own costate p alongside, grad_{u_i} E = l_u + fu_i^T p_{i+1}.
@@ -204,6 +217,7 @@ impl Lagrangian {
             return Ok(false);
         }
         self.final_costate.gemv(1.0, &self.jt.columns(0, d), &self.rhs.view((0, 0), (d, 1)).column(0), 0.0);
+        self.residual_curvature(tasks, x_n)?;
         // The Lagrangian's adjoint, backwards from lambda_N = E_x(x_N) + J_x^T nu.
         let [lambda, lambda_prev] = &mut self.costate;
         lambda.copy_from(&final_.x);
@@ -219,12 +233,80 @@ impl Lagrangian {
         Ok(true)
     }
 
+    /// `nu . d2r/dx_N2` into `final_hessian` (after the multipliers, in `rhs`): row `j` by
+    /// central differences of the exact residual Jacobians along `x_N`'s coordinate `j` (step
+    /// `STEP max(1, |x_j|)`), then symmetrised. A residual linear in the state (the final
+    /// pull's target) gives exact zeros.
+    fn residual_curvature(&mut self, tasks: &mut [Box<dyn Task>], x_n: &[f64]) -> Result<()> {
+        let nx = self.nx;
+        self.final_hessian.fill(0.0);
+        let (mut m, low) = (0, tasks.len() - 1);
+        for (k, task) in tasks[..low].iter_mut().enumerate() {
+            if !is_final_square(task.as_ref()) {
+                continue;
+            }
+            let l = task.final_residual_len();
+            let b = self.buffers[k].iter_mut().find(|b| b.r.len() == l).expect("fitted");
+            let nu = self.rhs.view((m, 0), (l, 1));
+            m += l;
+            self.probe_x.copy_from_slice(x_n);
+            for j in 0..nx {
+                let h = STEP * x_n[j].abs().max(1.0);
+                self.probe_x[j] = x_n[j] + h;
+                task.final_residual(&self.probe_x, &mut b.r, &mut b.plus)?;
+                self.probe_x[j] = x_n[j] - h;
+                task.final_residual(&self.probe_x, &mut b.r, &mut b.minus)?;
+                self.probe_x[j] = x_n[j];
+                for c in 0..nx {
+                    let along: f64 = (0..l).map(|i| nu[i] * (b.plus[(i, c)] - b.minus[(i, c)])).sum();
+                    self.final_hessian[(j, c)] += along * 0.5 / h;
+                }
+            }
+        }
+        for c in 0..nx {
+            for r in c + 1..nx {
+                let mean = 0.5 * (self.final_hessian[(r, c)] + self.final_hessian[(c, r)]);
+                self.final_hessian[(r, c)] = mean;
+                self.final_hessian[(c, r)] = mean;
+            }
+        }
+        self.final_curved = self.final_hessian.iter().any(|&v| v != 0.0);
+        Ok(())
+    }
+
+    /// Adds `weight * nu . d2r/dx_N2` to the lowest task's final value Hessian `vxx`.
+    pub(crate) fn add_final_curvature(&self, vxx: &mut DMatrix<f64>) {
+        if self.final_curved {
+            let weight = self.weight;
+            vxx.zip_apply(&self.final_hessian, |e, v| *e += weight * v);
+        }
+    }
+
     /// Adds `weight * lambda_{i+1} . d2f/dz2` of step `i` to the quadratic model `q`.
     pub(crate) fn add_curvature(&self, i: usize, q: &mut Quadratic) {
         let (nx, h, weight) = (self.nx, &self.hessians[i], self.weight);
         q.xx.zip_apply(&h.view((0, 0), (nx, nx)), |e, v| *e += weight * v);
         q.ux.zip_apply(&h.view((nx, 0), (self.nu, nx)), |e, v| *e += weight * v);
         q.uu.zip_apply(&h.view((nx, nx), (self.nu, self.nu)), |e, v| *e += weight * v);
+    }
+}
+
+/// A task's final residual, its Jacobian, and the Jacobians of a central difference.
+struct Residual {
+    r: DVector<f64>,
+    jx: DMatrix<f64>,
+    plus: DMatrix<f64>,
+    minus: DMatrix<f64>,
+}
+
+impl Residual {
+    fn new(len: usize, nx: usize) -> Self {
+        Residual {
+            r: DVector::zeros(len),
+            jx: DMatrix::zeros(len, nx),
+            plus: DMatrix::zeros(len, nx),
+            minus: DMatrix::zeros(len, nx),
+        }
     }
 }
 
@@ -369,5 +451,69 @@ mod tests {
         assert!(gap <= 1e-7 * scale, "exact and differenced differ by {gap:e} of {scale:e}");
         assert_eq!(exact.view((nx, nx), (nx / 2, nx / 2)).amax(), 0.0, "d2f/du2");
         assert!((&exact - exact.transpose()).amax() <= 1e-14 * scale);
+    }
+
+    /// The stacked final residuals of `tasks[..low]` weighted by `nu`: `nu . r(x)`.
+    fn weighted_residuals(tasks: &mut [Box<dyn Task>], low: usize, nu: &[f64], x: &[f64]) -> f64 {
+        let (mut m, mut total) = (0, 0.0);
+        for task in tasks[..low].iter_mut() {
+            let l = task.final_residual_len();
+            let (mut r, mut jx) = (DVector::zeros(l), DMatrix::zeros(l, x.len()));
+            task.final_residual(x, &mut r, &mut jx).unwrap();
+            total += (0..l).map(|i| nu[m + i] * r[i]).sum::<f64>();
+            m += l;
+        }
+        total
+    }
+
+    #[test]
+    fn the_constraints_curvature_matches_second_differences_of_their_residuals() {
+        // Test 1's two reaches at a bent posture, arbitrary multipliers: d^T H d against
+        // nu . (r(x + t d) - 2 r(x) + r(x - t d)) / t^2 from the residuals alone.
+        let spec = example("test1");
+        let mut tasks = spec.build_tasks().unwrap();
+        let (nx, nu) = (22, 11);
+        let mut lag = Lagrangian::new(nx, nu, 5, 1);
+        assert_eq!(lag.fit(&tasks), 6);
+        let multipliers: Vec<f64> = (0..6).map(|j| (1.7 * j as f64).cos()).collect();
+        for (j, &v) in multipliers.iter().enumerate() {
+            lag.rhs[(j, 0)] = v;
+        }
+        let x: Vec<f64> = (0..nx).map(|j| if j < nu { 0.6 * (0.9 * j as f64).sin() } else { 0.3 }).collect();
+        lag.residual_curvature(&mut tasks, &x).unwrap();
+        assert!(lag.final_curved);
+        let h = &lag.final_hessian;
+        let scale = h.amax();
+        assert!(scale > 0.0);
+        assert!((h - h.transpose()).amax() <= 1e-14 * scale, "not symmetric");
+        for seed in 0..4 {
+            let d: Vec<f64> = (0..nx).map(|j| (0.37 * (j + 5 * seed) as f64).sin()).collect();
+            let t = 1e-3;
+            let at = |s: f64| -> Vec<f64> { x.iter().zip(&d).map(|(a, b)| a + s * b).collect() };
+            let w = |tasks: &mut [Box<dyn Task>], y: &[f64]| weighted_residuals(tasks, 2, &multipliers, y);
+            let direct = (w(&mut tasks, &at(t)) - 2.0 * w(&mut tasks, &x) + w(&mut tasks, &at(-t))) / (t * t);
+            let dv = DVector::from_column_slice(&d);
+            let model = dv.dot(&(h * &dv));
+            assert!((model - direct).abs() <= 1e-4 * direct.abs().max(1e-3), "seed {seed}: {model} against {direct}");
+        }
+    }
+
+    #[test]
+    fn a_residual_linear_in_the_state_adds_no_curvature() {
+        // The final pull's target is a final posture: its Jacobian is constant, so the
+        // differences are exactly zero and the pulled iterates are those without the term.
+        use crate::tasks::{Effort, StatePosture, Timing};
+        let (nx, nu) = (4, 2);
+        let posture = StatePosture::new("p", Timing::Final, vec![0.1; nx], vec![3.0; nx]).unwrap();
+        let mut tasks: Vec<Box<dyn Task>> = vec![Box::new(posture), Box::new(Effort::new(nu, 1.0).unwrap())];
+        let mut lag = Lagrangian::new(nx, nu, 3, 1);
+        let d = lag.fit(&tasks);
+        assert_eq!(d, nx);
+        for j in 0..d {
+            lag.rhs[(j, 0)] = 1.0 + j as f64;
+        }
+        lag.residual_curvature(&mut tasks, &[0.3, -0.2, 1.5, 2.0]).unwrap();
+        assert!(!lag.final_curved);
+        assert_eq!(lag.final_hessian.amax(), 0.0);
     }
 }

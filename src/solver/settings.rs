@@ -150,8 +150,8 @@ pub struct Settings {
     /// exact where the dynamics have them ([`crate::dynamics::DiscreteDynamics::curvature`]: the
     /// generated robots), else by central differences of the exact Jacobians.
     /// Halved where it leaves the task's model indefinite, Gauss-Newton after four halvings.
-    /// Only while the final pull stands in (its target is linear in the state; with met
-    /// reaches the model would lack their own curvature). HDDP's pass only (iLQR and dense POC
+    /// With met reaches the constraints' own curvature joins it (`nu . d2r/dx_N2`, zero for the
+    /// final pull's target); outside the pull only near the task's optimum. HDDP's pass only (iLQR and dense POC
     /// ignore it). On by default: it shortens the pulled phase of the paper's conflicting tests
     /// (Table I: 36 and 39 iterations on average instead of 75 and 96, `docs/results.md`); a
     /// linearization with it costs one generated RNEA Hessian per step (21 us on CoMan), or
