@@ -176,13 +176,8 @@ impl Lagrangian {
         if d == 0 {
             return Ok(false);
         }
-        let (mut m, low) = (0, tasks.len() - 1);
-        for (k, task) in tasks[..low].iter_mut().enumerate() {
-            if !is_final_square(task.as_ref()) {
-                continue;
-            }
-            let l = task.final_residual_len();
-            let b = self.buffers[k].iter_mut().find(|b| b.r.len() == l).expect("fitted");
+        let mut m = 0;
+        for (task, b) in constraints(tasks, &mut self.buffers) {
             task.final_residual(x_n, &mut b.r, &mut b.jx)?;
             m = transpose_into(&b.jx, &mut self.jt, m);
         }
@@ -240,13 +235,9 @@ impl Lagrangian {
     fn residual_curvature(&mut self, tasks: &mut [Box<dyn Task>], x_n: &[f64]) -> Result<()> {
         let nx = self.nx;
         self.final_hessian.fill(0.0);
-        let (mut m, low) = (0, tasks.len() - 1);
-        for (k, task) in tasks[..low].iter_mut().enumerate() {
-            if !is_final_square(task.as_ref()) {
-                continue;
-            }
-            let l = task.final_residual_len();
-            let b = self.buffers[k].iter_mut().find(|b| b.r.len() == l).expect("fitted");
+        let mut m = 0;
+        for (task, b) in constraints(tasks, &mut self.buffers) {
+            let l = b.r.len();
             let nu = self.rhs.view((m, 0), (l, 1));
             m += l;
             self.probe_x.copy_from_slice(x_n);
@@ -289,6 +280,21 @@ impl Lagrangian {
         q.ux.zip_apply(&h.view((nx, 0), (self.nu, nx)), |e, v| *e += weight * v);
         q.uu.zip_apply(&h.view((nx, nx), (self.nu, self.nu)), |e, v| *e += weight * v);
     }
+}
+
+/// The tasks above the lowest that constrain it (final least-squares tasks), in order, each
+/// with the buffers [`Lagrangian::fit`] gave its residual length.
+fn constraints<'t>(
+    tasks: &'t mut [Box<dyn Task>],
+    buffers: &'t mut [Vec<Residual>],
+) -> impl Iterator<Item = (&'t mut Box<dyn Task>, &'t mut Residual)> {
+    let low = tasks.len() - 1;
+    tasks[..low].iter_mut().zip(buffers.iter_mut()).filter(|(task, _)| is_final_square(task.as_ref())).map(
+        |(task, buffers)| {
+            let l = task.final_residual_len();
+            (task, buffers.iter_mut().find(|b| b.r.len() == l).expect("fitted"))
+        },
+    )
 }
 
 /// A task's final residual, its Jacobian, and the Jacobians of a central difference.
