@@ -335,9 +335,6 @@ impl LineSearch {
         let higher = |costs: &[f64], before: &[f64]| {
             (0..k).all(|j| costs[j] <= higher_bound(before[j], at.nominal_costs[j], at.lowest[j], settings.tol_abs))
         };
-        if std::env::var("HDDP_TRACE").is_ok() {
-            eprintln!("SEQ k={k} nu={nu} before {:?} trial {:?} pred {:e} (lin {:e} quad {:e})", self.costs, self.trial_costs, predicted_decrease(stats, nu), stats.dv_linear, stats.dv_quadratic);
-        }
         if !own(&self.trial_costs, &self.costs) {
             return Ok(false);
         }
