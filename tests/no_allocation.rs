@@ -287,3 +287,29 @@ fn hddp_iterations_with_the_lagrangian_curvature_allocate_nothing() {
         assert_eq!(n, 0, "iteration {} allocated {n} times (pull after {pull}, curvature from {})", i + 1, curved + 1);
     }
 }
+
+#[test]
+fn hddp_iterations_with_the_curvature_at_met_reaches_allocate_nothing() {
+    // Table I's Test 3 trial 7 (tests/reference/tables/): once both reaches are met, outside
+    // any pull, the effort steps with its Lagrangian curvature and the reaches' own residual
+    // curvature (central differences of their Jacobians at x_N, into preallocated buffers).
+    let path = format!("{}/tests/reference/tables/test3_trial7.toml", env!("CARGO_MANIFEST_DIR"));
+    let spec = hddp::problem::file::parse(&std::fs::read_to_string(path).unwrap())
+        .unwrap()
+        .resolve(hddp::problem::file::Overrides::default())
+        .unwrap();
+    let mut hddp = Hddp::new(spec.problem().unwrap(), spec.settings.clone()).unwrap();
+    hddp.reset().unwrap();
+    let mut counts = Vec::new();
+    let mut status = None;
+    while status.is_none() {
+        counts.push(allocations(|| status = hddp.iterate().unwrap()));
+    }
+    let log = hddp.log();
+    assert!(log.iter().all(|e| !e.pulled), "Test 3 is not pulled");
+    let curved = log.iter().filter(|e| e.curvature > 0.0).count();
+    assert!(curved >= 5, "the curvature applied in {curved} iterations only");
+    for (i, &n) in counts.iter().enumerate() {
+        assert_eq!(n, 0, "iteration {} allocated {n} times", i + 1);
+    }
+}

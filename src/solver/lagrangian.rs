@@ -254,13 +254,7 @@ impl Lagrangian {
                 }
             }
         }
-        for c in 0..nx {
-            for r in c + 1..nx {
-                let mean = 0.5 * (self.final_hessian[(r, c)] + self.final_hessian[(c, r)]);
-                self.final_hessian[(r, c)] = mean;
-                self.final_hessian[(c, r)] = mean;
-            }
-        }
+        symmetrise(&mut self.final_hessian);
         self.final_curved = self.final_hessian.iter().any(|&v| v != 0.0);
         Ok(())
     }
@@ -295,6 +289,19 @@ fn constraints<'t>(
             (task, buffers.iter_mut().find(|b| b.r.len() == l).expect("fitted"))
         },
     )
+}
+
+/// Replaces each off-diagonal pair of the square `m` by its mean: the symmetric part of a
+/// Hessian assembled row by row from central differences.
+fn symmetrise(m: &mut DMatrix<f64>) {
+    let n = m.nrows();
+    for c in 0..n {
+        for r in c + 1..n {
+            let mean = 0.5 * (m[(r, c)] + m[(c, r)]);
+            m[(r, c)] = mean;
+            m[(c, r)] = mean;
+        }
+    }
 }
 
 /// A task's final residual, its Jacobian, and the Jacobians of a central difference.
@@ -372,13 +379,7 @@ impl Differences {
                 out[(j, c)] = (0..nx).map(|r| w[r] * (plus[r] - minus[r])).sum::<f64>() * inv;
             }
         }
-        for c in 0..nx + nu {
-            for r in c + 1..nx + nu {
-                let mean = 0.5 * (out[(r, c)] + out[(c, r)]);
-                out[(r, c)] = mean;
-                out[(c, r)] = mean;
-            }
-        }
+        symmetrise(out);
         Ok(())
     }
 }
