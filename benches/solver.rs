@@ -1,6 +1,7 @@
 //! The solvers on the paper's Test 2 (CoMan, N = 50, K = 4: three reaches and effort):
 //! one linearization (on one and two threads, also pulled, with the Lagrangian curvature), one backward pass (also with torque bounds,
-//! and with `gradient_in_range`), one forward pass, and whole solves.
+//! with `gradient_in_range`, and with and without the Euler structure), one forward pass, and
+//! whole solves.
 //! `cargo bench --bench solver`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -53,6 +54,32 @@ fn bench(c: &mut Criterion) {
             assert_eq!(solver.iterate().unwrap(), None, "Test 2 stopped before its curvature began");
         }
         g.bench_function(format!("pulled_{threads}_threads"), |b| b.iter(|| solver.linearize().unwrap()));
+    }
+    g.finish();
+
+    // The backward passes with the dense products and with the semi-implicit Euler structure
+    // (Settings::euler_structure), in the same run: HDDP at the start (three factored reaches,
+    // the effort dense) and pulled (the target and the effort dense, with the effort's
+    // curvature: the first iterate that has it), and the weighted iLQR.
+    let mut g = c.benchmark_group("test2_euler_structure");
+    for euler in [false, true] {
+        let name = if euler { "euler" } else { "dense" };
+        let st = Settings::builder().euler_structure(euler).build().unwrap();
+        let hierarchy = paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap();
+        let mut solver = Hddp::new(paper::problem(robot, hierarchy).unwrap(), st.clone()).unwrap();
+        solver.reset().unwrap();
+        solver.linearize().unwrap();
+        g.bench_function(format!("{name}_hddp_backward_pass"), |b| b.iter(|| solver.backward_pass().unwrap()));
+        while solver.log().last().is_none_or(|l| l.curvature == 0.0) {
+            assert_eq!(solver.iterate().unwrap(), None, "Test 2 stopped before its curvature began");
+        }
+        solver.linearize().unwrap();
+        g.bench_function(format!("{name}_pulled_hddp_backward_pass"), |b| b.iter(|| solver.backward_pass().unwrap()));
+        let weighted = paper::weighted(robot, &test, &[], 100.0).unwrap();
+        let mut ilqr = Ilqr::new(paper::problem(robot, weighted).unwrap(), st).unwrap();
+        ilqr.reset().unwrap();
+        ilqr.linearize().unwrap();
+        g.bench_function(format!("{name}_ilqr_backward_pass"), |b| b.iter(|| ilqr.backward_pass().unwrap()));
     }
     g.finish();
 

@@ -51,3 +51,43 @@ fn native_and_generated_reach_tasks_have_the_same_derivatives() {
         }
     }
 }
+
+#[test]
+fn the_declared_semi_implicit_euler_structure_holds() {
+    // `DiscreteDynamics::semi_implicit_euler_dt`: the backward passes read only the velocity
+    // rows of fx and fu when it is declared, so the position rows must be [I, 0] + dt times
+    // them (fx) and dt times them (fu). Generated (exact) and native (finite differences).
+    use hddp::dynamics::{DiscreteDynamics, SemiImplicitEuler};
+    use nalgebra::DMatrix;
+    use rand::SeedableRng;
+    fn worst<D: DiscreteDynamics>(d: &D, states: &[(Vec<f64>, Vec<f64>)]) -> f64 {
+        let dt = d.semi_implicit_euler_dt().expect("declared");
+        let (nx, nu) = (d.nx(), d.nu());
+        let n = nx / 2;
+        let (mut fx, mut fu, mut x_next) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nu), vec![0.0; nx]);
+        let mut ws = d.workspace().unwrap();
+        let mut worst = 0.0f64;
+        for (x, u) in states {
+            d.derivatives(&mut ws, x, u, &mut x_next, &mut fx, &mut fu).unwrap();
+            let mut fx_q = fx.rows(n, n) * dt;
+            for j in 0..n {
+                fx_q[(j, j)] += 1.0;
+            }
+            let fu_q = fu.rows(n, n) * dt;
+            worst = worst.max((fx.rows(0, n) - fx_q).amax() / fx.amax()).max((fu.rows(0, n) - fu_q).amax() / fu.amax());
+        }
+        worst
+    }
+    for robot in robots::all() {
+        let model = robot.native_model().unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(11);
+        let states: Vec<_> = (0..10).map(|_| check::random_state(&model, &mut rng).unwrap()).collect();
+        let generated = robot.dynamics();
+        assert_eq!(generated.semi_implicit_euler_dt(), Some(robot.dt()), "{}", robot.name());
+        let e = worst(&generated, &states);
+        assert!(e <= 1e-14, "{}: generated position rows {e:e} (relative) from the structure", robot.name());
+        let native = SemiImplicitEuler::new(model, robot.dt()).unwrap();
+        let e = worst(&native, &states);
+        assert!(e <= 1e-8, "{}: native position rows {e:e} (relative) from the structure", robot.name());
+    }
+}

@@ -313,3 +313,40 @@ fn hddp_iterations_with_the_curvature_at_met_reaches_allocate_nothing() {
         assert_eq!(n, 0, "iteration {} allocated {n} times", i + 1);
     }
 }
+
+#[test]
+fn hddp_and_ilqr_iterations_with_the_euler_structure_allocate_nothing() {
+    // `Settings::euler_structure` on the nominal Test 3 (tests/reference_optimum.rs): the
+    // Euler-structured Q-functions in every pass, and, once every trial is rejected while a met
+    // reach pulls back to its hold level, the convergence check with that reach holding.
+    let path = format!("{}/examples/test3.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut spec = hddp::problem::file::parse(&std::fs::read_to_string(path).unwrap())
+        .unwrap()
+        .resolve(hddp::problem::file::Overrides::default())
+        .unwrap();
+    spec.settings.euler_structure = true;
+    let mut hddp = Hddp::new(spec.problem().unwrap(), spec.settings.clone()).unwrap();
+    hddp.reset().unwrap();
+    let mut counts = Vec::new();
+    let mut status = None;
+    while status.is_none() {
+        counts.push(allocations(|| status = hddp.iterate().unwrap()));
+    }
+    assert_eq!(status, Some(hddp::solver::Status::Converged));
+    assert!(hddp.log().iter().any(|e| !e.accepted), "no iteration rejected every trial");
+    for (i, &n) in counts.iter().enumerate() {
+        assert_eq!(n, 0, "iteration {} allocated {n} times", i + 1);
+    }
+    let robot = robots::robot("coman").unwrap();
+    let test = paper::test2();
+    let st = Settings::builder().euler_structure(true).build().unwrap();
+    let mut ilqr =
+        Ilqr::new(paper::problem(robot, paper::weighted(robot, &test, &[], 100.0).unwrap()).unwrap(), st).unwrap();
+    ilqr.reset().unwrap();
+    let n = allocations(|| {
+        for _ in 0..ITERATIONS {
+            ilqr.iterate().unwrap();
+        }
+    });
+    assert_eq!(n, 0, "weighted iLQR with the Euler structure allocated {n} times in {ITERATIONS} iterations");
+}

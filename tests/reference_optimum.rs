@@ -4,7 +4,7 @@
 //! point: warm-started there, HDDP keeps every higher task within its bound and the lowest
 //! task within 1% of the reference after 100 iterations (it does not walk away from the
 //! lexicographic optimum); Table I's Test 3 trials that Gauss-Newton's effort model left
-//! "no progress" converge.
+//! "no progress" converge, and so do those whose met reaches' holds blocked every trial.
 
 use hddp::problem::file::{parse, Overrides, ProblemSpec};
 use hddp::solver::{Solution, COST_ROUNDOFF};
@@ -129,6 +129,26 @@ fn with_met_reaches_the_efforts_curvature_converges_test3s_trials() {
             true => assert_at_reference(&what, &solution, &spec, &reference, 0.01),
             false => assert_higher_at_reference(&what, &solution, &spec, &reference),
         }
+    }
+}
+
+#[test]
+fn a_hold_that_costs_the_effort_does_not_end_test3_without_progress() {
+    // Table I's Test 3 trial 23 (`problems/test3_trial23.toml`) with the defaults, and with
+    // the Euler-structured Q-functions (an opt-in setting: the same models, other round-off)
+    // the nominal Test 3 and Table I's Test 3 trials 1 and 6, reach a point where a met reach
+    // above its hold level pulls back to it and the effort pays at every step size: every
+    // trial rejected. They ended "no progress" after 24, 25, 22 and 27 iterations at their
+    // optimum; the convergence check with those reaches holding ends them "converged".
+    for (name, euler) in
+        [("test3_trial23", false), ("test3", true), ("tables/test3_trial1", true), ("tables/test3_trial6", true)]
+    {
+        let (mut spec, reference) = load(name);
+        spec.settings.euler_structure = euler;
+        let solution = spec.solve().unwrap();
+        assert_eq!(solution.status.to_string(), "converged", "{name}: {:?}", solution.costs);
+        assert!(solution.iterations <= 30, "{name}: {} iterations", solution.iterations);
+        assert_at_reference(name, &solution, &spec, &reference, 0.01);
     }
 }
 

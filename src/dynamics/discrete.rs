@@ -62,6 +62,16 @@ pub trait DiscreteDynamics: Sync {
     ) -> Result<bool> {
         Ok(false)
     }
+
+    /// `Some(dt)` if the step is semi-implicit Euler over `x = (q, v)` with `nq = nv = nx / 2`:
+    /// `v' = v + dt a(x, u)` and `q' = q + dt v'`, so that the first `nv` rows of `fx` are
+    /// `[I, 0] + dt` times its last `nv` rows, and those of `fu` `dt` times its last rows.
+    /// The backward passes then multiply by the velocity rows only
+    /// ([`crate::solver::Settings::euler_structure`]); they never read the position rows. `None`
+    /// (the default): dense products.
+    fn semi_implicit_euler_dt(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// Checks that `fx` is `nx x nx` and `fu` is `nx x nu`.
@@ -155,6 +165,10 @@ impl DiscreteDynamics for SemiImplicitEuler {
 
     fn step(&self, ws: &mut EulerWorkspace, x: &[f64], u: &[f64], x_next: &mut [f64]) -> Result<()> {
         self.step_data(&mut ws.data, x, u, x_next)
+    }
+
+    fn semi_implicit_euler_dt(&self) -> Option<f64> {
+        Some(self.dt)
     }
 
     /// Central finite differences of [`DiscreteDynamics::step`] with step [`FD_STEP`].

@@ -255,6 +255,11 @@ impl DiscreteDynamics for RobotDynamics {
         self.robot.spec.step.call(&mut ws.step, &[x, u], &mut [x_next])
     }
 
+    /// The generated step is semi-implicit Euler (codegen's `euler_jacobians`).
+    fn semi_implicit_euler_dt(&self) -> Option<f64> {
+        Some(self.robot.dt())
+    }
+
     fn derivatives(
         &self,
         ws: &mut DynamicsWorkspace,

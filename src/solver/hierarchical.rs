@@ -231,7 +231,7 @@ impl Hierarchical {
         let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
         let tasks = self.vx.len();
         // Eq. (7): the quadratic model of every task, from its value function at i + 1.
-        self.scratch.load(fx, fu);
+        self.scratch.load(fx, fu, lin.euler_dt);
         for k in 0..tasks {
             match self.factor_rank[k] {
                 Some(r) => {
@@ -254,8 +254,7 @@ impl Hierarchical {
             self.quu_scale[k] = self.quu_scale[k].max(self.q[k].uu.trace());
         }
         if self.lambda_eff.iter().any(|&l| l > 0.0) {
-            matmul(1.0, self.scratch.fut_view(), fu, 0.0, &mut self.fut_fu);
-            matmul(1.0, self.scratch.fut_view(), fx, 0.0, &mut self.fut_fx);
+            self.scratch.levenberg_products(fx, fu, &mut self.fut_fu, &mut self.fut_fx);
         }
 
         // The sweep over the hierarchy, highest priority first.

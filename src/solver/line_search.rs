@@ -125,7 +125,7 @@ fn simulate<D: DiscreteDynamics>(
 }
 
 impl LineSearch {
-    pub(crate) fn new<D: DiscreteDynamics>(problem: &Problem<D>) -> Self {
+    pub(crate) fn new<D: DiscreteDynamics>(problem: &Problem<D>, euler_structure: bool) -> Self {
         let (tasks, nx, nu, horizon) =
             (problem.tasks.len(), problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon);
         LineSearch {
@@ -141,7 +141,7 @@ impl LineSearch {
             trial_steps: vec![0.0; tasks],
             full_steps: vec![1.0; tasks],
             restoration: Restoration {
-                lin: Linearization::new(problem),
+                lin: Linearization::new(problem, euler_structure),
                 policy: Policy::zeros(tasks, nx, nu, horizon),
                 reg: vec![TaskPass::default(); tasks],
             },

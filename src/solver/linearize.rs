@@ -31,11 +31,16 @@ pub(crate) struct Linearization {
     pub(crate) lock: Option<FinalLock>,
     /// The lowest task's Lagrangian curvature (`Settings::lagrangian_curvature`).
     pub(crate) lagrangian: Option<Lagrangian>,
+    /// `Some(dt)` when `fx`, `fu` have the semi-implicit Euler structure
+    /// ([`DiscreteDynamics::semi_implicit_euler_dt`], `Settings::euler_structure`): the
+    /// backward passes then multiply by their velocity rows only.
+    pub(crate) euler_dt: Option<f64>,
 }
 
 impl Linearization {
-    pub(crate) fn new<D: DiscreteDynamics>(problem: &Problem<D>) -> Self {
+    pub(crate) fn new<D: DiscreteDynamics>(problem: &Problem<D>, euler_structure: bool) -> Self {
         let (nx, nu, n) = (problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon);
+        let euler_dt = problem.dynamics.semi_implicit_euler_dt().filter(|_| euler_structure && nx % 2 == 0);
         Linearization {
             fx: vec![DMatrix::zeros(nx, nx); n],
             fu: vec![DMatrix::zeros(nx, nu); n],
@@ -48,6 +53,7 @@ impl Linearization {
             slack: None,
             lock: None,
             lagrangian: None,
+            euler_dt,
             du_box: problem.bounds.as_ref().map(|_| (vec![DVector::zeros(nu); n], vec![DVector::zeros(nu); n])),
         }
     }

@@ -89,6 +89,9 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     settled: bool,
     /// The lowest cost of every task in this solve.
     lowest: Vec<f64>,
+    /// Per task, whether the next backward pass holds it (pull 0) although it sits above its
+    /// hold level: set only by [`Solver::converged_holding`], for the pass it runs.
+    holds: Vec<bool>,
     /// The predictions of the last solved backward pass.
     stats: Vec<TaskStats>,
     lambda: Vec<Schedule>,
@@ -120,13 +123,14 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             workers: Workers::new(&problem.dynamics, settings.threads)?,
             nominal: Trajectory::zeros(nx, nu, horizon),
             costs: vec![0.0; tasks],
-            lin: Linearization::new(&problem),
+            lin: Linearization::new(&problem, settings.euler_structure),
             pull: None,
             gains: policy.gains.clone(),
             policy,
-            search: LineSearch::new(&problem),
+            search: LineSearch::new(&problem, settings.euler_structure),
             settled: false,
             lowest: vec![f64::INFINITY; tasks],
+            holds: vec![false; tasks],
             stats: vec![TaskStats::default(); tasks],
             lambda: vec![Schedule::new(settings.lambda_init, settings.lambda_min); tasks],
             mu: vec![Schedule::new(settings.mu_init, 0.0); tasks],
@@ -199,6 +203,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     fn restart(&mut self) {
         let settings = &self.settings;
         self.lowest.copy_from_slice(&self.costs);
+        self.holds.fill(false);
         // The pull's hierarchy is compatible: no floor (with one, the damped target keeps rank
         // at every step and leaves the lowest task no direction: measured, the effort of Test 1
         // did not move in 50 pulled iterations with lambda_min = 1e-2).
@@ -482,7 +487,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// Phase 2 alone, on the last linearization, with the current regularization.
     pub fn backward_pass(&mut self) -> Result<BackwardOutcome> {
         for k in 0..self.reg.len() {
-            let pull = if self.lin.full_pull(k) { 1.0 } else { pull(self.costs[k], &self.settings) };
+            let pull = match (self.lin.full_pull(k), self.holds[k]) {
+                (true, _) => 1.0,
+                (false, true) => 0.0,
+                (false, false) => pull(self.costs[k], &self.settings),
+            };
             self.reg[k] = match self.lin.locked(k) {
                 true => TaskPass { lambda: 0.0, mu: 0.0, pull },
                 false => TaskPass { lambda: self.lambda[k].value, mu: self.mu[k].value, pull },
@@ -644,6 +653,41 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         }
     }
 
+    /// After an iteration whose every trial was rejected while some tasks within their
+    /// tolerance pulled back to their hold level: whether the hierarchy has converged with
+    /// those tasks holding (pull 0), judged by a backward pass on the same linearization. A
+    /// hold's pull can make every trial worse: its decrease lies within the tolerance, which
+    /// the verdict does not count, and the tasks below pay for it; raising the regularization
+    /// keeps that direction. Measured on the nominal Test 3 with the Euler-structured
+    /// Q-functions: the second reach at 4.6e-9 pulled to 2.5e-9, the effort rose by 1e-5 at
+    /// every step size, and the solve ended "no progress" at the effort's optimum; so ended 4
+    /// of Table I's 100 Test 3 trials with the dense ones. The check only decides the status:
+    /// when it fails, the solve goes on exactly as without it.
+    fn converged_holding(&mut self) -> Result<bool> {
+        let tasks = self.reg.len();
+        let mut any = false;
+        for k in 0..tasks {
+            self.holds[k] = self.reg[k].pull > 0.0 && self.reg[k].pull < 1.0;
+            any |= self.holds[k];
+        }
+        if !any {
+            return Ok(false);
+        }
+        // The pass below may halve the lowest task's curvature; the solve keeps its own.
+        let curvature = self.lin.lagrangian.as_ref().map(|l| (l.weight, l.active));
+        let outcome = self.backward_pass();
+        self.holds.fill(false);
+        if let (Some(lag), Some((weight, active))) = (self.lin.lagrangian.as_mut(), curvature) {
+            (lag.weight, lag.active) = (weight, active);
+        }
+        if !matches!(outcome?, BackwardOutcome::Solved) {
+            return Ok(false);
+        }
+        let stats = self.backward.stats();
+        let predicted = |k: usize| predicted_decrease(&stats[k], 1.0);
+        Ok((0..tasks).all(|k| satisfied(&self.settings, &self.reg[k], self.costs[k], 0.0, predicted(k))))
+    }
+
     /// Line search and acceptance after a solved backward pass.
     fn after_backward(&mut self, entry: &mut IterationLog) -> Result<Option<Status>> {
         let settings = &self.settings;
@@ -655,12 +699,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         // A task is done when below its absolute tolerance, or when neither the last change nor
         // the model's prediction (trusted only with negligible regularization, which would
         // otherwise shrink it) reaches the relative tolerance.
-        let (costs, reg, predicted) = (&self.costs, &self.reg, &entry.predicted);
-        let satisfied = |k: usize, change: f64| {
-            let undamped = reg[k].lambda <= TRUSTED_REGULARIZATION && reg[k].mu <= TRUSTED_REGULARIZATION;
-            costs[k] < settings.tol_abs
-                || (undamped && change <= settings.tol_rel * costs[k] && predicted[k] <= settings.tol_rel * costs[k])
-        };
+        let predicted = &entry.predicted;
+        let (reg, costs) = (&self.reg, &self.costs);
+        let satisfied = |k: usize, change: f64| satisfied(settings, &reg[k], costs[k], change, predicted[k]);
         if (0..tasks).all(|k| satisfied(k, 0.0)) {
             return Ok(Some(Status::Converged));
         }
@@ -683,6 +724,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             row.copy_from_slice(src);
         }
         if self.search.steps.iter().all(|&s| s == 0.0) {
+            if self.converged_holding()? {
+                return Ok(Some(Status::Converged));
+            }
             // Every trial diverged: the regularization could not tame the rollouts.
             let count = self.search.count;
             let why = if count.run > 0 && count.diverged == count.run { Status::Diverged } else { Status::NoProgress };
@@ -734,6 +778,15 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         entry.costs.copy_from_slice(&self.costs);
         Ok(converged.then_some(Status::Converged))
     }
+}
+
+/// Whether a task of cost `cost`, solved with `reg`, is done: below its absolute tolerance, or
+/// neither the last change (`change`) nor the model's prediction (`predicted`, trusted only
+/// with negligible regularization, which would otherwise shrink it) reaches the relative
+/// tolerance.
+fn satisfied(settings: &Settings, reg: &TaskPass, cost: f64, change: f64, predicted: f64) -> bool {
+    let undamped = reg.lambda <= TRUSTED_REGULARIZATION && reg.mu <= TRUSTED_REGULARIZATION;
+    cost < settings.tol_abs || (undamped && change <= settings.tol_rel * cost && predicted <= settings.tol_rel * cost)
 }
 
 /// Outside the final pull, the lowest task gets its Lagrangian curvature only while its last

@@ -4,7 +4,7 @@
 //! the two differ only in the backward pass: Cholesky here, the hierarchical pseudoinverse there.
 
 use super::backward::{sealed, BackwardOutcome, TaskPass, TaskStats};
-use super::linalg::{cholesky_in_place, cholesky_solve_wide, matmul};
+use super::linalg::{cholesky_in_place, cholesky_solve_wide};
 use super::linearize::Linearization;
 use super::qfunction::{levenberg_scale, q_terms, value_update, Scratch};
 use super::settings::Settings;
@@ -92,15 +92,14 @@ impl sealed::Pass for Riccati {
         for i in (0..lin.fx.len()).rev() {
             let (fx, fu) = (&lin.fx[i], &lin.fu[i]);
             let running = lin.running[0].as_ref().map(|r| &r[i]);
-            self.scratch.load(fx, fu);
+            self.scratch.load(fx, fu, lin.euler_dt);
             q_terms(&mut self.q, &self.vx, &self.vxx, fx, fu, running, &mut self.scratch);
             // Tassa's state regularization (V_xx + lambda s I), then the damping mu.
             let lambda = reg[0].lambda * levenberg_scale(&self.vxx);
             self.quu_reg.copy_from(&self.q.uu);
             self.qux_reg.copy_from(&self.q.ux);
             if lambda > 0.0 {
-                matmul(1.0, self.scratch.fut_view(), fu, 0.0, &mut self.fut_fu);
-                matmul(1.0, self.scratch.fut_view(), fx, 0.0, &mut self.fut_fx);
+                self.scratch.levenberg_products(fx, fu, &mut self.fut_fu, &mut self.fut_fx);
                 self.quu_reg.zip_apply(&self.fut_fu, |a, b| *a += lambda * b);
                 self.qux_reg.zip_apply(&self.fut_fx, |a, b| *a += lambda * b);
             }

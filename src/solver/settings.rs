@@ -157,6 +157,12 @@ pub struct Settings {
     /// linearization with it costs one generated RNEA Hessian per step (21 us on CoMan), or
     /// `2 (nx + nu)` more Jacobian evaluations per step without one.
     pub lagrangian_curvature: bool,
+    /// Whether the backward passes use the semi-implicit Euler structure of the Jacobians where
+    /// the dynamics declare it ([`crate::dynamics::DiscreteDynamics::semi_implicit_euler_dt`]:
+    /// the generated robots and the native model), multiplying by the rows of the next
+    /// velocity only: the same models (to round-off) for half the products of a Q-function.
+    /// On by default; off gives the dense products, for benchmarks and checks.
+    pub euler_structure: bool,
     /// Threads of the linearization (the dynamics derivatives and the Lagrangian curvature of
     /// the horizon's steps, shared out step by step between the caller and the other threads;
     /// `1..=64`). Between linearizations the other threads watch for the next one for
@@ -202,6 +208,7 @@ impl Default for Settings {
             final_pull: true,
             pull_early: true,
             lagrangian_curvature: true,
+            euler_structure: false,
             threads: 1,
             verbose: false,
         }
@@ -366,6 +373,8 @@ setters! {
     pull_early: bool,
     /// See [`Settings::lagrangian_curvature`].
     lagrangian_curvature: bool,
+    /// See [`Settings::euler_structure`].
+    euler_structure: bool,
     /// See [`Settings::threads`].
     threads: usize,
     /// See [`Settings::verbose`].

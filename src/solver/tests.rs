@@ -470,7 +470,7 @@ fn the_lagrangian_multipliers_make_the_effort_stationary_at_the_lexicographic_op
     let effort_weight = lq.specs[2].w;
     let mut problem = lq.problem();
     let workers = Workers::new(&problem.dynamics, 1).unwrap();
-    let mut lin = Linearization::new(&problem);
+    let mut lin = Linearization::new(&problem, true);
     let mut lag = Lagrangian::new(nx, nu, n, 1);
     let optimum = lq.lexicographic_optimum();
     let start = DVector::from_iterator(nu * n, lq.u0.iter().flatten().copied());
