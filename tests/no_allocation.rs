@@ -288,23 +288,36 @@ fn hddp_iterations_with_the_lagrangian_curvature_allocate_nothing() {
     }
 }
 
-#[test]
-fn hddp_iterations_with_the_curvature_at_met_reaches_allocate_nothing() {
-    // Table I's Test 3 trial 7 (tests/reference/tables/): once both reaches are met, outside
-    // any pull, the effort steps with its Lagrangian curvature and the reaches' own residual
-    // curvature (central differences of their Jacobians at x_N, into preallocated buffers).
-    let path = format!("{}/tests/reference/tables/test3_trial7.toml", env!("CARGO_MANIFEST_DIR"));
-    let spec = hddp::problem::file::parse(&std::fs::read_to_string(path).unwrap())
+/// A problem file of the project (`path` from the crate's root), resolved.
+fn problem_file(path: &str) -> hddp::problem::file::ProblemSpec {
+    let path = format!("{}/{path}", env!("CARGO_MANIFEST_DIR"));
+    hddp::problem::file::parse(&std::fs::read_to_string(path).unwrap())
         .unwrap()
         .resolve(hddp::problem::file::Overrides::default())
-        .unwrap();
-    let mut hddp = Hddp::new(spec.problem().unwrap(), spec.settings.clone()).unwrap();
+        .unwrap()
+}
+
+/// The allocations of every iteration of `hddp` from a reset until it stops, and its status.
+fn allocations_until_done<D: hddp::dynamics::DiscreteDynamics>(
+    hddp: &mut Hddp<D>,
+) -> (Vec<usize>, hddp::solver::Status) {
     hddp.reset().unwrap();
     let mut counts = Vec::new();
     let mut status = None;
     while status.is_none() {
         counts.push(allocations(|| status = hddp.iterate().unwrap()));
     }
+    (counts, status.unwrap())
+}
+
+#[test]
+fn hddp_iterations_with_the_curvature_at_met_reaches_allocate_nothing() {
+    // Table I's Test 3 trial 7 (tests/reference/tables/): once both reaches are met, outside
+    // any pull, the effort steps with its Lagrangian curvature and the reaches' own residual
+    // curvature (central differences of their Jacobians at x_N, into preallocated buffers).
+    let spec = problem_file("tests/reference/tables/test3_trial7.toml");
+    let mut hddp = Hddp::new(spec.problem().unwrap(), spec.settings.clone()).unwrap();
+    let (counts, _) = allocations_until_done(&mut hddp);
     let log = hddp.log();
     assert!(log.iter().all(|e| !e.pulled), "Test 3 is not pulled");
     let curved = log.iter().filter(|e| e.curvature > 0.0).count();
@@ -319,20 +332,11 @@ fn hddp_and_ilqr_iterations_with_the_euler_structure_allocate_nothing() {
     // `Settings::euler_structure` on the nominal Test 3 (tests/reference_optimum.rs): the
     // Euler-structured Q-functions in every pass, and, once every trial is rejected while a met
     // reach pulls back to its hold level, the convergence check with that reach holding.
-    let path = format!("{}/examples/test3.toml", env!("CARGO_MANIFEST_DIR"));
-    let mut spec = hddp::problem::file::parse(&std::fs::read_to_string(path).unwrap())
-        .unwrap()
-        .resolve(hddp::problem::file::Overrides::default())
-        .unwrap();
+    let mut spec = problem_file("examples/test3.toml");
     spec.settings.euler_structure = true;
     let mut hddp = Hddp::new(spec.problem().unwrap(), spec.settings.clone()).unwrap();
-    hddp.reset().unwrap();
-    let mut counts = Vec::new();
-    let mut status = None;
-    while status.is_none() {
-        counts.push(allocations(|| status = hddp.iterate().unwrap()));
-    }
-    assert_eq!(status, Some(hddp::solver::Status::Converged));
+    let (counts, status) = allocations_until_done(&mut hddp);
+    assert_eq!(status, hddp::solver::Status::Converged);
     assert!(hddp.log().iter().any(|e| !e.accepted), "no iteration rejected every trial");
     for (i, &n) in counts.iter().enumerate() {
         assert_eq!(n, 0, "iteration {} allocated {n} times", i + 1);
