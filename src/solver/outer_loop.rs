@@ -663,7 +663,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// every step size, and the solve ended "no progress" at the effort's optimum; so ended 4
     /// of Table I's 100 Test 3 trials with the dense ones. The check only decides the status:
     /// when it fails, the solve goes on exactly as without it.
-    fn converged_holding(&mut self) -> Result<bool> {
+    fn converged_holding(&mut self) -> bool {
         let tasks = self.reg.len();
         let mut any = false;
         for k in 0..tasks {
@@ -671,7 +671,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             any |= self.holds[k];
         }
         if !any {
-            return Ok(false);
+            return false;
         }
         // The pass below may halve the lowest task's curvature; the solve keeps its own.
         let curvature = self.lin.lagrangian.as_ref().map(|l| (l.weight, l.active));
@@ -680,12 +680,13 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         if let (Some(lag), Some((weight, active))) = (self.lin.lagrangian.as_mut(), curvature) {
             (lag.weight, lag.active) = (weight, active);
         }
-        if !matches!(outcome?, BackwardOutcome::Solved) {
-            return Ok(false);
+        // A pass that fails here decides nothing: the solve goes on as without the check.
+        if !matches!(outcome, Ok(BackwardOutcome::Solved)) {
+            return false;
         }
         let stats = self.backward.stats();
         let predicted = |k: usize| predicted_decrease(&stats[k], 1.0);
-        Ok((0..tasks).all(|k| satisfied(&self.settings, &self.reg[k], self.costs[k], 0.0, predicted(k))))
+        (0..tasks).all(|k| satisfied(&self.settings, &self.reg[k], self.costs[k], 0.0, predicted(k)))
     }
 
     /// Line search and acceptance after a solved backward pass.
@@ -724,7 +725,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             row.copy_from_slice(src);
         }
         if self.search.steps.iter().all(|&s| s == 0.0) {
-            if self.converged_holding()? {
+            if self.converged_holding() {
                 return Ok(Some(Status::Converged));
             }
             // Every trial diverged: the regularization could not tame the rollouts.
