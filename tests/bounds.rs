@@ -12,7 +12,9 @@ use hddp::solver::{Hddp, Settings};
 fn no_accepted_iterate_leaves_the_bounds() {
     let robot = robots::robot("coman").unwrap();
     let nu = robot.nv();
-    let limit = 50.0;
+    // Below the torques of the unbounded solve's iterates (up to 22 N m from the final pull's
+    // interpolated start), above those of the optimum (3.4 N m) and of gravity compensation.
+    let limit = 5.0;
     let settings = Settings::builder().max_iterations(30).build().unwrap();
     let problem =
         || paper::problem(robot, paper::hierarchy(robot, &paper::test2(), &[], Ending::Paper).unwrap()).unwrap();

@@ -83,7 +83,9 @@ fn hddp_and_ilqr_iterations_on_generated_dynamics_allocate_nothing() {
 fn bounded_hddp_iterations_allocate_nothing() {
     let robot = robots::robot("coman").unwrap();
     let test = paper::test2();
-    let limit = 50.0;
+    // Below the torques of the final pull's interpolated start (up to 22 N m), so that the
+    // clamps act, and that start, outside the bounds, is refused (the nominal restored).
+    let limit = 5.0;
     let nu = robot.nv();
     let bounds = ControlBounds::new(vec![-limit; nu], vec![limit; nu], nu).unwrap();
     let problem = paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap())
@@ -278,8 +280,10 @@ fn hddp_iterations_with_the_lagrangian_curvature_allocate_nothing() {
     let pull = log.iter().position(|e| e.pulled).expect("the pull never began");
     let curved = log.iter().position(|e| e.curvature > 0.0).expect("the curvature never applied");
     assert_eq!(status, Some(hddp::solver::Status::Converged));
+    // From the interpolated start the target is met at once: curved from the first pulled
+    // iteration on.
     assert!(
-        curved > pull && log.len() > curved + 5,
+        curved >= pull && log.len() > curved + 5,
         "pull after {pull}, curvature from {curved}, {} iterations",
         log.len()
     );

@@ -153,6 +153,54 @@ fn a_hold_that_costs_the_effort_does_not_end_test3_without_progress() {
 }
 
 #[test]
+fn the_interpolated_start_meets_the_target_and_shortens_the_pull() {
+    // Tests 1 and 2: the pull begins after the first iteration from a smooth motion to the
+    // target's posture, met to round-off, and converges in no more iterations than from the
+    // nominal (fewer on Test 1), with the same reaches and an effort within 2% of the
+    // uninterpolated pull's.
+    for name in ["test1", "test2"] {
+        let (mut spec, reference) = load(name);
+        let interpolated = spec.solve().unwrap();
+        spec.settings.pull_interpolated = false;
+        let nominal = spec.solve().unwrap();
+        for s in [&interpolated, &nominal] {
+            assert_eq!(s.status.to_string(), "converged", "{name}: {:?}", s.costs);
+        }
+        // The reaches: the first at its tolerance, the others at the static optimum the
+        // target holds, the same from both starts; the second at the reference's optimum.
+        let reaches = spec.tasks.len() - 1;
+        assert!(interpolated.costs[0] < spec.settings.tol_abs, "{name}: task 1 at {:e}", interpolated.costs[0]);
+        for k in 1..reaches {
+            let (a, b) = (interpolated.costs[k], nominal.costs[k]);
+            assert!((a - b).abs() <= 1e-6 * b, "{name}: task {} at {a:e}, {b:e} from the nominal", k + 1);
+        }
+        let theirs = reference["stages"][1]["optimum"].as_f64().unwrap();
+        assert!(
+            (interpolated.costs[1] - theirs).abs() <= 1e-4 * theirs,
+            "{name}: task 2 at {:e}",
+            interpolated.costs[1]
+        );
+        let pulled = &interpolated.log[1];
+        assert!(pulled.pulled, "{name}: the pull did not begin after the first iteration");
+        assert!(
+            pulled.costs_before[0] < 1e-20,
+            "{name}: the target at {:e} when the pull began",
+            pulled.costs_before[0]
+        );
+        // Test 1: 14 against 26; Test 2: 25 both (Table I's means: 14.7 and 14.8 against 32.5
+        // and 37.8, docs/results.md).
+        let fewer = if name == "test1" {
+            interpolated.iterations < nominal.iterations
+        } else {
+            interpolated.iterations <= nominal.iterations
+        };
+        assert!(fewer, "{name}: {} iterations, {} from the nominal", interpolated.iterations, nominal.iterations);
+        let (a, b) = (interpolated.costs[reaches], nominal.costs[reaches]);
+        assert!((a - b).abs() <= 0.02 * b, "{name}: effort {a} against {b} from the nominal");
+    }
+}
+
+#[test]
 fn the_reference_optimum_is_a_fixed_point_of_every_test() {
     for name in ["test1", "test2", "test3", "test1_limits", "test2_limits", "test3_limits"] {
         let (mut spec, reference) = load(name);
@@ -440,6 +488,7 @@ fn the_final_pull_brings_the_conflicting_tests_reaches_to_the_references_optimum
         let free = spec.solve().unwrap();
         spec.settings.final_pull = true;
         spec.settings.pull_early = false;
+        spec.settings.pull_interpolated = false; // as measured: from the nominal
         let solution = spec.solve().unwrap();
         let bound = assert_pulled_at_reference(name, &solution, &spec, &reference, task3, effort_ratio);
         let first = solution.log.iter().position(|e| e.pulled).expect("the pull never began");

@@ -122,6 +122,13 @@ pub(crate) struct FinalPull {
     probe: Quadratic,
     coords: Vec<bool>,
     pub(crate) state: PullState,
+    /// Scratch of [`Self::interpolate`]: a step's Jacobians, its next state, the factor of
+    /// `dv'/du` and a right-hand side.
+    start_fx: DMatrix<f64>,
+    start_fu: DMatrix<f64>,
+    start_next: Vec<f64>,
+    start_factor: DMatrix<f64>,
+    start_rhs: DMatrix<f64>,
 }
 
 impl FinalPull {
@@ -151,6 +158,11 @@ impl FinalPull {
             probe: Quadratic::zeros(nx, nu),
             coords: vec![false; nx],
             state: PullState::Ready,
+            start_fx: DMatrix::zeros(nx, nx),
+            start_fu: DMatrix::zeros(nx, nu),
+            start_next: vec![0.0; nx],
+            start_factor: DMatrix::zeros(nu, nu),
+            start_rhs: DMatrix::zeros(nu, 1),
         })
     }
 
@@ -215,6 +227,70 @@ impl FinalPull {
         self.before_settled = settled;
         self.state = PullState::Pulling;
         Ok(())
+    }
+
+    /// Replaces `nominal` by a smooth motion from the start to the target's posture
+    /// (`docs/hddp-derivation.md` 6.7): per joint `q_i = q_0 + (q* - q_0) s(i / N)` with
+    /// `s(t) = (3 t^2 - t^3) / 2`, the cubic of least squared acceleration from rest that ends
+    /// with zero acceleration and a free velocity, and the controls that realise it exactly
+    /// with semi-implicit Euler (`v_{i+1} = (q_{i+1} - q_i) / dt`), by Newton steps on `dv'/du`
+    /// (exact after one for dynamics affine in the controls). The target is then met exactly.
+    /// `false`, nothing changed, unless the dynamics are semi-implicit Euler, fully actuated,
+    /// the motion starts at rest, the target leaves the final velocities free (a target at
+    /// rest, measured with a smoothstep to rest, converged in 4 and 2 of 10 Table I trials),
+    /// and the controls stay within the problem's bounds. Must follow [`Self::begin`] (whose
+    /// copy of the nominal it restores). Allocates nothing.
+    pub(crate) fn interpolate<D: crate::dynamics::DiscreteDynamics>(
+        &mut self,
+        problem: &crate::problem::Problem<D>,
+        ws: &mut D::Workspace,
+        nominal: &mut Trajectory,
+    ) -> Result<bool> {
+        use super::linalg::{cholesky_in_place, cholesky_solve};
+        let dynamics = problem.dynamics();
+        let (nx, nu, horizon) = (dynamics.nx(), dynamics.nu(), problem.horizon);
+        let Some(dt) = dynamics.semi_implicit_euler_dt() else { return Ok(false) };
+        let n = nx / 2;
+        let at_rest = problem.x0.rows(n, n).iter().all(|&v| v == 0.0);
+        if nx % 2 != 0 || nu != n || !at_rest || self.weights[n..].iter().any(|&w| w > 0.0) {
+            return Ok(false);
+        }
+        let q = |i: usize, j: usize| {
+            let t = i as f64 / horizon as f64;
+            problem.x0[j] + (self.target[j] - problem.x0[j]) * 0.5 * t * t * (3.0 - t)
+        };
+        nominal.states[0].copy_from(&problem.x0);
+        for i in 0..horizon {
+            for _ in 0..3 {
+                let (x, u) = (nominal.states[i].as_slice(), nominal.controls[i].as_slice());
+                dynamics.derivatives(ws, x, u, &mut self.start_next, &mut self.start_fx, &mut self.start_fu)?;
+                // The velocity that reaches q_{i+1} from the step's position q_i + dt v'.
+                for j in 0..n {
+                    let v_next = (q(i + 1, j) - nominal.states[i][j]) / dt;
+                    self.start_rhs[(j, 0)] = v_next - self.start_next[n + j];
+                }
+                self.start_factor.copy_from(&self.start_fu.rows(n, n));
+                if !cholesky_in_place(&mut self.start_factor, n) {
+                    return Ok(false);
+                }
+                cholesky_solve(&self.start_factor, n, &mut self.start_rhs, 1);
+                for j in 0..n {
+                    nominal.controls[i][j] += self.start_rhs[(j, 0)];
+                }
+            }
+            // Within the control bounds, or not at all (the pull then starts from the nominal).
+            if let Some(b) = &problem.bounds {
+                let u = &nominal.controls[i];
+                if u.iter().zip(b.lower.iter().zip(&b.upper)).any(|(v, (lo, hi))| v < lo || v > hi) {
+                    nominal.copy_from(&self.before);
+                    return Ok(false);
+                }
+            }
+            let (x, u) = (nominal.states[i].as_slice(), nominal.controls[i].as_slice());
+            dynamics.step(ws, x, u, &mut self.start_next)?;
+            nominal.states[i + 1].as_mut_slice().copy_from_slice(&self.start_next);
+        }
+        Ok(true)
     }
 
     /// Ends the pull: the block's own tasks come back. The caller then evaluates the nominal's

@@ -255,6 +255,15 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             PullState::Ready if begin => {
                 pull.begin(&mut self.problem.tasks, &self.nominal, &self.costs, &self.gains, self.settled, tol)?;
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
+                // From a smooth motion to the target's posture, where one exists, if the nominal
+                // ends far from it (6.7).
+                let far = pull.target_task().is_some_and(|t| self.costs[t] > PULL_FAR);
+                let interpolated = far
+                    && self.settings.pull_interpolated
+                    && pull.interpolate(&self.problem, self.workers.caller_ws(), &mut self.nominal)?;
+                if interpolated {
+                    task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
+                }
                 for (saved, (l, m)) in self.free_reg.iter_mut().zip(self.lambda.iter().zip(&self.mu)) {
                     *saved = (*l, *m);
                 }
@@ -262,6 +271,12 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 // until they have, so the lowest task's step is sized apart from the target's).
                 self.settled = false;
                 self.restart();
+                if interpolated {
+                    // The target is met exactly: no step of it needs a trust region, and one
+                    // (lambda_init) would keep its value functions from the deadbeat form that
+                    // leaves the lowest task its directions; nothing accepted, it only rose.
+                    self.lambda.iter_mut().for_each(|l| l.value = 0.0);
+                }
                 Ok(Some(None))
             }
             PullState::Pulling if status.is_some() => {
@@ -799,6 +814,14 @@ fn satisfied(settings: &Settings, reg: &TaskPass, cost: f64, change: f64, predic
 /// same costs on 9 and a better one on the tenth, and on the paper's Test 3 96 of 100 trials
 /// converged instead of 65.
 const CURVATURE_NEAR: f64 = 0.9;
+
+/// The final pull's target cost above which the pull begins from the interpolated start
+/// (`Settings::pull_interpolated`): the nominal's final posture about 1e-2 rad from the target
+/// (the cost is `1e4 |q_N - q*|^2`). Nearer, the nominal is kept: warm-started at the IPOPT
+/// references, the target is met within 1e-4 of its tolerance there, and the interpolated
+/// motion would replace a lexicographic optimum (effort 0.684 on Test 1) by a worse start
+/// (0.895 after the pull).
+const PULL_FAR: f64 = 1.0;
 
 /// Rows of the verbose table between two repetitions of its header.
 const HEADER_EVERY: usize = 40;

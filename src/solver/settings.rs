@@ -143,6 +143,16 @@ pub struct Settings {
     /// m^2 against 8.5e-3). On by default; without it the pull begins only once the tasks
     /// above the lowest have settled.
     pub pull_early: bool,
+    /// With `final_pull`: whether the pull begins from a smooth motion to the target's posture
+    /// instead of the nominal: per joint the cubic of least squared acceleration from rest to
+    /// the static optimum's posture, with a free final velocity, and the controls that realise
+    /// it (`docs/hddp-derivation.md` section 6.7); the target is then met from the start, and
+    /// the lowest task descends from there. Only for semi-implicit Euler dynamics, fully
+    /// actuated, from rest, and a target that leaves the final velocities free (not the
+    /// at-rest ending). On by default: Table I's Tests 1 and 2 converge in 14.7 and 14.8
+    /// iterations on average instead of 32.5 and 37.8, largest 26 and 24 instead of 78 and 204,
+    /// at efforts as close to the IPOPT references (`docs/results.md`).
+    pub pull_interpolated: bool,
     /// Whether the lowest task (the effort), once every task above it is within `tol_abs`,
     /// steps with the curvature of its Lagrangian instead of Gauss-Newton's: the multipliers
     /// of the final least-squares tasks above it and the dynamics' second derivatives weighted
@@ -207,6 +217,7 @@ impl Default for Settings {
             lock_iterations: 150,
             final_pull: true,
             pull_early: true,
+            pull_interpolated: true,
             lagrangian_curvature: true,
             euler_structure: false,
             threads: 1,
@@ -371,6 +382,8 @@ setters! {
     final_pull: bool,
     /// See [`Settings::pull_early`].
     pull_early: bool,
+    /// See [`Settings::pull_interpolated`].
+    pull_interpolated: bool,
     /// See [`Settings::lagrangian_curvature`].
     lagrangian_curvature: bool,
     /// See [`Settings::euler_structure`].
