@@ -85,12 +85,14 @@ fn bench(c: &mut Criterion) {
 
     // The bounded backward pass (|u| <= 50 N m, the URDF's limits) against the unbounded one,
     // at the same nominal: the bounded solve's iterate after 8 iterations, where the bounds
-    // bind.
+    // bind. That solve pulls from the nominal (`pull_interpolated` off): from the interpolated
+    // start no torque comes near 50 N m.
     let limit = 50.0;
     let nu = robot.nv();
     let bounds = || hddp::problem::ControlBounds::new(vec![-limit; nu], vec![limit; nu], nu).unwrap();
     let problem = || paper::problem(robot, paper::hierarchy(robot, &test, &[], Ending::Paper).unwrap()).unwrap();
-    let mut bounded = Hddp::new(problem().with_control_bounds(bounds()).unwrap(), settings.clone()).unwrap();
+    let from_nominal = Settings::builder().pull_interpolated(false).build().unwrap();
+    let mut bounded = Hddp::new(problem().with_control_bounds(bounds()).unwrap(), from_nominal).unwrap();
     bounded.reset().unwrap();
     for _ in 0..8 {
         bounded.iterate().unwrap();
