@@ -238,8 +238,9 @@ impl FinalPull {
     /// `false`, nothing changed, unless the dynamics are semi-implicit Euler, fully actuated,
     /// the motion starts at rest, the target leaves the final velocities free (a target at
     /// rest, measured with a smoothstep to rest, converged in 4 and 2 of 10 Table I trials),
-    /// and the controls stay within the problem's bounds. Must follow [`Self::begin`] (whose
-    /// copy of the nominal it restores). Allocates nothing.
+    /// and the controls stay finite and within the problem's bounds. Must follow
+    /// [`Self::begin`], whose copy of the nominal it restores when it refuses half-way (on an
+    /// error of the dynamics the solve ends with it). Allocates nothing.
     pub(crate) fn interpolate<D: crate::dynamics::DiscreteDynamics>(
         &mut self,
         problem: &crate::problem::Problem<D>,
@@ -271,6 +272,7 @@ impl FinalPull {
                 }
                 self.start_factor.copy_from(&self.start_fu.rows(n, n));
                 if !cholesky_in_place(&mut self.start_factor, n) {
+                    nominal.copy_from(&self.before);
                     return Ok(false);
                 }
                 cholesky_solve(&self.start_factor, n, &mut self.start_rhs, 1);
@@ -278,13 +280,16 @@ impl FinalPull {
                     nominal.controls[i][j] += self.start_rhs[(j, 0)];
                 }
             }
-            // Within the control bounds, or not at all (the pull then starts from the nominal).
-            if let Some(b) = &problem.bounds {
-                let u = &nominal.controls[i];
-                if u.iter().zip(b.lower.iter().zip(&b.upper)).any(|(v, (lo, hi))| v < lo || v > hi) {
-                    nominal.copy_from(&self.before);
-                    return Ok(false);
-                }
+            // Finite and within the control bounds, or not at all (the pull then starts from the
+            // nominal).
+            let u = &nominal.controls[i];
+            let outside = problem
+                .bounds
+                .as_ref()
+                .is_some_and(|b| u.iter().zip(b.lower.iter().zip(&b.upper)).any(|(v, (lo, hi))| v < lo || v > hi));
+            if outside || !u.iter().all(|v| v.is_finite()) {
+                nominal.copy_from(&self.before);
+                return Ok(false);
             }
             let (x, u) = (nominal.states[i].as_slice(), nominal.controls[i].as_slice());
             dynamics.step(ws, x, u, &mut self.start_next)?;
