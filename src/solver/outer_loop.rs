@@ -89,9 +89,6 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     settled: bool,
     /// The lowest cost of every task in this solve.
     lowest: Vec<f64>,
-    /// Per task, whether the next backward pass holds it (pull 0) although it sits above its
-    /// hold level: set only by [`Solver::converged_holding`], for the pass it runs.
-    holds: Vec<bool>,
     /// The predictions of the last solved backward pass.
     stats: Vec<TaskStats>,
     lambda: Vec<Schedule>,
@@ -130,7 +127,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             search: LineSearch::new(&problem, settings.euler_structure),
             settled: false,
             lowest: vec![f64::INFINITY; tasks],
-            holds: vec![false; tasks],
             stats: vec![TaskStats::default(); tasks],
             lambda: vec![Schedule::new(settings.lambda_init, settings.lambda_min); tasks],
             mu: vec![Schedule::new(settings.mu_init, 0.0); tasks],
@@ -203,7 +199,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     fn restart(&mut self) {
         let settings = &self.settings;
         self.lowest.copy_from_slice(&self.costs);
-        self.holds.fill(false);
         // The pull's hierarchy is compatible: no floor (with one, the damped target keeps rank
         // at every step and leaves the lowest task no direction: measured, the effort of Test 1
         // did not move in 50 pulled iterations with lambda_min = 1e-2).
@@ -501,11 +496,19 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
 
     /// Phase 2 alone, on the last linearization, with the current regularization.
     pub fn backward_pass(&mut self) -> Result<BackwardOutcome> {
+        self.pass(false)
+    }
+
+    /// [`Self::backward_pass`]; with `holding`, the tasks within their tolerance that would
+    /// pull back to their hold level hold instead (pull 0, [`Self::converged_holding`]).
+    fn pass(&mut self, holding: bool) -> Result<BackwardOutcome> {
         for k in 0..self.reg.len() {
-            let pull = match (self.lin.full_pull(k), self.holds[k]) {
-                (true, _) => 1.0,
-                (false, true) => 0.0,
-                (false, false) => pull(self.costs[k], &self.settings),
+            let pull = match self.lin.full_pull(k) {
+                true => 1.0,
+                false => match pull(self.costs[k], &self.settings) {
+                    s if holding && s < 1.0 => 0.0,
+                    s => s,
+                },
             };
             self.reg[k] = match self.lin.locked(k) {
                 true => TaskPass { lambda: 0.0, mu: 0.0, pull },
@@ -680,18 +683,12 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// when it fails, the solve goes on exactly as without it.
     fn converged_holding(&mut self) -> bool {
         let tasks = self.reg.len();
-        let mut any = false;
-        for k in 0..tasks {
-            self.holds[k] = self.reg[k].pull > 0.0 && self.reg[k].pull < 1.0;
-            any |= self.holds[k];
-        }
-        if !any {
+        if !self.reg.iter().any(|r| r.pull > 0.0 && r.pull < 1.0) {
             return false;
         }
         // The pass below may halve the lowest task's curvature; the solve keeps its own.
         let curvature = self.lin.lagrangian.as_ref().map(|l| (l.weight, l.active));
-        let outcome = self.backward_pass();
-        self.holds.fill(false);
+        let outcome = self.pass(true);
         if let (Some(lag), Some((weight, active))) = (self.lin.lagrangian.as_mut(), curvature) {
             (lag.weight, lag.active) = (weight, active);
         }

@@ -263,20 +263,18 @@ mod tests {
     /// Jacobians of the semi-implicit Euler structure (random `L`, `F`), a random symmetric
     /// `V_xx` and gradient.
     fn euler_case(n: usize, nu: usize, dt: f64, seed: u64) -> (DMatrix<f64>, DMatrix<f64>, DVector<f64>, DMatrix<f64>) {
-        let mut s = seed;
-        let mut rnd = move || {
-            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (s >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let mut rnd = move || rng.random_range(-0.5..0.5);
         let l = DMatrix::from_fn(n, 2 * n, |_, _| rnd());
         let f = DMatrix::from_fn(n, nu, |_, _| rnd());
         let mut fx = DMatrix::zeros(2 * n, 2 * n);
         let mut fu = DMatrix::zeros(2 * n, nu);
+        // fx = [[I, 0], [0, 0]] + [dt I; I] L, fu = [dt I; I] F.
         fx.rows_mut(n, n).copy_from(&l);
         fx.rows_mut(0, n).copy_from(&(&l * dt));
-        fx.view_mut((0, 0), (n, n)).fill_diagonal(0.0);
         for j in 0..n {
-            fx[(j, j)] += 1.0 + dt * l[(j, j)];
+            fx[(j, j)] += 1.0;
         }
         fu.rows_mut(n, n).copy_from(&f);
         fu.rows_mut(0, n).copy_from(&(&f * dt));
