@@ -119,7 +119,8 @@ fn allocations_of_iterations<D: hddp::dynamics::DiscreteDynamics>(hddp: &mut Hdd
 fn hddp_iterations_with_the_tolerance_slack_allocate_nothing() {
     let robot = robots::robot("coman").unwrap();
     let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
-    let settings = Settings::builder().max_iterations(100).use_slack(true).build().unwrap();
+    // Without the target's descent, which has its own test: its rounds outlast the 40 iterations.
+    let settings = Settings::builder().max_iterations(100).use_slack(true).pull_descent(false).build().unwrap();
     let mut hddp = Hddp::new(problem, settings).unwrap();
     let iterations = 40;
     let n = allocations_of_iterations(&mut hddp, iterations);
@@ -224,7 +225,13 @@ fn hddp_iterations_that_set_the_final_state_lock_allocate_nothing() {
     // the 40th and run 30 locked ones.
     let robot = robots::robot("coman").unwrap();
     let problem = paper::problem(robot, paper::hierarchy(robot, &paper::test1(), &[], Ending::Paper).unwrap()).unwrap();
-    let settings = Settings::builder().max_iterations(100).lock_final_state(true).lock_iterations(60).build().unwrap();
+    let settings = Settings::builder()
+        .max_iterations(100)
+        .lock_final_state(true)
+        .lock_iterations(60)
+        .pull_descent(false) // its rounds would end the solve before the lock
+        .build()
+        .unwrap();
     let mut hddp = Hddp::new(problem, settings).unwrap();
     let iterations = 70;
     let n = allocations_of_iterations(&mut hddp, iterations);
@@ -273,9 +280,11 @@ fn hddp_iterations_of_the_final_pull_allocate_nothing() {
 
 #[test]
 fn hddp_iterations_with_the_lagrangian_curvature_allocate_nothing() {
-    // Test 1 with the defaults (the early pull and the lowest task's Lagrangian curvature):
-    // the multipliers' buffers are sized for both hierarchies, with and without the pull's
-    // target, when the solver is built; no iteration allocates, with the curvature or without.
+    // Test 1 with the defaults (the early pull, the lowest task's Lagrangian curvature and the
+    // target's descent): the multipliers' buffers are sized for both hierarchies, with and
+    // without the pull's target, when the solver is built, and the descent's (the best pull, the
+    // static optima's path) with the pull; no iteration allocates, with the curvature or
+    // without, nor one that ends a round of the descent.
     let (log, counts, status) = allocations_of_test1(Settings::builder().max_iterations(100).build().unwrap());
     let pull = log.iter().position(|e| e.pulled).expect("the pull never began");
     let curved = log.iter().position(|e| e.curvature > 0.0).expect("the curvature never applied");
@@ -287,6 +296,8 @@ fn hddp_iterations_with_the_lagrangian_curvature_allocate_nothing() {
         "pull after {pull}, curvature from {curved}, {} iterations",
         log.len()
     );
+    let rounds = log.iter().map(|e| e.descent_round).max().unwrap_or(0);
+    assert!(rounds >= 3, "{rounds} rounds of the target's descent");
     for (i, &n) in counts.iter().enumerate() {
         assert_eq!(n, 0, "iteration {} allocated {n} times (pull after {pull}, curvature from {})", i + 1, curved + 1);
     }

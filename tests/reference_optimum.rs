@@ -160,6 +160,7 @@ fn the_interpolated_start_meets_the_target_and_shortens_the_pull() {
     // uninterpolated pull's.
     for name in ["test1", "test2"] {
         let (mut spec, reference) = load(name);
+        spec.settings.pull_descent = false; // the start alone: the descent moves the target
         let interpolated = spec.solve().unwrap();
         spec.settings.pull_interpolated = false;
         let nominal = spec.solve().unwrap();
@@ -197,6 +198,43 @@ fn the_interpolated_start_meets_the_target_and_shortens_the_pull() {
         assert!(fewer, "{name}: {} iterations, {} from the nominal", interpolated.iterations, nominal.iterations);
         let (a, b) = (interpolated.costs[reaches], nominal.costs[reaches]);
         assert!((a - b).abs() <= 0.02 * b, "{name}: effort {a} against {b} from the nominal");
+    }
+}
+
+#[test]
+fn the_target_descent_ends_the_conflicting_tests_at_a_lexicographic_optimum() {
+    // With the defaults: a converged pull moves its target along the reaches' static optima,
+    // downhill for the effort, and pulls again (the target's descent, docs/hddp-derivation.md
+    // 6.7). The independent check: the IPOPT cascade started from HDDP's solution
+    // (`tests/reference/from_hddp/`, the starts in `starts/`) finds the local lexicographic
+    // optimum nearest it. Measured: Test 1 converges after 43 iterations at effort 0.7497 (the
+    // cascade from there: 0.7490; without the descent 0.8654; the reference from the paper's
+    // start, in another basin of the right shoulder's yaw: 0.684), Test 2 after 51 at 0.7501
+    // (the cascade: 0.7504, the reference from the paper's start: 0.7505; without: 0.8635).
+    // The reaches are the pull's, as without the descent (Test 2's task 3 0.13% above the
+    // references', which spend task 2's tolerance on it).
+    for (name, task3, effort_ratio) in [("test1", None, 1.1), ("test2", Some(0.002), 1.01)] {
+        let (mut spec, reference) = load(name);
+        let (_, local) = load(&format!("from_hddp/{name}"));
+        let solution = spec.solve().unwrap();
+        assert!(solution.iterations <= 60, "{name}: {} iterations", solution.iterations);
+        let rounds = solution.log.iter().map(|e| e.descent_round).max().unwrap_or(0);
+        assert!(rounds >= 3, "{name}: {rounds} rounds of the descent");
+        assert_pulled_at_reference(name, &solution, &spec, &reference, task3, effort_ratio);
+        let last = solution.costs.len() - 1;
+        let (ours, theirs) = (solution.costs[last], local["costs"][last].as_f64().unwrap());
+        assert!(
+            (ours - theirs).abs() <= 0.01 * theirs,
+            "{name}: effort {ours}, the cascade's from HDDP's solution {theirs}"
+        );
+        spec.settings.pull_descent = false;
+        let held = spec.solve().unwrap();
+        assert!(
+            solution.costs[last] < 0.9 * held.costs[last],
+            "{name}: effort {} with the descent, {} without",
+            solution.costs[last],
+            held.costs[last]
+        );
     }
 }
 
@@ -517,6 +555,7 @@ fn the_early_pull_converges_the_conflicting_tests_within_thirty_iterations() {
         spec.settings.max_iterations = 500;
         spec.settings.final_pull = true;
         spec.settings.lagrangian_curvature = true;
+        spec.settings.pull_descent = false; // the pull's target alone
         let solution = spec.solve().unwrap();
         assert_pulled_at_reference(name, &solution, &spec, &reference, task3, effort_ratio);
         assert!(solution.iterations <= 30, "{name}: {} iterations", solution.iterations);
@@ -622,6 +661,7 @@ fn the_lowest_tasks_lagrangian_curvature_shortens_the_final_pull_to_the_same_opt
         spec.settings.max_iterations = 500;
         spec.settings.final_pull = true;
         spec.settings.pull_early = false;
+        spec.settings.pull_descent = false; // it needs the curvature's multipliers
         let pulled = spec.solve().unwrap();
         spec.settings.lagrangian_curvature = true;
         let curved = spec.solve().unwrap();

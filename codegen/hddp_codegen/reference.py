@@ -61,7 +61,7 @@ SETTINGS_KEYS = (
     "reg_max", "reg_factor", "step_beta", "step_min", "armijo", "state_bound", "line_search",
     "corrections", "hold_satisfied", "hold_level", "restore_level", "use_slack", "release_floor", "release_clamps",
     "gradient_in_range", "lock_final_state", "lock_iterations", "final_pull", "pull_early", "lagrangian_curvature",
-    "pull_interpolated", "euler_structure", "threads",
+    "pull_interpolated", "pull_descent", "euler_structure", "threads",
 )
 TOP_KEYS = ("robot", "horizon", "dt", "x0", "initial_controls", "solver", "torque_limits", "limits", "settings", "tasks")
 TASK_FIELDS = {

@@ -18,7 +18,10 @@ from hddp_codegen.robots import ROOT
 # The nominal tests and their variants, and Table I's first trials and two rows of Table II
 # (`tables/`, problems written by `hddp reproduce --problems`).
 TABLES = ROOT / "tests" / "reference" / "tables"
-COMMITTED = sorted((ROOT / "tests" / "reference").glob("*.json")) + sorted(TABLES.glob("*.json"))
+# The cascades started from HDDP's solutions of Tests 1 and 2 (`from_hddp/`, the starts in `starts/`).
+FROM_HDDP = ROOT / "tests" / "reference" / "from_hddp"
+COMMITTED = (sorted((ROOT / "tests" / "reference").glob("*.json")) + sorted(TABLES.glob("*.json"))
+             + sorted(FROM_HDDP.glob("*.json")))
 EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest", "test3_bounded",
             "test1_limits", "test2_limits", "test3_limits"}
 

@@ -26,8 +26,8 @@
 //! # tol_abs, tol_rel, rank_tol, lambda_init, lambda_min, mu_init, reg_min, reg_max, reg_factor,
 //! # step_beta, step_min, armijo, state_bound, corrections, hold_satisfied, hold_level,
 //! # restore_level, use_slack, release_floor, release_clamps, gradient_in_range,
-//! # lock_final_state, lock_iterations, final_pull, pull_early, lagrangian_curvature: see
-//! # hddp::solver::Settings
+//! # lock_final_state, lock_iterations, final_pull, pull_early, pull_interpolated,
+//! # pull_descent, lagrangian_curvature, euler_structure, threads: see hddp::solver::Settings
 //! line_search = "auto"           # "auto" (default), "joint" or "sequential"
 //!
 //! [[tasks]]                      # one table per task, highest priority first; at least one

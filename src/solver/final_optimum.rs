@@ -60,6 +60,27 @@ const CORRECTIONS: usize = 3;
 /// Newton iterations per solve, and halvings per line search.
 const ITERATIONS: usize = 100;
 
+/// The target's descent ([`FinalOptimum::descend`]): the longest sub-step of its path (state
+/// units), the shortest relative to the path's length before it stops, the curvature below
+/// which (relative to a task's largest) a direction counts as free for it (between the
+/// solve's `PIN`, at which the static optima's flat directions still show the curvature of
+/// the differences, and 1e-3, at which weakly curved ones join them and the corrections
+/// fail: measured on Tests 1 and 2, the same results from 3e-5 to 3e-4), and the part of
+/// `tol_abs` an unmet task may stay above its level after a correction.
+const DESCENT_STEP: f64 = 0.25;
+const DESCENT_SHORTEST: f64 = 1e-3;
+const DESCENT_PIN: f64 = 1e-4;
+const LEVEL_MARGIN: f64 = 0.5;
+
+/// Halvings of a descent's level correction whose cost did not fall.
+const CORRECTION_HALVINGS: usize = 8;
+
+/// Whether a cost `c` is within its descent level `l`: below `tol_abs` for a met task, at
+/// most `tol_abs` above its level for an unmet one.
+pub(crate) fn within_level(c: f64, l: f64, tol_abs: f64) -> bool {
+    c.is_finite() && if l < tol_abs { c < tol_abs } else { c <= l + tol_abs }
+}
+
 /// Passes of a solve: a pass ends when no task falls; the next starts from there if a task
 /// unmet at its start is met at its end (from a start far from the optimum, where the first
 /// task is met only on the way, the tasks below then see its multipliers).
@@ -116,6 +137,12 @@ pub(crate) struct FinalOptimum {
     scratch: DMatrix<f64>,
     basis: DMatrix<f64>,
     range: RangeWorkspace,
+    /// How many columns of `free` the last hierarchical step left (the directions no task of
+    /// the block pins: at the optimum, the tangent of the set of static optima).
+    free_dims: usize,
+    /// Per block task: its cost at the static optimum a descent starts from
+    /// ([`Self::descend`]), the level it is held to.
+    levels: Vec<f64>,
     /// Newton iterations of the last solve.
     pub(crate) iterations: usize,
 }
@@ -164,6 +191,8 @@ impl FinalOptimum {
             scratch: square(),
             basis: square(),
             range: RangeWorkspace::new(nx),
+            free_dims: 0,
+            levels: vec![0.0; lens.len()],
             iterations: 0,
             block,
         }
@@ -200,7 +229,7 @@ impl FinalOptimum {
             while self.iterations < ITERATIONS {
                 self.iterations += 1;
                 self.targets(tol_abs);
-                self.newton_step(tasks)?;
+                self.newton_step(tasks, PIN)?;
                 if !self.search(tasks, tol_abs)? {
                     break;
                 }
@@ -219,6 +248,138 @@ impl FinalOptimum {
     /// block's tasks conflict there.
     pub(crate) fn unmet(&self, tol_abs: f64) -> bool {
         self.costs.iter().any(|&c| !(c < tol_abs))
+    }
+
+    /// The lowest task's move along the static optima (`docs/hddp-derivation.md` 6.7, the
+    /// target's descent): from the static optimum `x_star`, where the block's costs are
+    /// `levels`, a path of length `radius` downhill for `gradient` (the gradient of the lowest
+    /// task's optimal cost with respect to the target). Each sub-step (at most `DESCENT_STEP`)
+    /// goes against `gradient` projected on the directions no task of the block pins
+    /// ([`Self::newton_step`] at `DESCENT_PIN`), and is corrected back onto the block
+    /// ([`Self::correct_to_levels`]); it is kept if then every met task is within `tol_abs`
+    /// and every unmet one at most `tol_abs` above its level, and it went downhill, else it is
+    /// halved. The end goes into `out`; returns the decrease `-gradient . (out - x_star)` that
+    /// the gradient predicts (zero, `out = x_star`, where no sub-step was kept).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn descend(
+        &mut self,
+        tasks: &mut [Box<dyn Task>],
+        x_star: &DVector<f64>,
+        gradient: &DVector<f64>,
+        levels: &[f64],
+        radius: f64,
+        tol_abs: f64,
+        out: &mut DVector<f64>,
+    ) -> Result<f64> {
+        self.levels.copy_from_slice(levels);
+        for p in 0..self.met.len() {
+            self.met[p] = levels[p] < tol_abs;
+            self.start_costs[p] = levels[p];
+        }
+        self.x.copy_from(x_star);
+        // The met tasks keep their residuals at x_star (a target residual that moved with the
+        // iterate would move the corrections with it).
+        self.evaluate(tasks)?;
+        for p in 0..self.met.len() {
+            self.targets[p].copy_from(&self.residuals[p]);
+        }
+        let nx = self.x.len();
+        let mut remaining = radius;
+        let mut sub = radius.min(DESCENT_STEP);
+        while remaining > 0.0 && sub >= DESCENT_SHORTEST * radius {
+            sub = sub.min(remaining);
+            self.evaluate(tasks)?;
+            self.newton_step(tasks, DESCENT_PIN)?;
+            let free = self.free_dims;
+            if free == 0 {
+                break;
+            }
+            let z = self.free.columns(0, free);
+            gemm_tr(1.0, &z, gradient, 0.0, &mut self.solution.rows_mut(0, free));
+            let norm = self.solution.rows(0, free).norm();
+            if !(norm > 0.0 && norm.is_finite()) {
+                break;
+            }
+            self.trial.copy_from(&self.x);
+            self.trial.gemv(-sub / norm, &z, &self.solution.column(0).rows(0, free), 1.0);
+            for _ in 0..CORRECTIONS {
+                self.correct_to_levels(tasks, tol_abs)?;
+            }
+            evaluate_at(
+                tasks,
+                &self.block,
+                &self.trial,
+                &mut self.displaced_residuals,
+                &mut self.displaced_jacobians,
+                &mut self.trial_costs,
+            )?;
+            let fine = self.trial_costs.iter().zip(levels).all(|(&c, &l)| within_level(c, l, tol_abs));
+            let downhill: f64 = (0..nx).map(|i| -gradient[i] * (self.trial[i] - self.x[i])).sum();
+            if fine && downhill > 0.0 {
+                self.x.copy_from(&self.trial);
+                remaining -= sub;
+            } else {
+                sub *= 0.5;
+            }
+        }
+        self.evaluate(tasks)?;
+        out.copy_from(&self.x);
+        let predicted: f64 = (0..nx).map(|i| -gradient[i] * (out[i] - x_star[i])).sum();
+        Ok(if predicted.is_finite() { predicted } else { 0.0 })
+    }
+
+    /// The correction of a descent's trial: the met tasks back onto their targets
+    /// ([`Self::correct`]), then each unmet task more than `LEVEL_MARGIN tol_abs` above its
+    /// level back to that by one Gauss-Newton step on its cost along its gradient, projected
+    /// off the met tasks' Jacobians and the gradients of the unmet tasks above it (to first
+    /// order the step moves none of them).
+    fn correct_to_levels(&mut self, tasks: &mut [Box<dyn Task>], tol_abs: f64) -> Result<()> {
+        self.correct(tasks)?;
+        let margin = LEVEL_MARGIN * tol_abs;
+        let start = self.block.start;
+        let mut m = 0;
+        for p in 0..self.met.len() {
+            let (r, jac) = (&mut self.displaced_residuals[p], &mut self.displaced_jacobians[p]);
+            tasks[start + p].final_residual(self.trial.as_slice(), r, jac)?;
+            if self.met[p] {
+                m = transpose_into(jac, &mut self.at, m);
+                continue;
+            }
+            let excess = r.norm_squared() - self.levels[p] - margin;
+            self.gradient.gemv_tr(2.0, jac, r, 0.0);
+            if excess > 0.0 {
+                self.plus.copy_from(&self.gradient);
+                if m > 0 {
+                    let at = self.at.columns(0, m);
+                    gemm_tr(1.0, &at, &at, 0.0, &mut self.gram.view_mut((0, 0), (m, m)));
+                    gemm_tr(1.0, &at, &self.gradient, 0.0, &mut self.multipliers.view_mut((0, 0), (m, 1)));
+                    if ridged_solve(&mut self.gram, m, &mut self.multipliers) {
+                        self.plus.gemv(-1.0, &at, &self.multipliers.column(0).rows(0, m), 1.0);
+                    }
+                }
+                let norm2 = self.plus.norm_squared();
+                if norm2 > 0.0 && norm2.is_finite() {
+                    // Near the task's optimum its gradient is small and the step's curvature
+                    // term can outweigh the decrease: halved until the cost falls.
+                    let cost = excess + self.levels[p] + margin;
+                    let mut t = excess / norm2;
+                    for _ in 0..CORRECTION_HALVINGS {
+                        self.minus.copy_from(&self.trial);
+                        self.minus.axpy(-t, &self.plus, 1.0);
+                        let (r, jac) = (&mut self.displaced_residuals[p], &mut self.displaced_jacobians[p]);
+                        tasks[start + p].final_residual(self.minus.as_slice(), r, jac)?;
+                        if r.norm_squared() < cost {
+                            self.trial.copy_from(&self.minus);
+                            break;
+                        }
+                        t *= 0.5;
+                    }
+                }
+            }
+            self.at.column_mut(m).copy_from(&self.gradient);
+            m += 1;
+        }
+        Ok(())
     }
 
     /// Residuals, Jacobians and costs of the block at `x`.
@@ -319,7 +480,7 @@ impl FinalOptimum {
     }
 
     /// The hierarchical Newton step at `x` into `step` (see the module docs).
-    fn newton_step(&mut self, tasks: &mut [Box<dyn Task>]) -> Result<()> {
+    fn newton_step(&mut self, tasks: &mut [Box<dyn Task>], pin: f64) -> Result<()> {
         let nx = self.x.len();
         self.free.fill(0.0);
         self.free.fill_diagonal(1.0);
@@ -328,6 +489,7 @@ impl FinalOptimum {
             d.fill(0.0);
         }
         let mut free = nx;
+        self.free_dims = free;
         for p in 0..self.met.len() {
             if free == 0 {
                 break;
@@ -368,12 +530,13 @@ impl FinalOptimum {
             self.task_steps[p].gemv(-1.0, &z, &self.solution.column(0).rows(0, free), 0.0);
             self.step += &self.task_steps[p];
             // Z becomes Z times the null space of the task's curvature there.
-            let rank = range_basis(&self.reduced, free, PIN * top, &mut self.range, &mut self.basis);
+            let rank = range_basis(&self.reduced, free, pin * top, &mut self.range, &mut self.basis);
             let rest = free - rank;
             let z = self.free.columns(0, free);
             matmul(1.0, &z, &self.basis.view((0, rank), (free, rest)), 0.0, &mut self.scratch.columns_mut(0, rest));
             self.free.columns_mut(0, rest).copy_from(&self.scratch.columns(0, rest));
             free = rest;
+            self.free_dims = free;
         }
         Ok(())
     }
@@ -535,6 +698,60 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn a_descent_moves_along_the_static_optima_downhill_and_keeps_the_reaches() {
+        // From the static optimum of Tests 1 and 2 (from the arms hanging), a descent of 1 rad
+        // against a seeded gradient on the posture: every reach stays within its level (task 1
+        // within tol_abs, the unmet ones at most tol_abs above their cost there), the path goes
+        // downhill as predicted, the velocities stay, and with a zero gradient nothing moves.
+        use rand::{RngExt, SeedableRng};
+        for name in ["test1", "test2"] {
+            let spec = example(name);
+            let mut tasks = spec.build_tasks().unwrap();
+            let tol_abs = spec.settings.tol_abs;
+            let nx = 22;
+            let block = 0..tasks.len() - 1;
+            let mut optimum = FinalOptimum::new(&tasks, block.clone(), nx);
+            let mut x_star = DVector::zeros(nx);
+            optimum.solve(&mut tasks, &DVector::zeros(nx), tol_abs, &mut x_star).unwrap();
+            let levels: Vec<f64> = block.clone().map(|k| tasks[k].final_cost(x_star.as_slice()).unwrap()).collect();
+            let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+            let mut moved_far = 0;
+            for _ in 0..3 {
+                let mut gradient = DVector::zeros(nx);
+                for j in 0..nx / 2 {
+                    gradient[j] = rng.random_range(-1.0..1.0);
+                }
+                let mut out = DVector::zeros(nx);
+                let predicted =
+                    optimum.descend(&mut tasks, &x_star, &gradient, &levels, 1.0, tol_abs, &mut out).unwrap();
+                let along = -gradient.dot(&(&out - &x_star));
+                assert!(
+                    predicted > 0.0 && (predicted - along).abs() <= 1e-12 * along.abs(),
+                    "{name}: {predicted} {along}"
+                );
+                for (p, k) in block.clone().enumerate() {
+                    let c = tasks[k].final_cost(out.as_slice()).unwrap();
+                    assert!(
+                        within_level(c, levels[p], tol_abs),
+                        "{name}: task {} at {c:e}, level {:e}",
+                        k + 1,
+                        levels[p]
+                    );
+                }
+                assert_eq!(out.rows(nx / 2, nx / 2), x_star.rows(nx / 2, nx / 2), "{name}: the velocities moved");
+                let length = (&out - &x_star).norm();
+                assert!(length <= 1.0 + 1e-3, "{name}: moved {length} rad on a path of 1");
+                moved_far += usize::from(length > 0.1);
+            }
+            assert!(moved_far >= 2, "{name}: only {moved_far} of 3 descents moved more than 0.1 rad");
+            let mut out = DVector::zeros(nx);
+            let zero = DVector::zeros(nx);
+            assert_eq!(optimum.descend(&mut tasks, &x_star, &zero, &levels, 1.0, tol_abs, &mut out).unwrap(), 0.0);
+            assert_eq!(out, x_star, "{name}: a zero gradient moved the target");
+        }
+    }
+
+    #[test]
     fn on_linear_residuals_one_newton_step_is_the_lexicographic_optimum() {
         // Task 1 holds x_0 at 0.5 (met at the start: a constraint, its target residual on 0.98
         // of the tolerance, on the side task 2 gains); task 2 wants (x_0, x_1) at (0.55, 0.31),
@@ -566,7 +783,7 @@ pub(crate) mod tests {
         optimum.x.copy_from(&x0);
         optimum.evaluate(&mut tasks).unwrap();
         optimum.targets(tol);
-        optimum.newton_step(&mut tasks).unwrap();
+        optimum.newton_step(&mut tasks, PIN).unwrap();
         let d = &optimum.task_steps[1];
         assert!((d[1] - 0.11 / (1.0 + PROXIMAL)).abs() < 1e-12, "task 2's step in x_1: {}", d[1]);
         assert!(d[0].abs() < 1e-15 && d[2] == 0.0, "task 2's step: {d:?}");

@@ -19,8 +19,8 @@
 //! began and goes on without it.
 
 use super::final_lock::{any_unmet, final_block, final_coords};
-use super::final_optimum::FinalOptimum;
-use super::line_search::higher_bound;
+use super::final_optimum::{within_level, FinalOptimum};
+use super::line_search::{higher_bound, negligible};
 use super::trajectory::Trajectory;
 use crate::error::Result;
 use crate::tasks::{Quadratic, StatePosture, Task, Timing};
@@ -34,6 +34,18 @@ use std::sync::{Arc, Mutex, MutexGuard};
 /// far below its tolerance (to 1e-28 on the paper's tests), and the pull's end judges the
 /// reaches' real costs.
 const PULL_WEIGHT: f64 = 1e4;
+
+/// The target's descent (`Settings::pull_descent`, `docs/hddp-derivation.md` 6.7): the
+/// length of the target's path per round (state units: rad) where its trust region starts and
+/// which it never exceeds (from 1/4, the regions of Table I's trials grew to it in two rounds);
+/// the radius below which the descent ends; the most rounds per pull; and the least decrease
+/// of the lowest task a move must predict, relative to its cost (below it the descent is
+/// over: the last rounds above 1e-4 gained 0.02% in 5 more iterations on Table I's Tests 1
+/// and 2).
+const DESCENT_RADIUS: f64 = 1.0;
+const DESCENT_MIN_RADIUS: f64 = 1e-3;
+const DESCENT_ROUNDS: usize = 12;
+const DESCENT_STOP: f64 = 1e-3;
 
 /// Where the pull is in a solve.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -129,6 +141,22 @@ pub(crate) struct FinalPull {
     start_next: Vec<f64>,
     start_factor: DMatrix<f64>,
     start_rhs: DMatrix<f64>,
+    /// The target's descent: the best converged pull (its nominal, costs, gains, target and
+    /// the lowest task's gradient with respect to the target there), the block's real costs at
+    /// the first converged pull, scratch for a pull's real costs, the trust region's radius,
+    /// the decrease the last round's move predicted, and the rounds so far.
+    best: Trajectory,
+    best_costs: Vec<f64>,
+    best_gains: Vec<DMatrix<f64>>,
+    best_target: DVector<f64>,
+    best_gradient: DVector<f64>,
+    first_costs: Vec<f64>,
+    round_costs: Vec<f64>,
+    radius: f64,
+    predicted: f64,
+    pub(crate) rounds: usize,
+    /// Whether the descent is over in this pull.
+    pub(crate) descent_over: bool,
 }
 
 impl FinalPull {
@@ -163,6 +191,17 @@ impl FinalPull {
             start_next: vec![0.0; nx],
             start_factor: DMatrix::zeros(nu, nu),
             start_rhs: DMatrix::zeros(nu, 1),
+            best: Trajectory::zeros(nx, nu, horizon),
+            best_costs: vec![0.0; tasks.len()],
+            best_gains: vec![DMatrix::zeros(nu, nx); horizon],
+            best_target: DVector::zeros(nx),
+            best_gradient: DVector::zeros(nx),
+            first_costs: vec![0.0; tasks.len()],
+            round_costs: vec![0.0; tasks.len()],
+            radius: DESCENT_RADIUS,
+            predicted: 0.0,
+            rounds: 0,
+            descent_over: false,
         })
     }
 
@@ -226,6 +265,9 @@ impl FinalPull {
         }
         self.before_settled = settled;
         self.state = PullState::Pulling;
+        self.rounds = 0;
+        self.descent_over = false;
+        self.radius = DESCENT_RADIUS;
         Ok(())
     }
 
@@ -247,37 +289,88 @@ impl FinalPull {
         ws: &mut D::Workspace,
         nominal: &mut Trajectory,
     ) -> Result<bool> {
-        use super::linalg::{cholesky_in_place, cholesky_solve};
+        self.realise(problem, ws, nominal, false)
+    }
+
+    /// The nominal moved smoothly onto a moved target (the target's descent): per joint
+    /// `q_i = q_i^best + (q* - q_N^best) s(i / N)`, the best pull's path plus the interpolated
+    /// start's cubic of the target's move, with the controls that realise it, as
+    /// [`Self::interpolate`] and under its conditions; the target is met exactly and the
+    /// lowest task starts near the best pull's. `false` leaves the nominal the best pull's.
+    pub(crate) fn shift<D: crate::dynamics::DiscreteDynamics>(
+        &mut self,
+        problem: &crate::problem::Problem<D>,
+        ws: &mut D::Workspace,
+        nominal: &mut Trajectory,
+    ) -> Result<bool> {
+        self.realise(problem, ws, nominal, true)
+    }
+
+    /// Whether the nominal can be moved onto the target by [`Self::shift`] (the conditions of
+    /// [`Self::interpolate`]): the target's descent needs it.
+    pub(crate) fn shiftable<D: crate::dynamics::DiscreteDynamics>(&self, problem: &crate::problem::Problem<D>) -> bool {
+        self.smooth_path_dt(problem).is_some()
+    }
+
+    /// The time step of a smooth path's semi-implicit Euler steps, if the dynamics are such,
+    /// fully actuated, start at rest, and the target leaves the final velocities free.
+    fn smooth_path_dt<D: crate::dynamics::DiscreteDynamics>(
+        &self,
+        problem: &crate::problem::Problem<D>,
+    ) -> Option<f64> {
         let dynamics = problem.dynamics();
-        let (nx, nu, horizon) = (dynamics.nx(), dynamics.nu(), problem.horizon);
-        let Some(dt) = dynamics.semi_implicit_euler_dt() else { return Ok(false) };
+        let (nx, nu) = (dynamics.nx(), dynamics.nu());
+        let dt = dynamics.semi_implicit_euler_dt()?;
         let n = nx / 2;
         let at_rest = problem.x0.rows(n, n).iter().all(|&v| v == 0.0);
-        if nx % 2 != 0 || nu != n || !at_rest || self.weights[n..].iter().any(|&w| w > 0.0) {
-            return Ok(false);
-        }
+        let free_end = self.weights[n..].iter().all(|&w| w == 0.0);
+        (nx % 2 == 0 && nu == n && at_rest && free_end).then_some(dt)
+    }
+
+    /// The path of [`Self::interpolate`] (`shifted` false: from rest at `x0`) or of
+    /// [`Self::shift`] (true: the best pull's path plus the target's move), realised by the
+    /// controls of semi-implicit Euler steps; on a refusal the nominal is restored (from the
+    /// pull's beginning, or from the best pull).
+    fn realise<D: crate::dynamics::DiscreteDynamics>(
+        &mut self,
+        problem: &crate::problem::Problem<D>,
+        ws: &mut D::Workspace,
+        nominal: &mut Trajectory,
+        shifted: bool,
+    ) -> Result<bool> {
+        use super::linalg::{cholesky_in_place, cholesky_solve};
+        let Some(dt) = self.smooth_path_dt(problem) else { return Ok(false) };
+        let dynamics = problem.dynamics();
+        let (nx, horizon) = (dynamics.nx(), problem.horizon);
+        let n = nx / 2;
+        let FinalPull { target, best, before, start_fx, start_fu, start_next, start_factor, start_rhs, .. } = self;
+        let restore = if shifted { &*best } else { &*before };
         let q = |i: usize, j: usize| {
             let t = i as f64 / horizon as f64;
-            problem.x0[j] + (self.target[j] - problem.x0[j]) * 0.5 * t * t * (3.0 - t)
+            if shifted {
+                best.states[i][j] + (target[j] - best.states[horizon][j]) * 0.5 * t * t * (3.0 - t)
+            } else {
+                problem.x0[j] + (target[j] - problem.x0[j]) * 0.5 * t * t * (3.0 - t)
+            }
         };
         nominal.states[0].copy_from(&problem.x0);
         for i in 0..horizon {
             for _ in 0..3 {
                 let (x, u) = (nominal.states[i].as_slice(), nominal.controls[i].as_slice());
-                dynamics.derivatives(ws, x, u, &mut self.start_next, &mut self.start_fx, &mut self.start_fu)?;
+                dynamics.derivatives(ws, x, u, start_next, start_fx, start_fu)?;
                 // The velocity that reaches q_{i+1} from the step's position q_i + dt v'.
                 for j in 0..n {
                     let v_next = (q(i + 1, j) - nominal.states[i][j]) / dt;
-                    self.start_rhs[(j, 0)] = v_next - self.start_next[n + j];
+                    start_rhs[(j, 0)] = v_next - start_next[n + j];
                 }
-                self.start_factor.copy_from(&self.start_fu.rows(n, n));
-                if !cholesky_in_place(&mut self.start_factor, n) {
-                    nominal.copy_from(&self.before);
+                start_factor.copy_from(&start_fu.rows(n, n));
+                if !cholesky_in_place(start_factor, n) {
+                    nominal.copy_from(restore);
                     return Ok(false);
                 }
-                cholesky_solve(&self.start_factor, n, &mut self.start_rhs, 1);
+                cholesky_solve(start_factor, n, start_rhs, 1);
                 for j in 0..n {
-                    nominal.controls[i][j] += self.start_rhs[(j, 0)];
+                    nominal.controls[i][j] += start_rhs[(j, 0)];
                 }
             }
             // Finite and within the control bounds, or not at all (the pull then starts from the
@@ -288,14 +381,148 @@ impl FinalPull {
                 .as_ref()
                 .is_some_and(|b| u.iter().zip(b.lower.iter().zip(&b.upper)).any(|(v, (lo, hi))| v < lo || v > hi));
             if outside || !u.iter().all(|v| v.is_finite()) {
-                nominal.copy_from(&self.before);
+                nominal.copy_from(restore);
                 return Ok(false);
             }
             let (x, u) = (nominal.states[i].as_slice(), nominal.controls[i].as_slice());
-            dynamics.step(ws, x, u, &mut self.start_next)?;
-            nominal.states[i + 1].as_mut_slice().copy_from_slice(&self.start_next);
+            dynamics.step(ws, x, u, start_next)?;
+            nominal.states[i + 1].as_mut_slice().copy_from_slice(start_next);
         }
         Ok(true)
+    }
+
+    /// One round of the target's descent (`Settings::pull_descent`, `docs/hddp-derivation.md`
+    /// 6.7), after the pulled hierarchy converged at `nominal` (costs `costs`, gains `gains`;
+    /// `costate`: `J_x^T nu`, the constraints' part of the lowest task's Lagrangian costate at
+    /// `x_N` in that iterate's linearization, so that the lowest task's optimal cost has the
+    /// gradient `-costate` with respect to the target). Keeps the converged pull if it is the
+    /// best so far (the lowest task lower than the best's and the block's real costs within
+    /// the levels of the first, [`within_level`]), else writes the best back into `nominal`,
+    /// `costs` and `gains` and shrinks the trust region; a kept round's decrease against the
+    /// one its move predicted widens the region (above 3/4) or narrows it (below 1/4). Then it
+    /// moves the target along the block's static optima ([`FinalOptimum::descend`]), `true`,
+    /// unless the rounds are spent, the region is too small, or no move predicts a decrease
+    /// above `DESCENT_STOP` of the lowest task's cost: `false`, the descent is over, the best
+    /// pull is the nominal and the target is its own. The caller then shifts the nominal onto
+    /// the moved target ([`Self::shift`]). Allocates nothing.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn descent_round(
+        &mut self,
+        tasks: &mut [Box<dyn Task>],
+        nominal: &mut Trajectory,
+        costs: &mut [f64],
+        gains: &mut [DMatrix<f64>],
+        costate: Option<&DVector<f64>>,
+        tol_abs: f64,
+    ) -> Result<bool> {
+        let low = costs.len() - 1;
+        let horizon = nominal.controls.len();
+        let mut real = std::mem::take(&mut self.round_costs);
+        real.copy_from_slice(costs);
+        let evaluated = self.own_costs(nominal.states[horizon].as_slice(), &mut real);
+        let first = self.rounds == 0;
+        let within = self.block.clone().all(|k| within_level(real[k], self.first_costs[k], tol_abs));
+        let better = first || (within && costs[low] < self.best_costs[low] - negligible(costs[low]));
+        if first {
+            self.first_costs.copy_from_slice(&real);
+        }
+        self.round_costs = real;
+        evaluated?;
+        match costate {
+            Some(c) if better => {
+                if !first {
+                    let actual = self.best_costs[low] - costs[low];
+                    if actual > 0.75 * self.predicted {
+                        self.radius = (2.0 * self.radius).min(DESCENT_RADIUS);
+                    } else if actual < 0.25 * self.predicted {
+                        self.radius *= 0.5;
+                    }
+                }
+                self.best.copy_from(nominal);
+                self.best_costs.copy_from_slice(costs);
+                for (mine, theirs) in self.best_gains.iter_mut().zip(gains.iter()) {
+                    mine.copy_from(theirs);
+                }
+                self.best_target.copy_from(&self.target);
+                self.best_gradient.copy_from(c);
+                self.best_gradient.neg_mut();
+            }
+            // No gradient at the first converged pull: nothing to descend along.
+            None if first => return Ok(false),
+            _ => {
+                nominal.copy_from(&self.best);
+                costs.copy_from_slice(&self.best_costs);
+                for (theirs, mine) in gains.iter_mut().zip(&self.best_gains) {
+                    theirs.copy_from(mine);
+                }
+                self.set_target_from_best();
+                self.radius *= 0.25;
+            }
+        }
+        self.rounds += 1;
+        if self.rounds > DESCENT_ROUNDS {
+            return Ok(false);
+        }
+        self.next_move(tasks, tol_abs)
+    }
+
+    /// After [`Self::shift`] refused the move (a control beyond the bounds or not finite): a
+    /// move a quarter as long from the best pull, as [`Self::descent_round`]'s.
+    pub(crate) fn shorter_move(&mut self, tasks: &mut [Box<dyn Task>], tol_abs: f64) -> Result<bool> {
+        self.radius *= 0.25;
+        self.next_move(tasks, tol_abs)
+    }
+
+    /// The target moved from the best pull's by the trust region's radius along the static
+    /// optima ([`FinalOptimum::descend`]); false (the target the best's) if the radius is below
+    /// `DESCENT_MIN_RADIUS` or the move predicts less than `DESCENT_STOP`.
+    fn next_move(&mut self, tasks: &mut [Box<dyn Task>], tol_abs: f64) -> Result<bool> {
+        let low = self.best_costs.len() - 1;
+        if self.radius < DESCENT_MIN_RADIUS {
+            self.set_target_from_best();
+            return Ok(false);
+        }
+        self.stand_out(tasks);
+        let levels = &self.first_costs[self.block.clone()];
+        let moved = self.optimum.descend(
+            tasks,
+            &self.best_target,
+            &self.best_gradient,
+            levels,
+            self.radius,
+            tol_abs,
+            &mut self.target,
+        );
+        self.stand_in(tasks);
+        self.predicted = moved?;
+        if !(self.predicted > DESCENT_STOP * self.best_costs[low]) {
+            self.set_target_from_best();
+            return Ok(false);
+        }
+        self.target_posture
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .set_reference(self.target.as_slice(), &self.weights);
+        Ok(true)
+    }
+
+    /// Ends the descent (the nominal is the best pull's: [`Self::descent_round`] returned
+    /// false, or [`Self::shift`] refused the move and restored it): the target back at the
+    /// best pull's, and no further round in this pull.
+    pub(crate) fn end_descent(&mut self) {
+        if self.rounds > 0 {
+            self.set_target_from_best();
+        }
+        self.descent_over = true;
+    }
+
+    /// The target back at the best pull's.
+    fn set_target_from_best(&mut self) {
+        self.target.copy_from(&self.best_target);
+        self.target_posture
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .set_reference(self.target.as_slice(), &self.weights);
     }
 
     /// Ends the pull: the block's own tasks come back. The caller then evaluates the nominal's

@@ -219,7 +219,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// optimum conflicts (`Settings::pull_early`), or once the tasks above the lowest have
     /// settled (or stopped) with a pulled task outside its tolerance, and ends it when its
     /// hierarchy stops: the pulled tasks' own models and costs come back, and a pull that ended
-    /// lexicographically worse than where it began is undone. `None` (the decision is the
+    /// lexicographically worse than where it began is undone; a converged pull first moves its
+    /// target along the block's static optima while that lowers the lowest task
+    /// (`Settings::pull_descent`, [`FinalPull::descent_round`]) and ends with the best of its
+    /// rounds. `None` (the decision is the
     /// lock's) unless the pull decided; then the verdict for the whole solve: a kept pull that
     /// converged ends it, one that ended otherwise or was undone leaves the free iterations to
     /// go on (up to the iteration limit).
@@ -246,6 +249,34 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                                 &self.nominal.states[self.problem.horizon],
                                 tol,
                             )?))));
+        // A converged pull moves its target downhill for the lowest task along the block's
+        // static optima, and pulls again (6.7), until that stops paying; only with no task
+        // above the block, whose cost the static optima would ignore (joint limits, say).
+        if pull.pulling()
+            && !pull.descent_over
+            && matches!(status, Some(Status::Converged))
+            && self.settings.pull_descent
+            && done < limit
+            && pull.on_top()
+            && pull.shiftable(&self.problem)
+        {
+            let costate = self.lin.lagrangian.as_ref().filter(|l| l.active).map(|l| &l.final_costate);
+            let tasks = &mut self.problem.tasks;
+            let mut moved =
+                pull.descent_round(tasks, &mut self.nominal, &mut self.costs, &mut self.gains, costate, tol)?;
+            while moved && !pull.shift(&self.problem, self.workers.caller_ws(), &mut self.nominal)? {
+                moved = pull.shorter_move(&mut self.problem.tasks, tol)?;
+            }
+            if moved {
+                task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
+                self.settled = false;
+                self.restart();
+                // As from the interpolated start: the target is met exactly.
+                self.lambda.iter_mut().for_each(|l| l.value = 0.0);
+                return Ok(Some(None));
+            }
+            pull.end_descent();
+        }
         match pull.state {
             PullState::Ready if begin => {
                 pull.begin(&mut self.problem.tasks, &self.nominal, &self.costs, &self.gains, self.settled, tol)?;
@@ -657,6 +688,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         entry.time = t0.elapsed();
         entry.locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
         entry.pulled = self.pulling();
+        entry.descent_round = self.pull.as_ref().filter(|p| p.pulling()).map_or(0, |p| p.rounds);
         entry.task_costs.copy_from_slice(&entry.costs);
         if let Some(pull) = self.pull.as_mut().filter(|p| p.pulling()) {
             pull.own_costs(self.nominal.states[self.problem.horizon].as_slice(), &mut entry.task_costs)?;

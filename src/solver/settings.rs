@@ -153,6 +153,16 @@ pub struct Settings {
     /// iterations on average instead of 32.5 and 37.8, largest 26 and 24 instead of 78 and 204,
     /// at efforts as close to the IPOPT references (`docs/results.md`).
     pub pull_interpolated: bool,
+    /// With `final_pull`: whether a converged pull moves its target along the pulled tasks'
+    /// static optima, downhill for the lowest task, and pulls again (`docs/hddp-derivation.md`
+    /// section 6.7, the target's descent): the target of one pull is one final posture among
+    /// many that are as good for the pulled tasks, and the lowest task's optimum depends on
+    /// which. The gradient of the lowest task's optimal cost with respect to the target comes
+    /// from its Lagrangian multipliers (`lagrangian_curvature`), each move is a trust-region
+    /// step along the directions no pulled task pins, solved back onto the static optima, and
+    /// the nominal follows by the smooth shift of `pull_interpolated` (under its conditions);
+    /// a pull that ends no better is undone. On by default.
+    pub pull_descent: bool,
     /// Whether the lowest task (the effort), once every task above it is within `tol_abs`,
     /// steps with the curvature of its Lagrangian instead of Gauss-Newton's: the multipliers
     /// of the final least-squares tasks above it and the dynamics' second derivatives weighted
@@ -218,6 +228,7 @@ impl Default for Settings {
             final_pull: true,
             pull_early: true,
             pull_interpolated: true,
+            pull_descent: true,
             lagrangian_curvature: true,
             euler_structure: false,
             threads: 1,
@@ -384,6 +395,8 @@ setters! {
     pull_early: bool,
     /// See [`Settings::pull_interpolated`].
     pull_interpolated: bool,
+    /// See [`Settings::pull_descent`].
+    pull_descent: bool,
     /// See [`Settings::lagrangian_curvature`].
     lagrangian_curvature: bool,
     /// See [`Settings::euler_structure`].

@@ -74,6 +74,9 @@ pub struct IterationLog {
     /// Whether the final pull (`Settings::final_pull`) stood in for the final tasks in this
     /// iteration: its costs are then the pull's hierarchy's (the target's, idle tasks' zero).
     pub pulled: bool,
+    /// In a pulled iteration, the round of the target's descent (`Settings::pull_descent`) it
+    /// belongs to: 0 until the first converged pull, then one more per move of the target.
+    pub descent_round: usize,
     /// The problem's own tasks' costs after the line search: `costs`, except in a pulled
     /// iteration, where the pulled tasks have their own costs at the new final state (what a
     /// plot of the tasks' convergence needs).
@@ -102,6 +105,7 @@ impl IterationLog {
             phases: PhaseTimes::default(),
             locked: false,
             pulled: false,
+            descent_round: 0,
             task_costs: vec![0.0; tasks],
             curvature: 0.0,
         }

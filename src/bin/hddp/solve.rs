@@ -8,7 +8,8 @@
 //! "gains": [[[nx] x nu] x N], "gain_convention", "log": [{"iteration", "accepted", "costs",
 //! "steps", "lambda", "mu", "predicted", "rollouts", "locked" (the final-state lock was set),
 //! "pulled" (the final pull stood in for the final tasks: "costs" are its hierarchy's,
-//! "task_costs" the problem's own tasks'),
+//! "task_costs" the problem's own tasks'), "descent_round" (in a pulled iteration, the round
+//! of the target's descent: 0 until the first converged pull),
 //! "curvature" (the weight of the lowest task's Lagrangian curvature, 0 without),
 //! "time_s", "phases": {"linearize_s", "backward_s", "line_search_s"}}]}`, for
 //! `solver = "ilqr"` also `"terms"`: the cost of each task of the weighted sum, with `torque_limits` also `"active_limits"`: for each
@@ -301,6 +302,7 @@ fn to_json(spec: &ProblemSpec, s: &Solution, terms: Option<&Terms>) -> Result<Va
                 "rollouts": e.rollouts,
                 "locked": e.locked,
                 "pulled": e.pulled,
+                "descent_round": e.descent_round,
                 "task_costs": e.task_costs,
                 "curvature": e.curvature,
                 "time_s": e.time.as_secs_f64(),
