@@ -305,14 +305,7 @@ impl FinalOptimum {
             for _ in 0..CORRECTIONS {
                 self.correct_to_levels(tasks, tol_abs)?;
             }
-            evaluate_at(
-                tasks,
-                &self.block,
-                &self.trial,
-                &mut self.displaced_residuals,
-                &mut self.displaced_jacobians,
-                &mut self.trial_costs,
-            )?;
+            self.evaluate_trial(tasks)?;
             let fine = self.trial_costs.iter().zip(levels).all(|(&c, &l)| within_level(c, l, tol_abs));
             let downhill: f64 = (0..nx).map(|i| -gradient[i] * (self.trial[i] - self.x[i])).sum();
             if fine && downhill > 0.0 {
@@ -380,6 +373,13 @@ impl FinalOptimum {
             m += 1;
         }
         Ok(())
+    }
+
+    /// Residuals, Jacobians and costs of the block at `trial` (into the displaced buffers and
+    /// `trial_costs`).
+    fn evaluate_trial(&mut self, tasks: &mut [Box<dyn Task>]) -> Result<()> {
+        let (residuals, jacobians) = (&mut self.displaced_residuals, &mut self.displaced_jacobians);
+        evaluate_at(tasks, &self.block, &self.trial, residuals, jacobians, &mut self.trial_costs)
     }
 
     /// Residuals, Jacobians and costs of the block at `x`.
@@ -591,14 +591,7 @@ impl FinalOptimum {
                 for _ in 0..CORRECTIONS {
                     self.correct(tasks)?;
                 }
-                evaluate_at(
-                    tasks,
-                    &self.block,
-                    &self.trial,
-                    &mut self.displaced_residuals,
-                    &mut self.displaced_jacobians,
-                    &mut self.trial_costs,
-                )?;
+                self.evaluate_trial(tasks)?;
                 if self.better_at(p, tol_abs) {
                     self.base.copy_from(&self.trial);
                     self.reference_costs.copy_from_slice(&self.trial_costs);
