@@ -192,6 +192,24 @@ fn without_out_a_human_summary_and_with_verbose_a_line_per_iteration() {
 }
 
 #[test]
+fn with_verbose_the_rounds_of_the_targets_descent_are_reported() {
+    // Test 1 with the defaults: the pull converges, its target moves along the reaches' static
+    // optima round by round, and the verbose log says so between the iterations' lines.
+    let dir = scratch("descent");
+    let file = dir.join("problem.toml");
+    std::fs::write(&file, example(1)).unwrap();
+    let run = hddp(&["solve", s(&file), "--verbose"]);
+    assert!(run.status.success(), "{}", text(&run.stderr));
+    let log = text(&run.stderr);
+    let rounds: Vec<&str> = log.lines().filter(|l| l.starts_with("target's descent, round ")).collect();
+    assert!(rounds.len() >= 3 && rounds[0].starts_with("target's descent, round 1:"), "{log}");
+    assert!(rounds.iter().all(|l| l.contains("predicted decrease")), "{log}");
+    let over = log.lines().filter(|l| l.starts_with("target's descent over after ")).count();
+    assert_eq!(over, 1, "{log}");
+    assert!(text(&run.stdout).lines().next().unwrap().contains("hddp converged after"), "{}", text(&run.stdout));
+}
+
+#[test]
 fn ilqr_sums_the_tasks_and_poc_has_no_feedback() {
     let dir = scratch("ilqr");
     let problem = example(3).replace("solver = \"hddp\"", "solver = \"ilqr\"");

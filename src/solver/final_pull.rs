@@ -506,6 +506,17 @@ impl FinalPull {
         Ok(true)
     }
 
+    /// The length of the target's last move (state units) and the decrease of the lowest task
+    /// it predicted: what a verbose solve reports of a round.
+    pub(crate) fn last_move(&self) -> (f64, f64) {
+        (self.target.metric_distance(&self.best_target), self.predicted)
+    }
+
+    /// The lowest task's cost at the best pull of the descent so far.
+    pub(crate) fn best_cost(&self) -> f64 {
+        self.best_costs[self.best_costs.len() - 1]
+    }
+
     /// Ends the descent (the nominal is the best pull's: [`Self::descent_round`] returned
     /// false, or [`Self::shift`] refused the move and restored it): the target back at the
     /// best pull's, and no further round in this pull.

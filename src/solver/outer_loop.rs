@@ -268,6 +268,14 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 moved = pull.shorter_move(&mut self.problem.tasks, tol)?;
             }
             if moved {
+                if self.settings.verbose {
+                    let (length, predicted) = pull.last_move();
+                    eprintln!(
+                        "target's descent, round {}: best effort so far {:.6e}; the target moved by {length:.3} (state norm) along the static optima, predicted decrease {predicted:.3e}",
+                        pull.rounds,
+                        pull.best_cost()
+                    );
+                }
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
                 self.settled = false;
                 self.restart();
@@ -276,6 +284,13 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 return Ok(Some(None));
             }
             pull.end_descent();
+            if self.settings.verbose && pull.rounds > 0 {
+                eprintln!(
+                    "target's descent over after {} moves: the best pull's effort {:.6e}",
+                    pull.rounds - 1,
+                    pull.best_cost()
+                );
+            }
         }
         match pull.state {
             PullState::Ready if begin => {
