@@ -239,6 +239,24 @@ fn the_target_descent_ends_the_conflicting_tests_at_a_lexicographic_optimum() {
 }
 
 #[test]
+fn a_solve_stopped_during_a_round_of_the_descent_returns_the_best_round() {
+    // Test 1 stopped at the first iteration of the descent's second round, where the shifted
+    // nominal's effort is well above the first round's: the solve returns the first round's
+    // converged pull (its effort, reaches met), not the shifted nominal.
+    let (mut spec, _) = load("test1");
+    let full = spec.solve().unwrap();
+    let start = full.log.iter().position(|e| e.descent_round == 2).expect("no second round");
+    let last = full.costs.len() - 1;
+    let best = full.log[start - 1].costs[last];
+    assert!(full.log[start].costs_before[last] > best, "the shifted nominal is no worse");
+    spec.settings.max_iterations = start + 1;
+    let stopped = spec.solve().unwrap();
+    assert_eq!(stopped.status, hddp::solver::Status::IterationLimit);
+    assert!(stopped.costs[last] <= best, "effort {} after the stop, the best round's {best}", stopped.costs[last]);
+    assert!(stopped.costs[0] < spec.settings.tol_abs, "task 1 at {:e}", stopped.costs[0]);
+}
+
+#[test]
 fn the_reference_optimum_is_a_fixed_point_of_every_test() {
     for name in ["test1", "test2", "test3", "test1_limits", "test2_limits", "test3_limits"] {
         let (mut spec, reference) = load(name);

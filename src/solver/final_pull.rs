@@ -506,6 +506,39 @@ impl FinalPull {
         Ok(true)
     }
 
+    /// When the pull stops during a round of the descent (the iteration limit, no progress):
+    /// the best pull back into `nominal`, `costs` and `gains`, with its target, unless the
+    /// nominal is better by [`Self::descent_round`]'s test; the descent is then over.
+    pub(crate) fn keep_best(
+        &mut self,
+        nominal: &mut Trajectory,
+        costs: &mut [f64],
+        gains: &mut [DMatrix<f64>],
+        tol_abs: f64,
+    ) -> Result<()> {
+        if self.rounds == 0 || self.descent_over {
+            return Ok(());
+        }
+        self.descent_over = true;
+        let low = costs.len() - 1;
+        let horizon = nominal.controls.len();
+        let mut real = std::mem::take(&mut self.round_costs);
+        real.copy_from_slice(costs);
+        let evaluated = self.own_costs(nominal.states[horizon].as_slice(), &mut real);
+        let within = self.block.clone().all(|k| within_level(real[k], self.first_costs[k], tol_abs));
+        self.round_costs = real;
+        evaluated?;
+        if !(within && costs[low] < self.best_costs[low]) {
+            nominal.copy_from(&self.best);
+            costs.copy_from_slice(&self.best_costs);
+            for (theirs, mine) in gains.iter_mut().zip(&self.best_gains) {
+                theirs.copy_from(mine);
+            }
+            self.set_target_from_best();
+        }
+        Ok(())
+    }
+
     /// The length of the target's last move (state units) and the decrease of the lowest task
     /// it predicted: what a verbose solve reports of a round.
     pub(crate) fn last_move(&self) -> (f64, f64) {

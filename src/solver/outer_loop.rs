@@ -321,6 +321,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 Ok(Some(None))
             }
             PullState::Pulling if status.is_some() => {
+                // Stopped during a round of the target's descent: the best round, if better.
+                pull.keep_best(&mut self.nominal, &mut self.costs, &mut self.gains, tol)?;
                 pull.end(&mut self.problem.tasks);
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
                 let kept = pull.kept(&mut self.nominal, &mut self.costs, &mut self.gains, tol);
