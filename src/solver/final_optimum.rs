@@ -65,7 +65,8 @@ const ITERATIONS: usize = 100;
 /// which (relative to a task's largest) a direction counts as free for it (between the
 /// solve's `PIN`, at which the static optima's flat directions still show the curvature of
 /// the differences, and 1e-3, at which weakly curved ones join them and the corrections
-/// fail: measured on Tests 1 and 2, the same results from 3e-5 to 3e-4), and the part of
+/// fail: measured on Tests 1 and 2, the same results at 3e-5, Test 2's effort 3% higher at
+/// 3e-4), and the part of
 /// `tol_abs` an unmet task may stay above its level after a correction.
 const DESCENT_STEP: f64 = 0.25;
 const DESCENT_SHORTEST: f64 = 1e-3;
