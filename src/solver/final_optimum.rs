@@ -275,7 +275,6 @@ impl FinalOptimum {
         self.levels.copy_from_slice(levels);
         for p in 0..self.met.len() {
             self.met[p] = levels[p] < tol_abs;
-            self.start_costs[p] = levels[p];
         }
         self.x.copy_from(x_star);
         // The met tasks keep their residuals at x_star (a target residual that moved with the

@@ -253,10 +253,7 @@ impl FinalPull {
         for (w, &c) in self.weights.iter_mut().zip(&self.coords) {
             *w = if c { PULL_WEIGHT } else { 0.0 };
         }
-        self.target_posture
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .set_reference(self.target.as_slice(), &self.weights);
+        self.publish_target();
         self.stand_in(tasks);
         self.before.copy_from(nominal);
         self.before_costs.copy_from_slice(costs);
@@ -416,18 +413,12 @@ impl FinalPull {
         tol_abs: f64,
     ) -> Result<bool> {
         let low = costs.len() - 1;
-        let horizon = nominal.controls.len();
-        let mut real = std::mem::take(&mut self.round_costs);
-        real.copy_from_slice(costs);
-        let evaluated = self.own_costs(nominal.states[horizon].as_slice(), &mut real);
+        self.real_costs(nominal, costs)?;
         let first = self.rounds == 0;
-        let within = self.block.clone().all(|k| within_level(real[k], self.first_costs[k], tol_abs));
-        let better = first || (within && costs[low] < self.best_costs[low] - negligible(costs[low]));
         if first {
-            self.first_costs.copy_from_slice(&real);
+            self.first_costs.copy_from_slice(&self.round_costs);
         }
-        self.round_costs = real;
-        evaluated?;
+        let better = first || self.beats_best(costs, tol_abs);
         match costate {
             Some(c) if better => {
                 if !first {
@@ -450,12 +441,7 @@ impl FinalPull {
             // No gradient at the first converged pull: nothing to descend along.
             None if first => return Ok(false),
             _ => {
-                nominal.copy_from(&self.best);
-                costs.copy_from_slice(&self.best_costs);
-                for (theirs, mine) in gains.iter_mut().zip(&self.best_gains) {
-                    theirs.copy_from(mine);
-                }
-                self.set_target_from_best();
+                self.restore_best(nominal, costs, gains);
                 self.radius *= 0.25;
             }
         }
@@ -499,10 +485,7 @@ impl FinalPull {
             self.set_target_from_best();
             return Ok(false);
         }
-        self.target_posture
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .set_reference(self.target.as_slice(), &self.weights);
+        self.publish_target();
         Ok(true)
     }
 
@@ -520,23 +503,47 @@ impl FinalPull {
             return Ok(());
         }
         self.descent_over = true;
-        let low = costs.len() - 1;
-        let horizon = nominal.controls.len();
-        let mut real = std::mem::take(&mut self.round_costs);
-        real.copy_from_slice(costs);
-        let evaluated = self.own_costs(nominal.states[horizon].as_slice(), &mut real);
-        let within = self.block.clone().all(|k| within_level(real[k], self.first_costs[k], tol_abs));
-        self.round_costs = real;
-        evaluated?;
-        if !(within && costs[low] < self.best_costs[low]) {
-            nominal.copy_from(&self.best);
-            costs.copy_from_slice(&self.best_costs);
-            for (theirs, mine) in gains.iter_mut().zip(&self.best_gains) {
-                theirs.copy_from(mine);
-            }
-            self.set_target_from_best();
+        self.real_costs(nominal, costs)?;
+        if !self.beats_best(costs, tol_abs) {
+            self.restore_best(nominal, costs, gains);
         }
         Ok(())
+    }
+
+    /// `costs` with the block's entries replaced by the block's real costs at `nominal`'s final
+    /// state, into `round_costs`.
+    fn real_costs(&mut self, nominal: &Trajectory, costs: &[f64]) -> Result<()> {
+        let mut real = std::mem::take(&mut self.round_costs);
+        real.copy_from_slice(costs);
+        let evaluated = self.own_costs(nominal.states[nominal.controls.len()].as_slice(), &mut real);
+        self.round_costs = real;
+        evaluated
+    }
+
+    /// Whether a pull with costs `costs` (the block's real ones in `round_costs`) is better than
+    /// the best: the lowest task lower, the block's tasks within the levels of the first.
+    fn beats_best(&self, costs: &[f64], tol_abs: f64) -> bool {
+        let low = costs.len() - 1;
+        let within = self.block.clone().all(|k| within_level(self.round_costs[k], self.first_costs[k], tol_abs));
+        within && costs[low] < self.best_costs[low] - negligible(costs[low])
+    }
+
+    /// The best pull back into `nominal`, `costs` and `gains`, with its target.
+    fn restore_best(&mut self, nominal: &mut Trajectory, costs: &mut [f64], gains: &mut [DMatrix<f64>]) {
+        nominal.copy_from(&self.best);
+        costs.copy_from_slice(&self.best_costs);
+        for (theirs, mine) in gains.iter_mut().zip(&self.best_gains) {
+            theirs.copy_from(mine);
+        }
+        self.set_target_from_best();
+    }
+
+    /// The target task holds `target` (on the block's coordinates, `weights`).
+    fn publish_target(&self) {
+        self.target_posture
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .set_reference(self.target.as_slice(), &self.weights);
     }
 
     /// The length of the target's last move (state units) and the decrease of the lowest task
@@ -563,10 +570,7 @@ impl FinalPull {
     /// The target back at the best pull's.
     fn set_target_from_best(&mut self) {
         self.target.copy_from(&self.best_target);
-        self.target_posture
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .set_reference(self.target.as_slice(), &self.weights);
+        self.publish_target();
     }
 
     /// Ends the pull: the block's own tasks come back. The caller then evaluates the nominal's
