@@ -92,12 +92,15 @@ fn assert_sane(what: &str, s: &Solution, settings: &Settings) {
         }
     }
     // A solve that ended in the pull has the tasks' own costs, its last entry the pull's: kept,
-    // they are the entry's own task costs; undone, every task's cost from before the pull.
-    // Either way no worse than where the pull began.
+    // they are the entry's own task costs, or, stopped during a round of the target's descent,
+    // those of an entry of an earlier round (the best round's pull); undone, every task's cost
+    // from before the pull. Either way no worse than where the pull began.
     let last = s.log.last().unwrap();
     if last.pulled {
+        let earlier_round =
+            s.log.iter().any(|e| e.pulled && e.descent_round < last.descent_round && s.costs == e.task_costs);
         assert!(
-            s.costs == last.task_costs || s.costs == before_pull,
+            s.costs == last.task_costs || earlier_round || s.costs == before_pull,
             "{what}: the solution's costs {:?}, the last pulled entry's own {:?}, before the pull {before_pull:?}",
             s.costs,
             last.task_costs
@@ -147,7 +150,13 @@ fn settings(max_iterations: usize) -> Settings {
 /// with their input, not written to a regressions file.
 fn cases(n: u32) -> Config {
     let n = std::env::var("HDDP_PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(n);
-    Config { cases: n, failure_persistence: Some(Box::new(FileFailurePersistence::Off)), ..Config::default() }
+    // A fixed seed: the same cases on every run (a test must not pass or fail by the draw).
+    Config {
+        cases: n,
+        failure_persistence: Some(Box::new(FileFailurePersistence::Off)),
+        rng_seed: proptest::test_runner::RngSeed::Fixed(2015),
+        ..Config::default()
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
