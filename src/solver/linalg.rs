@@ -8,10 +8,11 @@
 
 use nalgebra::{DMatrix, DVector, Dim, Matrix, Storage, StorageMut, U1};
 
-/// `C = alpha A B + beta C` on column-major storage (unit row stride), as column axpys over
-/// contiguous slices. The same product as nalgebra's `gemm`, which for matrices larger than
-/// 5x5 hands it to `matrixmultiply`, whose packing buffers are allocated on every call; for
-/// the solver's small matrices this loop is as fast.
+/// `C = alpha A B + beta C` on column-major storage (unit row stride). The same product as
+/// nalgebra's `gemm`, which for matrices larger than 5x5 hands it to `matrixmultiply`, whose
+/// packing buffers are allocated on every call; for the solver's small matrices these loops
+/// are faster. On CPUs with AVX2 the same loops run compiled for it, with the same result bit
+/// for bit: the solver's iterates do not depend on the machine.
 pub(crate) fn matmul<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>(
     alpha: f64,
     a: &Matrix<f64, R1, C1, SA>,
@@ -28,42 +29,180 @@ pub(crate) fn matmul<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, S
 {
     assert_eq!((a.nrows(), b.ncols()), c.shape(), "matmul: shapes of C and A B differ");
     assert_eq!(a.ncols(), b.nrows(), "matmul: inner dimensions differ");
-    let inner = a.ncols();
-    for j in 0..c.ncols() {
-        let mut cj = c.column_mut(j);
-        let cj = cj.as_mut_slice();
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { matmul_avx2(alpha, a, b, beta, c) };
+    }
+    matmul_body(alpha, a, b, beta, c)
+}
+
+/// [`matmul`] compiled for AVX2: four entries per instruction instead of SSE2's two, the same
+/// multiplications and additions in the same order (no fused multiply-adds), so the same
+/// result bit for bit.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn matmul_avx2<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>(
+    alpha: f64,
+    a: &Matrix<f64, R1, C1, SA>,
+    b: &Matrix<f64, R2, C2, SB>,
+    beta: f64,
+    c: &mut Matrix<f64, R3, C3, SC>,
+) where
+    SA: Storage<f64, R1, C1, RStride = U1>,
+    SB: Storage<f64, R2, C2>,
+    SC: StorageMut<f64, R3, C3, RStride = U1>,
+{
+    matmul_body(alpha, a, b, beta, c)
+}
+
+/// The product of [`matmul`], two columns of C at a time, each block of four rows of both
+/// kept in registers over the whole inner dimension: per entry, `c` (scaled by `beta`), then
+/// `+ (((s0 a0 + s1 a1) + s2 a2) + s3 a3)` per four columns of A (`s = alpha b`), then the
+/// last one to three one at a time, the rounding the product has always had.
+#[inline(always)]
+fn matmul_body<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>(
+    alpha: f64,
+    a: &Matrix<f64, R1, C1, SA>,
+    b: &Matrix<f64, R2, C2, SB>,
+    beta: f64,
+    c: &mut Matrix<f64, R3, C3, SC>,
+) where
+    SA: Storage<f64, R1, C1, RStride = U1>,
+    SB: Storage<f64, R2, C2>,
+    SC: StorageMut<f64, R3, C3, RStride = U1>,
+{
+    let (inner, cols) = (a.ncols(), c.ncols());
+    let scale = |cj: &mut [f64]| {
         if beta == 0.0 {
             cj.fill(0.0);
         } else if beta != 1.0 {
             cj.iter_mut().for_each(|v| *v *= beta);
         }
-        let s = |k: usize| alpha * b[(k, j)];
-        let col = |k: usize| a.column(k).data.into_slice();
-        // Four columns of A per pass over the column of C, then the last one to three.
-        let mut k = 0;
-        while k + 3 < inner {
-            axpy4(cj, [s(k), s(k + 1), s(k + 2), s(k + 3)], [col(k), col(k + 1), col(k + 2), col(k + 3)]);
-            k += 4;
+    };
+    let mut x: [&[f64]; INNER_CHUNK] = [&[]; INNER_CHUNK];
+    let mut j = 0;
+    while j < cols {
+        let two = j + 1 < cols;
+        scale(c.column_mut(j).as_mut_slice());
+        if two {
+            scale(c.column_mut(j + 1).as_mut_slice());
         }
-        match inner - k {
-            1 => axpy_tail(cj, [s(k)], [col(k)]),
-            2 => axpy_tail(cj, [s(k), s(k + 1)], [col(k), col(k + 1)]),
-            3 => axpy_tail(cj, [s(k), s(k + 1), s(k + 2)], [col(k), col(k + 1), col(k + 2)]),
-            _ => {}
+        let mut f = [[0.0; 2]; INNER_CHUNK];
+        let mut k0 = 0;
+        while k0 < inner {
+            // The columns of A and their factors, gathered per chunk of the inner dimension
+            // (a multiple of four: the chunks keep the per-four grouping of the rounding).
+            let n = INNER_CHUNK.min(inner - k0);
+            for k in 0..n {
+                x[k] = a.column(k0 + k).data.into_slice();
+                f[k] = [alpha * b[(k0 + k, j)], if two { alpha * b[(k0 + k, j + 1)] } else { 0.0 }];
+            }
+            if two {
+                let (mut c0, mut c1) = c.columns_range_pair_mut(j, j + 1);
+                let (c0, c1) = (c0.as_mut_slice(), c1.as_mut_slice());
+                column_blocks::<2>([c0, c1], &x[..n], &f[..n]);
+            } else {
+                let mut cj = c.column_mut(j);
+                let cj = cj.as_mut_slice();
+                let f1: [[f64; 1]; INNER_CHUNK] = std::array::from_fn(|k| [f[k][0]]);
+                column_blocks::<1>([cj], &x[..n], &f1[..n]);
+            }
+            k0 += n;
         }
+        j += if two { 2 } else { 1 };
     }
 }
 
-/// `c += s[0] a[0] + s[1] a[1] + s[2] a[2] + s[3] a[3]`, summed left to right per entry: the
-/// rounding [`matmul`] has always had. A function of its own (as [`axpy_tail`]), so that the
-/// compiler knows that `c` aliases no `a` and vectorises the loop without run-time overlap
-/// checks.
-#[inline(never)]
-fn axpy4(c: &mut [f64], s: [f64; 4], a: [&[f64]; 4]) {
+/// Columns of A gathered per [`matmul_body`] chunk: a multiple of four.
+const INNER_CHUNK: usize = 32;
+
+/// `c[q] += sum_k f[k][q] x[k]` for `J` columns of C, in blocks of four rows (then one of two
+/// and one of one), each block accumulated in registers over all `k`.
+#[inline(always)]
+fn column_blocks<const J: usize>(mut c: [&mut [f64]; J], x: &[&[f64]], f: &[[f64; J]]) {
+    let rows = c[0].len();
+    let mut i = 0;
+    while i + 8 <= rows {
+        column_block::<8, J>(&mut c, i, x, f);
+        i += 8;
+    }
+    if i + 4 <= rows {
+        column_block::<4, J>(&mut c, i, x, f);
+        i += 4;
+    }
+    if i + 2 <= rows {
+        column_block::<2, J>(&mut c, i, x, f);
+        i += 2;
+    }
+    if i < rows {
+        column_block::<1, J>(&mut c, i, x, f);
+    }
+}
+
+/// Rows `i..i + W` of [`column_blocks`].
+#[inline(always)]
+fn column_block<const W: usize, const J: usize>(c: &mut [&mut [f64]; J], i: usize, x: &[&[f64]], f: &[[f64; J]]) {
+    let mut acc: [[f64; W]; J] = std::array::from_fn(|q| c[q][i..i + W].try_into().unwrap());
+    let rows = |k: usize| -> &[f64; W] { x[k][i..i + W].try_into().unwrap() };
+    let inner = x.len().min(f.len());
+    let mut k = 0;
+    while k + 3 < inner {
+        let (x0, x1, x2, x3) = (rows(k), rows(k + 1), rows(k + 2), rows(k + 3));
+        for q in 0..J {
+            let (f0, f1, f2, f3) = (f[k][q], f[k + 1][q], f[k + 2][q], f[k + 3][q]);
+            for l in 0..W {
+                acc[q][l] += f0 * x0[l] + f1 * x1[l] + f2 * x2[l] + f3 * x3[l];
+            }
+        }
+        k += 4;
+    }
+    while k < inner {
+        let x0 = rows(k);
+        for q in 0..J {
+            for l in 0..W {
+                acc[q][l] += f[k][q] * x0[l];
+            }
+        }
+        k += 1;
+    }
+    for q in 0..J {
+        c[q][i..i + W].copy_from_slice(&acc[q]);
+    }
+}
+
+/// `c_i = f(c_i, [a[0]_i, .., a[R-1]_i])` over `c` in blocks of four entries, then one of
+/// two and one of one: fixed-size blocks that the compiler turns into vector instructions,
+/// so that the last one to three entries are a vector and a scalar step rather than a scalar
+/// loop (with 11 and 22 entries, the robot's sizes, such a loop took a third of the time).
+#[inline(always)]
+fn axpy_blocks<const R: usize>(c: &mut [f64], a: [&[f64]; R], f: impl Fn(f64, [f64; R]) -> f64) {
+    #[inline(always)]
+    fn block<const R: usize, const W: usize>(
+        c: &mut [f64],
+        a: &[&[f64]; R],
+        i: usize,
+        f: &impl Fn(f64, [f64; R]) -> f64,
+    ) {
+        let c: &mut [f64; W] = (&mut c[i..i + W]).try_into().unwrap();
+        let x: [&[f64; W]; R] = a.map(|col| <&[f64; W]>::try_from(&col[i..i + W]).unwrap());
+        for l in 0..W {
+            c[l] = f(c[l], x.map(|col| col[l]));
+        }
+    }
     let n = c.len();
-    let (a0, a1, a2, a3) = (&a[0][..n], &a[1][..n], &a[2][..n], &a[3][..n]);
-    for ((((ci, x0), x1), x2), x3) in c.iter_mut().zip(a0).zip(a1).zip(a2).zip(a3) {
-        *ci += s[0] * x0 + s[1] * x1 + s[2] * x2 + s[3] * x3;
+    let a = a.map(|col| &col[..n]);
+    let mut i = 0;
+    while i + 4 <= n {
+        block::<R, 4>(c, &a, i, &f);
+        i += 4;
+    }
+    if i + 2 <= n {
+        block::<R, 2>(c, &a, i, &f);
+        i += 2;
+    }
+    if i < n {
+        block::<R, 1>(c, &a, i, &f);
     }
 }
 
@@ -71,15 +210,29 @@ fn axpy4(c: &mut [f64], s: [f64; 4], a: [&[f64]; 4]) {
 /// rounding of `R` separate axpys, with one load and store of `c`.
 #[inline(never)]
 fn axpy_tail<const R: usize>(c: &mut [f64], s: [f64; R], a: [&[f64]; R]) {
-    let n = c.len();
-    let a = a.map(|col| &col[..n]);
-    for (i, ci) in c.iter_mut().enumerate() {
-        let mut t = *ci;
-        for r in 0..R {
-            t += s[r] * a[r][i];
-        }
-        *ci = t;
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { axpy_tail_avx2(c, s, a) };
     }
+    axpy_tail_body(c, s, a)
+}
+
+/// [`axpy_tail`] for AVX2, bit for bit its result (as [`matmul_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn axpy_tail_avx2<const R: usize>(c: &mut [f64], s: [f64; R], a: [&[f64]; R]) {
+    axpy_tail_body(c, s, a)
+}
+
+#[inline(always)]
+fn axpy_tail_body<const R: usize>(c: &mut [f64], s: [f64; R], a: [&[f64]; R]) {
+    axpy_blocks(c, a, |mut t, x| {
+        for r in 0..R {
+            t += s[r] * x[r];
+        }
+        t
+    });
 }
 
 /// `C = A B^T = sum_k a_k b_k^T` (`a_k`, `b_k` the columns of A and B), the rank-one terms
@@ -133,6 +286,43 @@ pub(crate) fn gemm_tr<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, 
 {
     assert_eq!((a.ncols(), b.ncols()), c.shape(), "gemm_tr: shapes of C and A^T B differ");
     assert_eq!(a.nrows(), b.nrows(), "gemm_tr: inner dimensions differ");
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { gemm_tr_avx2(alpha, a, b, beta, c) };
+    }
+    gemm_tr_body(alpha, a, b, beta, c)
+}
+
+/// [`gemm_tr`] compiled for AVX2, bit for bit its result (as [`matmul_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn gemm_tr_avx2<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>(
+    alpha: f64,
+    a: &Matrix<f64, R1, C1, SA>,
+    b: &Matrix<f64, R2, C2, SB>,
+    beta: f64,
+    c: &mut Matrix<f64, R3, C3, SC>,
+) where
+    SA: Storage<f64, R1, C1, RStride = U1>,
+    SB: Storage<f64, R2, C2, RStride = U1>,
+    SC: StorageMut<f64, R3, C3, RStride = U1>,
+{
+    gemm_tr_body(alpha, a, b, beta, c)
+}
+
+#[inline(always)]
+fn gemm_tr_body<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>(
+    alpha: f64,
+    a: &Matrix<f64, R1, C1, SA>,
+    b: &Matrix<f64, R2, C2, SB>,
+    beta: f64,
+    c: &mut Matrix<f64, R3, C3, SC>,
+) where
+    SA: Storage<f64, R1, C1, RStride = U1>,
+    SB: Storage<f64, R2, C2, RStride = U1>,
+    SC: StorageMut<f64, R3, C3, RStride = U1>,
+{
     let col = |k: usize| a.column(k).data.into_slice();
     let entry = |d: f64, c: f64| if beta == 0.0 { alpha * d } else { alpha * d + beta * c };
     for j in 0..c.ncols() {
@@ -592,7 +782,17 @@ mod tests {
     fn matmul_keeps_its_rounding() {
         use rand::{RngExt, SeedableRng};
         let mut rng = rand::rngs::StdRng::seed_from_u64(11);
-        for (m, k, n) in [(22, 22, 22), (11, 22, 7), (3, 5, 1), (22, 1, 3), (11, 11, 22), (5, 7, 2), (6, 0, 4)] {
+        for (m, k, n) in [
+            (22, 22, 22),
+            (11, 22, 7),
+            (3, 5, 1),
+            (22, 1, 3),
+            (11, 11, 22),
+            (5, 7, 2),
+            (6, 0, 4),
+            (9, 70, 5),
+            (17, 33, 3),
+        ] {
             let mut rand_m = |r, c| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
             let (a, b, c0) = (rand_m(m, k), rand_m(k, n), rand_m(m, n));
             for (alpha, beta) in [(1.0, 0.0), (-0.5, 1.0), (2.0, 0.25)] {
@@ -619,6 +819,41 @@ mod tests {
                 });
                 assert_eq!(c, expected, "{m}x{k}x{n}, alpha {alpha}, beta {beta}");
             }
+        }
+    }
+
+    /// On a CPU with AVX2 the kernels run their AVX2 builds: these give the portable builds'
+    /// results bit for bit, so the solver's iterates do not depend on the machine. (On other
+    /// CPUs both sides are the portable build.)
+    #[test]
+    fn the_avx2_kernels_give_the_portable_results_bit_for_bit() {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(23);
+        for (m, k, n) in [(22, 22, 22), (22, 22, 11), (11, 22, 22), (9, 70, 5), (1, 3, 1), (5, 0, 2)] {
+            let mut rand_m = |r, c| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
+            let (a, b, c0) = (rand_m(m, k), rand_m(k, n), rand_m(m, n));
+            let (at, ct) = (rand_m(k, m), rand_m(m, n));
+            for (alpha, beta) in [(1.0, 0.0), (-0.5, 1.0), (2.0, 0.25)] {
+                let (mut dispatched, mut portable) = (c0.clone(), c0.clone());
+                matmul(alpha, &a, &b, beta, &mut dispatched);
+                matmul_body(alpha, &a, &b, beta, &mut portable);
+                assert_eq!(dispatched, portable, "matmul {m}x{k}x{n}");
+                let (mut dispatched, mut portable) = (ct.clone(), ct.clone());
+                gemm_tr(alpha, &at, &b, beta, &mut dispatched);
+                gemm_tr_body(alpha, &at, &b, beta, &mut portable);
+                assert_eq!(dispatched, portable, "gemm_tr {m}x{k}x{n}");
+            }
+            let (mut dispatched, mut portable) = (c0.clone(), c0.clone());
+            let (x, y) = (rand_m(m, 3), rand_m(n, 3));
+            outer_products(&x, &y, &mut dispatched);
+            for j in 0..n {
+                let cj = portable.column_mut(j).data.into_slice_mut();
+                cj.fill(0.0);
+                let cols =
+                    [x.column(0).data.into_slice(), x.column(1).data.into_slice(), x.column(2).data.into_slice()];
+                axpy_tail_body(cj, [y[(j, 0)], y[(j, 1)], y[(j, 2)]], cols);
+            }
+            assert_eq!(dispatched, portable, "outer_products {m}x{n}");
         }
     }
 
