@@ -133,6 +133,28 @@ fn with_met_reaches_the_efforts_curvature_converges_test3s_trials() {
 }
 
 #[test]
+fn test3s_trials_above_their_references_end_at_a_local_lexicographic_optimum() {
+    // Table I's Test 3 trials 6 and 9 end 18% and 19% above their references from the paper's
+    // start (efforts 0.1522 and 0.1796 against 0.1291 and 0.1514). The IPOPT cascade started
+    // from HDDP's solutions (`tests/reference/from_hddp/`, the starts in `starts/`) ends at
+    // 0.1519 and 0.1793: HDDP stops at the local lexicographic optimum nearest it (0.2% above,
+    // the reaches at 1e-9 where the cascade spends their 1e-8 tolerance): an optimum of the
+    // same compatible hierarchy in a basin other than the reference's, not short of one.
+    for k in [6, 9] {
+        let (spec, reference) = load(&format!("tables/test3_trial{k}"));
+        let (_, local) = load(&format!("from_hddp/test3_trial{k}"));
+        let solution = spec.solve().unwrap();
+        let what = format!("Test 3, trial {k}");
+        assert_eq!(solution.status.to_string(), "converged", "{what}: {:?}", solution.costs);
+        assert!(solution.iterations <= 50, "{what}: {} iterations", solution.iterations);
+        assert_higher_at_reference(&what, &solution, &spec, &reference);
+        let last = solution.costs.len() - 1;
+        let (ours, theirs) = (solution.costs[last], local["costs"][last].as_f64().unwrap());
+        assert!(ours <= 1.01 * theirs, "{what}: effort {ours}, the cascade's from HDDP's solution {theirs}");
+    }
+}
+
+#[test]
 fn a_hold_that_costs_the_effort_does_not_end_test3_without_progress() {
     // Table I's Test 3 trial 23 (`problems/test3_trial23.toml`) with the defaults, and with
     // the Euler-structured Q-functions (an opt-in setting: the same models, other round-off)
