@@ -27,6 +27,7 @@ mod outer_loop;
 mod parallel;
 mod poc;
 mod qfunction;
+mod release;
 mod riccati;
 mod settings;
 mod slack;

@@ -98,6 +98,11 @@ pub struct Settings {
     /// with bounds; off by default, because on CoMan it can cost the convergence (measured in
     /// `docs/results.md`). No effect without bounds.
     pub release_clamps: bool,
+    /// Whether a task's hold of a coordinate its cost does not see yet (the band of
+    /// [`crate::tasks::JointLimits`] inside each limit) is released where the hierarchy's step
+    /// without it would move the coordinate away from the bound (`docs/hddp-derivation.md`
+    /// 2.7): a hold keeps a coordinate where it is in both directions, a limit only in one.
+    pub release_holds: bool,
     /// Whether an unsatisfied task's range, which the tasks below must leave alone, also holds
     /// its gradient's part outside its curvature's range (`docs/hddp-derivation.md` 4.1). A
     /// direction whose curvature falls below `rank_tol` is otherwise handed down while it still
@@ -181,7 +186,8 @@ pub struct Settings {
     /// the dynamics declare it ([`crate::dynamics::DiscreteDynamics::semi_implicit_euler_dt`]:
     /// the generated robots and the native model), multiplying by the rows of the next
     /// velocity only: the same models (to round-off) for half the products of a Q-function.
-    /// On by default; off gives the dense products, for benchmarks and checks.
+    /// Off by default: the other round-off moves some of Table I's compatible Test 3 trials to
+    /// other optima, some better and some worse (`docs/results.md`).
     pub euler_structure: bool,
     /// Threads of the linearization (the dynamics derivatives and the Lagrangian curvature of
     /// the horizon's steps, shared out step by step between the caller and the other threads;
@@ -222,6 +228,7 @@ impl Default for Settings {
             restore_level: 0.0,
             use_slack: false,
             release_clamps: false,
+            release_holds: true,
             gradient_in_range: false,
             lock_final_state: false,
             lock_iterations: 150,
@@ -383,6 +390,8 @@ setters! {
     use_slack: bool,
     /// See [`Settings::release_clamps`].
     release_clamps: bool,
+    /// See [`Settings::release_holds`].
+    release_holds: bool,
     /// See [`Settings::gradient_in_range`].
     gradient_in_range: bool,
     /// See [`Settings::lock_final_state`].
