@@ -4,9 +4,9 @@
 //! [`crate::tasks::JointLimits`] inside each limit has the hinge's curvature but no gradient,
 //! so the task's range holds the coordinate and the tasks below cannot push it out of its
 //! limit in one step. That hold works in both directions, a limit in one only: a coordinate
-//! in the band stays there even where every task below would move it inward (Test 3 with
-//! the URDF's limits: both elbows start at their upper limit and stay within 0.01 rad of it
-//! for 99 of 101 states). Per linearization, the holds are lifted, the hierarchy's step
+//! in the band stays there even where every task below would move it inward (with the holds
+//! alone, the physical Test 3's elbows, which start at their upper limit, stayed within
+//! 0.01 rad of it for 99 of 101 states). Per linearization, the holds are lifted, the hierarchy's step
 //! without them is taken in the linear model (one backward pass and a linear rollout from
 //! `dx_0 = 0`), and each hold is put back only where that step moves its coordinate towards
 //! its bound: one active-set step of the limits' inequalities, whose multiplier signs the
