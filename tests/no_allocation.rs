@@ -326,24 +326,6 @@ fn allocations_until_done<D: hddp::dynamics::DiscreteDynamics>(
 }
 
 #[test]
-fn hddp_iterations_that_release_joint_limit_holds_allocate_nothing() {
-    // The physical Test 3 (`reproduce --limits`): the elbows start in the joint-limits task's
-    // hold band, so every fresh linearization lifts the holds, takes the step without them
-    // and puts some back (`Settings::release_holds`); the target's descent then moves within
-    // the limits' box. No iteration allocates.
-    let spec = problem_file("tests/reference/problems/test3_limits.toml");
-    assert!(spec.settings.release_holds);
-    let mut hddp = Hddp::new(spec.problem().unwrap(), spec.settings.clone()).unwrap();
-    let (counts, status) = allocations_until_done(&mut hddp);
-    assert_eq!(status.to_string(), "converged");
-    let rounds = hddp.log().iter().map(|e| e.descent_round).max().unwrap_or(0);
-    assert!(rounds >= 2, "{rounds} rounds of the target's descent");
-    for (i, &n) in counts.iter().enumerate() {
-        assert_eq!(n, 0, "iteration {} allocated {n} times", i + 1);
-    }
-}
-
-#[test]
 fn hddp_iterations_with_the_curvature_at_met_reaches_allocate_nothing() {
     // Table I's Test 3 trial 7 (tests/reference/tables/): once both reaches are met, outside
     // any pull, the effort steps with its Lagrangian curvature and the reaches' own residual

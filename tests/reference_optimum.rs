@@ -289,33 +289,6 @@ fn the_reference_optimum_is_a_fixed_point_of_every_test() {
 }
 
 #[test]
-fn the_physical_test3_releases_its_holds_and_ends_at_the_reference() {
-    // `reproduce --limits` Test 3 (`problems/test3_limits.toml`: N = 100, the URDF's torque
-    // limits, its position limits as task 1). Both elbows start at their upper limit, inside
-    // the joint-limits task's hold band. With holds in both directions the solve "converged"
-    // at effort 33.4 with the elbows held for 99 of 101 states (not a local optimum: IPOPT's
-    // cascade from there ends at the reference, 0.2385). With the holds released where the
-    // step moves a coordinate inward, and the target's descent moving within the limits'
-    // box, it converges at the reference's optimum within 2% (measured: 46 iterations,
-    // 0.2427), every limit kept.
-    let (spec, reference) = load("test3_limits");
-    assert!(spec.settings.release_holds, "the default");
-    let solution = spec.solve().unwrap();
-    assert_eq!(solution.status.to_string(), "converged", "{:?}", solution.costs);
-    assert!(solution.iterations <= 80, "{} iterations", solution.iterations);
-    assert_at_reference("the physical test 3", &solution, &spec, &reference, 0.02);
-    let limits = spec.torque_limits.clone().expect("the problem bounds its torques");
-    for u in &solution.trajectory.controls {
-        assert!(u.iter().zip(&limits).all(|(v, l)| v.abs() <= *l), "a torque beyond its limit: {u}");
-    }
-    let mut held = spec.clone();
-    held.settings.release_holds = false;
-    let stuck = held.solve().unwrap();
-    let last = solution.costs.len() - 1;
-    assert!(stuck.costs[last] > 10.0 * solution.costs[last], "without the release: effort {}", stuck.costs[last]);
-}
-
-#[test]
 fn test3_with_the_urdf_torque_limits_converges_to_the_same_optimum() {
     // The reference's torques stay far inside CoMan's 50 N m, so the bounded problem has the
     // same lexicographic optimum; the bounds bind on the way there.

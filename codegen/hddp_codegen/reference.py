@@ -60,7 +60,6 @@ SETTINGS_KEYS = (
     "max_iterations", "tol_abs", "tol_rel", "rank_tol", "lambda_init", "lambda_min", "mu_init", "reg_min",
     "reg_max", "reg_factor", "step_beta", "step_min", "armijo", "state_bound", "line_search",
     "corrections", "hold_satisfied", "hold_level", "restore_level", "use_slack", "release_floor", "release_clamps",
-    "release_holds",
     "gradient_in_range", "lock_final_state", "lock_iterations", "final_pull", "pull_early", "lagrangian_curvature",
     "pull_interpolated", "pull_descent", "euler_structure", "threads",
 )

@@ -30,7 +30,7 @@ use super::linalg::{
 };
 use super::line_search::higher_bound;
 use crate::error::Result;
-use crate::tasks::{Task, HOLD_ZONE};
+use crate::tasks::Task;
 use nalgebra::{DMatrix, DVector};
 use std::ops::Range;
 
@@ -116,10 +116,6 @@ pub(crate) struct FinalOptimum {
     trial: DVector<f64>,
     displaced: DVector<f64>,
     step: DVector<f64>,
-    /// The box the descent's moves stay in ([`Self::bound_by`]): the state bounds of the
-    /// tasks above the block, `HOLD_ZONE` inside them (infinite without such tasks).
-    lower: DVector<f64>,
-    upper: DVector<f64>,
     /// Scratch vectors of nx entries, and one of the longest residual's length.
     plus: DVector<f64>,
     minus: DVector<f64>,
@@ -179,8 +175,6 @@ impl FinalOptimum {
             trial: DVector::zeros(nx),
             displaced: DVector::zeros(nx),
             step: DVector::zeros(nx),
-            lower: DVector::from_element(nx, f64::NEG_INFINITY),
-            upper: DVector::from_element(nx, f64::INFINITY),
             plus: DVector::zeros(nx),
             minus: DVector::zeros(nx),
             gradient: DVector::zeros(nx),
@@ -257,29 +251,6 @@ impl FinalOptimum {
         self.costs.iter().any(|&c| !(c < tol_abs))
     }
 
-    /// Sets the box of the descent's moves from the state bounds of `above`, the tasks above
-    /// the block ([`Task::state_bounds`]: joint limits), each `HOLD_ZONE` inside its bound, so
-    /// that no target of the descent asks the pull for a posture those tasks forbid or hold.
-    pub(crate) fn bound_by(&mut self, above: &[Box<dyn Task>]) {
-        self.lower.fill(f64::NEG_INFINITY);
-        self.upper.fill(f64::INFINITY);
-        for (lower, upper) in above.iter().filter_map(|t| t.state_bounds()) {
-            for c in 0..self.lower.len().min(lower.len()) {
-                self.lower[c] = self.lower[c].max(lower[c] + HOLD_ZONE);
-                self.upper[c] = self.upper[c].min(upper[c] - HOLD_ZONE);
-            }
-        }
-    }
-
-    /// Whether `trial` stays within the descent's box where `from` is, and goes no farther
-    /// outside it where `from` is not.
-    fn within_box(&self, from: &DVector<f64>, trial: &DVector<f64>) -> bool {
-        (0..trial.len()).all(|c| {
-            let (l, u) = (self.lower[c].min(from[c]), self.upper[c].max(from[c]));
-            trial[c] >= l && trial[c] <= u
-        })
-    }
-
     /// The lowest task's move along the static optima (`docs/hddp-derivation.md` 6.7, the
     /// target's descent): from the static optimum `x_star`, where the block's costs are
     /// `levels`, a path of length `radius` downhill for `gradient` (the gradient of the lowest
@@ -335,8 +306,7 @@ impl FinalOptimum {
                 self.correct_to_levels(tasks, tol_abs)?;
             }
             self.evaluate_trial(tasks)?;
-            let fine = self.trial_costs.iter().zip(levels).all(|(&c, &l)| within_level(c, l, tol_abs))
-                && self.within_box(&self.x, &self.trial);
+            let fine = self.trial_costs.iter().zip(levels).all(|(&c, &l)| within_level(c, l, tol_abs));
             let downhill: f64 = (0..nx).map(|i| -gradient[i] * (self.trial[i] - self.x[i])).sum();
             if fine && downhill > 0.0 {
                 self.x.copy_from(&self.trial);

@@ -217,13 +217,6 @@ impl FinalPull {
         self.block.start == 0
     }
 
-    /// Whether the target's descent may move the target: every task above the block keeps a
-    /// box on the state ([`Task::state_bounds`], the joint limits), which the moves stay in;
-    /// the static optima ignore any other task's cost.
-    pub(crate) fn descent_allowed(&self, tasks: &[Box<dyn Task>]) -> bool {
-        tasks[..self.block.start].iter().all(|t| t.state_bounds().is_some())
-    }
-
     /// Whether the block's static optimum nearest the final state `x_n` leaves one of its
     /// tasks outside `tol_abs`: the tasks conflict, the target would pin only what they pin
     /// anyway, and the pull can begin at once.
@@ -476,7 +469,6 @@ impl FinalPull {
             return Ok(false);
         }
         self.stand_out(tasks);
-        self.optimum.bound_by(&tasks[..self.block.start]);
         let levels = &self.first_costs[self.block.clone()];
         let moved = self.optimum.descend(
             tasks,

@@ -27,7 +27,6 @@ mod outer_loop;
 mod parallel;
 mod poc;
 mod qfunction;
-mod release;
 mod riccati;
 mod settings;
 mod slack;

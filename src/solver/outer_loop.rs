@@ -8,7 +8,6 @@ use super::lagrangian::Lagrangian;
 use super::line_search::{negligible, predicted_decrease, Around, LineSearch};
 use super::linearize::Linearization;
 use super::parallel::Workers;
-use super::release::HoldRelease;
 use super::settings::Settings;
 use super::slack::Slack;
 use super::solution::{IterationLog, PhaseTimes, Solution, Status};
@@ -99,8 +98,6 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     free_reg: Vec<(Schedule, Schedule)>,
     reg: Vec<TaskPass>,
     dx: DVector<f64>,
-    /// The release of held coordinates (`Settings::release_holds`).
-    release: HoldRelease,
     linearized: bool,
     log: Vec<IterationLog>,
     /// Preallocated log entries, so that an iteration allocates nothing while they last.
@@ -142,7 +139,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             ],
             reg: vec![TaskPass::default(); tasks],
             dx: DVector::zeros(nx),
-            release: HoldRelease::new(&problem),
             linearized: false,
             log: Vec::with_capacity(settings.max_iterations.min(LOG_PREALLOCATED)),
             spare: (0..settings.max_iterations.min(LOG_PREALLOCATED)).map(|_| IterationLog::zeros(tasks)).collect(),
@@ -255,14 +251,13 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                             )?))));
         // A converged pull moves its target downhill for the lowest task along the block's
         // static optima, and pulls again (6.7), until that stops paying; only with no task
-        // above the block whose cost the static optima would ignore, but joint limits, whose
-        // box the moves keep.
+        // above the block, whose cost the static optima would ignore (joint limits, say).
         if pull.pulling()
             && !pull.descent_over
             && matches!(status, Some(Status::Converged))
             && self.settings.pull_descent
             && done < limit
-            && pull.descent_allowed(&self.problem.tasks)
+            && pull.on_top()
             && pull.shiftable(&self.problem)
         {
             let costate = self.lin.lagrangian.as_ref().filter(|l| l.active).map(|l| &l.final_costate);
@@ -680,15 +675,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let tasks = self.costs.len();
         let t0 = Instant::now();
         let mut times = PhaseTimes::default();
-        let fresh = !self.linearized;
-        if fresh {
+        if !self.linearized {
             self.linearize()?;
             times.linearize = t0.elapsed();
         }
         let t1 = Instant::now();
-        if fresh && self.settings.release_holds {
-            self.release_holds()?;
-        }
         let outcome = self.backward_pass()?;
         times.backward = t1.elapsed();
         let mut entry = self.spare.pop().unwrap_or_else(|| IterationLog::zeros(tasks));
@@ -727,27 +718,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             Some(verdict) => Ok(verdict),
             None => self.switch_lock(status),
         }
-    }
-
-    /// Decides, on a fresh linearization, which holds of coordinates the tasks' costs do not
-    /// see yet stay for this iteration's pass ([`HoldRelease`]): those the hierarchy's step
-    /// without them would move towards their bound. The pass without them is the one of this
-    /// iteration's settings, its Lagrangian curvature's halvings undone.
-    fn release_holds(&mut self) -> Result<()> {
-        if !self.release.lift(&self.problem, &self.nominal, &mut self.lin) {
-            return Ok(());
-        }
-        let curvature = self.lin.lagrangian.as_ref().map(|l| (l.weight, l.active));
-        let outcome = self.pass(false);
-        if let (Some(lag), Some((weight, active))) = (self.lin.lagrangian.as_mut(), curvature) {
-            (lag.weight, lag.active) = (weight, active);
-        }
-        let solved = matches!(outcome, Ok(BackwardOutcome::Solved));
-        if solved {
-            self.release.simulate(&self.lin, &self.policy);
-        }
-        self.release.restore(&mut self.lin, !solved);
-        outcome.map(|_| ())
     }
 
     /// After an iteration whose every trial was rejected while some tasks within their

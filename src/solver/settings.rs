@@ -98,11 +98,6 @@ pub struct Settings {
     /// with bounds; off by default, because on CoMan it can cost the convergence (measured in
     /// `docs/results.md`). No effect without bounds.
     pub release_clamps: bool,
-    /// Whether a task's hold of a coordinate its cost does not see yet (the band of
-    /// [`crate::tasks::JointLimits`] inside each limit) is released where the hierarchy's step
-    /// without it would move the coordinate away from the bound (`docs/hddp-derivation.md`
-    /// 2.7): a hold keeps a coordinate where it is in both directions, a limit only in one.
-    pub release_holds: bool,
     /// Whether an unsatisfied task's range, which the tasks below must leave alone, also holds
     /// its gradient's part outside its curvature's range (`docs/hddp-derivation.md` 4.1). A
     /// direction whose curvature falls below `rank_tol` is otherwise handed down while it still
@@ -228,7 +223,6 @@ impl Default for Settings {
             restore_level: 0.0,
             use_slack: false,
             release_clamps: false,
-            release_holds: true,
             gradient_in_range: false,
             lock_final_state: false,
             lock_iterations: 150,
@@ -390,8 +384,6 @@ setters! {
     use_slack: bool,
     /// See [`Settings::release_clamps`].
     release_clamps: bool,
-    /// See [`Settings::release_holds`].
-    release_holds: bool,
     /// See [`Settings::gradient_in_range`].
     gradient_in_range: bool,
     /// See [`Settings::lock_final_state`].

@@ -136,24 +136,7 @@ impl JointLimits {
     }
 }
 
-super::state_task!(JointLimits, {
-    fn state_bounds(&self) -> Option<(&[f64], &[f64])> {
-        Some((&self.lower, &self.upper))
-    }
-
-    fn holds(&self, x: &[f64], out: &mut [f64]) -> bool {
-        let mut any = false;
-        for (k, (&s, o)) in x.iter().zip(out.iter_mut()).enumerate() {
-            *o = 0.0;
-            if self.hinge(k, s) == 0.0 && self.in_band(k, s, HOLD_ZONE) {
-                let upper = s > self.upper[k] - HOLD_ZONE;
-                *o = if upper { 2.0 * self.weight } else { -2.0 * self.weight };
-                any = true;
-            }
-        }
-        any
-    }
-});
+super::state_task!(JointLimits);
 
 #[cfg(test)]
 mod tests {
@@ -183,23 +166,6 @@ mod tests {
                 assert!((q.x[k] - fd).abs() < 1e-6, "x {x:?}, k {k}: {} vs {fd}", q.x[k]);
             }
         }
-    }
-
-    #[test]
-    fn holds_are_the_bands_curvature_signed_by_the_bounds_side() {
-        let t = task();
-        let mut out = [9.0; 2];
-        // Inside, away from the bounds: nothing held.
-        assert!(!t.holds(&[0.3, 0.0], &mut out));
-        assert_eq!(out, [0.0, 0.0]);
-        // In the band below the upper bound of q, and above the lower one: held, signed.
-        assert!(t.holds(&[1.0 - 0.5 * HOLD_ZONE, 0.0], &mut out));
-        assert_eq!(out, [4.0, 0.0]);
-        assert!(t.holds(&[-1.0 + 0.5 * HOLD_ZONE, 0.5 - 0.5 * HOLD_ZONE], &mut out));
-        assert_eq!(out, [-4.0, 4.0]);
-        // Beyond a bound the hinge's own curvature and gradient act: not a hold.
-        assert!(!t.holds(&[1.5, 0.0], &mut out));
-        assert_eq!(t.state_bounds(), Some((&[-1.0, f64::NEG_INFINITY][..], &[1.0, 0.5][..])));
     }
 
     #[test]

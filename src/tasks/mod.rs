@@ -228,24 +228,6 @@ pub trait Task: Send {
     fn final_residual(&mut self, _x: &[f64], _r: &mut DVector<f64>, _jx: &mut DMatrix<f64>) -> Result<()> {
         Ok(())
     }
-
-    /// Per state coordinate at `x`, the curvature the task's model adds where its cost is
-    /// still zero, to hold the coordinate (the band of [`JointLimits`] inside each limit),
-    /// signed by the side its bound is on (`+` an upper bound, `-` a lower one), 0 where it
-    /// holds nothing; `true` if it holds any. With `Settings::release_holds` the solver
-    /// releases a hold where the hierarchy's step would move the coordinate away from its
-    /// bound. Default: no holds.
-    fn holds(&self, _x: &[f64], _out: &mut [f64]) -> bool {
-        false
-    }
-
-    /// The box `lower <= x <= upper` on the state that the task's cost keeps (the bounds of
-    /// [`JointLimits`], infinite where a coordinate is free), if it is such a task: a task
-    /// above the final pull's block whose cost the block's static optima ignore, which the
-    /// target's descent then keeps its moves within. Default: none.
-    fn state_bounds(&self) -> Option<(&[f64], &[f64])> {
-        None
-    }
 }
 
 /// Whether `task` is a final least-squares task: a final cost `|r(x_N)|^2` that gives its
