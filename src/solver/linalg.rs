@@ -29,49 +29,6 @@ pub(crate) fn matmul<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, S
 {
     assert_eq!((a.nrows(), b.ncols()), c.shape(), "matmul: shapes of C and A B differ");
     assert_eq!(a.ncols(), b.nrows(), "matmul: inner dimensions differ");
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2.
-        return unsafe { matmul_avx2(alpha, a, b, beta, c) };
-    }
-    matmul_body(alpha, a, b, beta, c)
-}
-
-/// [`matmul`] compiled for AVX2: four entries per instruction instead of SSE2's two, the same
-/// multiplications and additions in the same order (no fused multiply-adds), so the same
-/// result bit for bit.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn matmul_avx2<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>(
-    alpha: f64,
-    a: &Matrix<f64, R1, C1, SA>,
-    b: &Matrix<f64, R2, C2, SB>,
-    beta: f64,
-    c: &mut Matrix<f64, R3, C3, SC>,
-) where
-    SA: Storage<f64, R1, C1, RStride = U1>,
-    SB: Storage<f64, R2, C2>,
-    SC: StorageMut<f64, R3, C3, RStride = U1>,
-{
-    matmul_body(alpha, a, b, beta, c)
-}
-
-/// The product of [`matmul`], two columns of C at a time, each block of four rows of both
-/// kept in registers over the whole inner dimension: per entry, `c` (scaled by `beta`), then
-/// `+ (((s0 a0 + s1 a1) + s2 a2) + s3 a3)` per four columns of A (`s = alpha b`), then the
-/// last one to three one at a time, the rounding the product has always had.
-#[inline(always)]
-fn matmul_body<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>(
-    alpha: f64,
-    a: &Matrix<f64, R1, C1, SA>,
-    b: &Matrix<f64, R2, C2, SB>,
-    beta: f64,
-    c: &mut Matrix<f64, R3, C3, SC>,
-) where
-    SA: Storage<f64, R1, C1, RStride = U1>,
-    SB: Storage<f64, R2, C2>,
-    SC: StorageMut<f64, R3, C3, RStride = U1>,
-{
     let (inner, cols) = (a.ncols(), c.ncols());
     let scale = |cj: &mut [f64]| {
         if beta == 0.0 {
@@ -101,12 +58,12 @@ fn matmul_body<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>
             if two {
                 let (mut c0, mut c1) = c.columns_range_pair_mut(j, j + 1);
                 let (c0, c1) = (c0.as_mut_slice(), c1.as_mut_slice());
-                column_blocks::<2>([c0, c1], &x[..n], &f[..n]);
+                accumulate::<2>([c0, c1], &x[..n], &f[..n]);
             } else {
                 let mut cj = c.column_mut(j);
                 let cj = cj.as_mut_slice();
                 let f1: [[f64; 1]; INNER_CHUNK] = std::array::from_fn(|k| [f[k][0]]);
-                column_blocks::<1>([cj], &x[..n], &f1[..n]);
+                accumulate::<1>([cj], &x[..n], &f1[..n]);
             }
             k0 += n;
         }
@@ -114,11 +71,33 @@ fn matmul_body<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Dim, SA, SB, SC>
     }
 }
 
-/// Columns of A gathered per [`matmul_body`] chunk: a multiple of four.
+/// Columns of A gathered per [`matmul`] chunk: a multiple of four.
 const INNER_CHUNK: usize = 32;
 
-/// `c[q] += sum_k f[k][q] x[k]` for `J` columns of C, in blocks of four rows (then one of two
-/// and one of one), each block accumulated in registers over all `k`.
+/// `c[q] += sum_k f[k][q] x[k]` for `J` columns `c[q]`, each entry per four `k` as
+/// `c + (((f0 x0 + f1 x1) + f2 x2) + f3 x3)`, then the last one to three `k` one at a time
+/// (so with at most three `k`, the rounding of that many separate axpys): the kernel of
+/// [`matmul`] and [`outer_products`]. On CPUs with AVX2 it runs compiled for it: four entries
+/// per instruction instead of SSE2's two, the same multiplications and additions in the same
+/// order (no fused multiply-adds), so the same result bit for bit.
+fn accumulate<const J: usize>(c: [&mut [f64]; J], x: &[&[f64]], f: &[[f64; J]]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { accumulate_avx2(c, x, f) };
+    }
+    column_blocks(c, x, f)
+}
+
+/// [`accumulate`] compiled for AVX2.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn accumulate_avx2<const J: usize>(c: [&mut [f64]; J], x: &[&[f64]], f: &[[f64; J]]) {
+    column_blocks(c, x, f)
+}
+
+/// The portable [`accumulate`]: blocks of eight rows (then four, two, one), each accumulated
+/// in registers over all `k`.
 #[inline(always)]
 fn column_blocks<const J: usize>(mut c: [&mut [f64]; J], x: &[&[f64]], f: &[[f64; J]]) {
     let rows = c[0].len();
@@ -171,70 +150,6 @@ fn column_block<const W: usize, const J: usize>(c: &mut [&mut [f64]; J], i: usiz
     }
 }
 
-/// `c_i = f(c_i, [a[0]_i, .., a[R-1]_i])` over `c` in blocks of four entries, then one of
-/// two and one of one: fixed-size blocks that the compiler turns into vector instructions,
-/// so that the last one to three entries are a vector and a scalar step rather than a scalar
-/// loop (with 11 and 22 entries, the robot's sizes, such a loop took a third of the time).
-#[inline(always)]
-fn axpy_blocks<const R: usize>(c: &mut [f64], a: [&[f64]; R], f: impl Fn(f64, [f64; R]) -> f64) {
-    #[inline(always)]
-    fn block<const R: usize, const W: usize>(
-        c: &mut [f64],
-        a: &[&[f64]; R],
-        i: usize,
-        f: &impl Fn(f64, [f64; R]) -> f64,
-    ) {
-        let c: &mut [f64; W] = (&mut c[i..i + W]).try_into().unwrap();
-        let x: [&[f64; W]; R] = a.map(|col| <&[f64; W]>::try_from(&col[i..i + W]).unwrap());
-        for l in 0..W {
-            c[l] = f(c[l], x.map(|col| col[l]));
-        }
-    }
-    let n = c.len();
-    let a = a.map(|col| &col[..n]);
-    let mut i = 0;
-    while i + 4 <= n {
-        block::<R, 4>(c, &a, i, &f);
-        i += 4;
-    }
-    if i + 2 <= n {
-        block::<R, 2>(c, &a, i, &f);
-        i += 2;
-    }
-    if i < n {
-        block::<R, 1>(c, &a, i, &f);
-    }
-}
-
-/// `c = ((c + s[0] a[0]) + s[1] a[1]) + ...` for `R <= 3` columns in one pass over `c`: the
-/// rounding of `R` separate axpys, with one load and store of `c`.
-#[inline(never)]
-fn axpy_tail<const R: usize>(c: &mut [f64], s: [f64; R], a: [&[f64]; R]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2.
-        return unsafe { axpy_tail_avx2(c, s, a) };
-    }
-    axpy_tail_body(c, s, a)
-}
-
-/// [`axpy_tail`] for AVX2, bit for bit its result (as [`matmul_avx2`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn axpy_tail_avx2<const R: usize>(c: &mut [f64], s: [f64; R], a: [&[f64]; R]) {
-    axpy_tail_body(c, s, a)
-}
-
-#[inline(always)]
-fn axpy_tail_body<const R: usize>(c: &mut [f64], s: [f64; R], a: [&[f64]; R]) {
-    axpy_blocks(c, a, |mut t, x| {
-        for r in 0..R {
-            t += s[r] * x[r];
-        }
-        t
-    });
-}
-
 /// `C = A B^T = sum_k a_k b_k^T` (`a_k`, `b_k` the columns of A and B), the rank-one terms
 /// added one after the other from zero: the rounding of `C = 0` followed by one nalgebra
 /// `ger` per column pair, without `ger`'s strided, per-column-view loop.
@@ -254,17 +169,15 @@ pub(crate) fn outer_products<R1: Dim, C1: Dim, R2: Dim, C2: Dim, R3: Dim, C3: Di
         let mut cj = c.column_mut(j);
         let cj = cj.as_mut_slice();
         cj.fill(0.0);
-        let s = |k: usize| b[(j, k)];
-        let col = |k: usize| a.column(k).data.into_slice();
+        // Three terms per pass over the column: fewer than four, so one at a time (the
+        // arrays' entries past `n` repeat the last term and are not read).
         let mut k = 0;
-        while k + 2 < terms {
-            axpy_tail(cj, [s(k), s(k + 1), s(k + 2)], [col(k), col(k + 1), col(k + 2)]);
-            k += 3;
-        }
-        match terms - k {
-            1 => axpy_tail(cj, [s(k)], [col(k)]),
-            2 => axpy_tail(cj, [s(k), s(k + 1)], [col(k), col(k + 1)]),
-            _ => {}
+        while k < terms {
+            let n = 3.min(terms - k);
+            let x: [&[f64]; 3] = std::array::from_fn(|l| a.column((k + l).min(terms - 1)).data.into_slice());
+            let f: [[f64; 1]; 3] = std::array::from_fn(|l| [b[(j, (k + l).min(terms - 1))]]);
+            accumulate::<1>([&mut *cj], &x[..n], &f[..n]);
+            k += n;
         }
     }
 }
@@ -831,29 +744,25 @@ mod tests {
         let mut rng = rand::rngs::StdRng::seed_from_u64(23);
         for (m, k, n) in [(22, 22, 22), (22, 22, 11), (11, 22, 22), (9, 70, 5), (1, 3, 1), (5, 0, 2)] {
             let mut rand_m = |r, c| DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0));
-            let (a, b, c0) = (rand_m(m, k), rand_m(k, n), rand_m(m, n));
-            let (at, ct) = (rand_m(k, m), rand_m(m, n));
+            let (a, b, ct) = (rand_m(k, m), rand_m(k, n), rand_m(m, n));
             for (alpha, beta) in [(1.0, 0.0), (-0.5, 1.0), (2.0, 0.25)] {
-                let (mut dispatched, mut portable) = (c0.clone(), c0.clone());
-                matmul(alpha, &a, &b, beta, &mut dispatched);
-                matmul_body(alpha, &a, &b, beta, &mut portable);
-                assert_eq!(dispatched, portable, "matmul {m}x{k}x{n}");
                 let (mut dispatched, mut portable) = (ct.clone(), ct.clone());
-                gemm_tr(alpha, &at, &b, beta, &mut dispatched);
-                gemm_tr_body(alpha, &at, &b, beta, &mut portable);
+                gemm_tr(alpha, &a, &b, beta, &mut dispatched);
+                gemm_tr_body(alpha, &a, &b, beta, &mut portable);
                 assert_eq!(dispatched, portable, "gemm_tr {m}x{k}x{n}");
             }
-            let (mut dispatched, mut portable) = (c0.clone(), c0.clone());
-            let (x, y) = (rand_m(m, 3), rand_m(n, 3));
-            outer_products(&x, &y, &mut dispatched);
-            for j in 0..n {
-                let cj = portable.column_mut(j).data.into_slice_mut();
-                cj.fill(0.0);
-                let cols =
-                    [x.column(0).data.into_slice(), x.column(1).data.into_slice(), x.column(2).data.into_slice()];
-                axpy_tail_body(cj, [y[(j, 0)], y[(j, 1)], y[(j, 2)]], cols);
-            }
-            assert_eq!(dispatched, portable, "outer_products {m}x{n}");
+            let rows: Vec<Vec<f64>> = (0..k).map(|l| a.row(l).iter().copied().collect()).collect();
+            let x: Vec<&[f64]> = rows.iter().map(Vec::as_slice).collect();
+            let f1: Vec<[f64; 1]> = (0..k).map(|l| [b[(l, 0)]]).collect();
+            let f2: Vec<[f64; 2]> = (0..k).map(|l| [b[(l, 0)], b[(l, n - 1)]]).collect();
+            let (mut c0, mut c1) = (ct.column(0).clone_owned(), ct.column(n - 1).clone_owned());
+            let (mut p0, mut p1) = (c0.clone(), c1.clone());
+            accumulate::<1>([c0.as_mut_slice()], &x, &f1);
+            column_blocks::<1>([p0.as_mut_slice()], &x, &f1);
+            assert_eq!(c0, p0, "accumulate, one column, {m} rows, {k} terms");
+            accumulate::<2>([c0.as_mut_slice(), c1.as_mut_slice()], &x, &f2);
+            column_blocks::<2>([p0.as_mut_slice(), p1.as_mut_slice()], &x, &f2);
+            assert_eq!((c0, c1), (p0, p1), "accumulate, two columns, {m} rows, {k} terms");
         }
     }
 
