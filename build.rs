@@ -1,7 +1,8 @@
 //! Build stage of the toolchain: finds every `generated/<robot>/manifest.json`, checks that the
 //! manifest matches its sources and this crate's codegen format, compiles the C with `cc`
-//! (optimised even in debug builds), and writes the Rust side (FFI declarations, dimensions
-//! and a registry of robots) to `$OUT_DIR/generated_robots.rs`.
+//! (optimised even in debug builds; on x86-64 a second time for AVX2, with the same results bit
+//! for bit), and writes the Rust side (FFI declarations, dimensions and a registry of robots) to
+//! `$OUT_DIR/generated_robots.rs`.
 
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
@@ -276,13 +277,14 @@ fn shapes(list: &[Shape]) -> String {
     format!("&[{}]", items.join(", "))
 }
 
-fn function_spec(m: &Manifest, symbol: &str) -> String {
+fn function_spec(m: &Manifest, symbol: &str, avx2: bool) -> String {
     let f = m.functions.iter().find(|f| f.symbol == symbol).unwrap_or_else(|| {
         fail(format!("generated/{}: no function {symbol}; regenerate it with `{}`", m.name, m.made_by))
     });
     format!(
-        "FunctionSpec {{ symbol: {}, eval: {sym}, work: {sym}_work, sparsity_in: {sym}_sparsity_in, sparsity_out: {sym}_sparsity_out, inputs: {}, outputs: {} }}",
+        "FunctionSpec {{ symbol: {}, eval: {sym}, eval_avx2: {}, work: {sym}_work, sparsity_in: {sym}_sparsity_in, sparsity_out: {sym}_sparsity_out, inputs: {}, outputs: {} }}",
         rust_str(symbol),
+        if avx2 { format!("Some({symbol}_avx2)") } else { "None".to_string() },
         shapes(&f.inputs),
         shapes(&f.outputs),
         sym = symbol
@@ -297,6 +299,7 @@ fn main() {
     let codegen = codegen_version(&root);
     let manifests: Vec<Manifest> = dirs.iter().map(|d| load(&root, d, codegen.as_deref())).collect();
 
+    let avx2 = avx2_build();
     let mut out = String::from("// Written by build.rs from generated/*/manifest.json; do not edit.\n\n");
     let mut registry = Vec::new();
     let mut sources = Vec::new();
@@ -322,6 +325,13 @@ fn main() {
             );
             let _ = writeln!(out, "    fn {}_sparsity_in(i: i64) -> *const i64;", f.symbol);
             let _ = writeln!(out, "    fn {}_sparsity_out(i: i64) -> *const i64;", f.symbol);
+            if avx2 {
+                let _ = writeln!(
+                    out,
+                    "    fn {}_avx2(arg: *const *const f64, res: *const *mut f64, iw: *mut i64, w: *mut f64, mem: i32) -> i32;",
+                    f.symbol
+                );
+            }
         }
         out.push_str("}\n\n");
         let frames: Vec<String> = m
@@ -331,8 +341,8 @@ fn main() {
                 format!(
                     "FrameSpec {{ name: {}, position: {}, jacobian: {} }}",
                     rust_str(&f.name),
-                    function_spec(m, &f.position),
-                    function_spec(m, &f.jacobian)
+                    function_spec(m, &f.position, avx2),
+                    function_spec(m, &f.jacobian, avx2)
                 )
             })
             .collect();
@@ -346,10 +356,10 @@ fn main() {
             armature = m.armature.iter().map(|a| format!("{a:?}")).collect::<Vec<_>>().join(", "),
             joints = joints.join(", "),
             frames = frames.join(", "),
-            step = function_spec(m, &format!("{}_step", m.name)),
-            deriv = function_spec(m, &format!("{}_step_derivatives", m.name)),
-            curv = function_spec(m, &format!("{}_rnea_hessian", m.name)),
-            grav = function_spec(m, &format!("{}_gravity", m.name)),
+            step = function_spec(m, &format!("{}_step", m.name), avx2),
+            deriv = function_spec(m, &format!("{}_step_derivatives", m.name), avx2),
+            curv = function_spec(m, &format!("{}_rnea_hessian", m.name), avx2),
+            grav = function_spec(m, &format!("{}_gravity", m.name), avx2),
             urdf = rust_str(&format!("{dir_str}/model.urdf")),
             manifest = rust_str(&format!("{dir_str}/manifest.json")),
         ));
@@ -369,5 +379,61 @@ fn main() {
 
     if !sources.is_empty() {
         cc::Build::new().files(&sources).opt_level(3).debug(false).warnings(false).compile("hddp_generated");
+        if avx2 {
+            compile_avx2(&sources, &out_dir);
+        }
     }
+}
+
+/// Whether the generated C is also compiled for AVX2: on x86-64 targets with a GCC-like
+/// compiler (the flags below are theirs). `src/robots/ffi.rs` picks that build at run time on
+/// CPUs that have AVX2.
+fn avx2_build() -> bool {
+    std::env::var("CARGO_CFG_TARGET_ARCH").is_ok_and(|a| a == "x86_64")
+        && !cc::Build::new().try_get_compiler().is_ok_and(|c| c.is_like_msvc())
+}
+
+/// The names a CasADi source exports (`CASADI_SYMBOL_EXPORT <type> <name>(`).
+fn exported_names(text: &str) -> Vec<&str> {
+    text.lines()
+        .filter_map(|line| line.strip_prefix("CASADI_SYMBOL_EXPORT "))
+        .filter_map(|rest| rest.split_once('(').map(|(head, _)| head))
+        .filter_map(|head| head.rsplit([' ', '*']).next())
+        .filter(|name| is_identifier(name))
+        .collect()
+}
+
+/// Compiles every generated source a second time, for AVX2 and without contracting products
+/// and sums into fused multiply-adds (`-ffp-contract=off`), so that each operation rounds as in
+/// the portable build and the results are the same bit for bit (`tests/generated_avx2.rs`);
+/// the compiler vectorises the straight-line code four doubles wide. Each source is included
+/// by a wrapper that suffixes its exported names with `_avx2` and prefixes its internal ones,
+/// so that both builds link side by side.
+fn compile_avx2(sources: &[PathBuf], out_dir: &Path) {
+    let dir = out_dir.join("avx2");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| fail(format!("cannot create {}: {e}", dir.display())));
+    let mut wrappers = Vec::new();
+    for source in sources {
+        let text = std::fs::read_to_string(source).unwrap_or_else(|e| fail(format!("{}: {e}", source.display())));
+        let stem = source.file_stem().and_then(|s| s.to_str()).unwrap_or_default();
+        let mut wrapper = format!(
+            "/* Written by build.rs: {} for AVX2, exported names suffixed _avx2. */\n#define CASADI_CODEGEN_PREFIX\n#define CODEGEN_PREFIX {stem}_avx2__\n",
+            source.display()
+        );
+        for name in exported_names(&text) {
+            let _ = writeln!(wrapper, "#define {name} {name}_avx2");
+        }
+        let _ = writeln!(wrapper, "#include {}", rust_str(&source.display().to_string()));
+        let path = dir.join(format!("{stem}.c"));
+        std::fs::write(&path, wrapper).unwrap_or_else(|e| fail(format!("cannot write {}: {e}", path.display())));
+        wrappers.push(path);
+    }
+    cc::Build::new()
+        .files(&wrappers)
+        .opt_level(3)
+        .debug(false)
+        .warnings(false)
+        .flag("-mavx2")
+        .flag("-ffp-contract=off")
+        .compile("hddp_generated_avx2");
 }

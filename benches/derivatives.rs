@@ -1,5 +1,7 @@
 //! Dynamics Jacobians of the generated robots: the generated `step_derivatives` (fx, fu), the
-//! generated `step`, and the native central finite differences, `cargo bench --bench derivatives`.
+//! generated `step`, and the native central finite differences, `cargo bench --bench derivatives`;
+//! beside the first, the same function's portable build (`generated_step_derivatives_portable`),
+//! which CPUs with AVX2 do not run (`build.rs`).
 //!
 //! State (shared with `codegen/hddp_codegen/bench_pinocchio.py`): `q_i = 0.3 sin(1.7 i)`,
 //! `v_i = 0.5 cos(0.9 i)`, `u = g(q) + sin(2.3 i)`.
@@ -28,6 +30,19 @@ fn bench_robot(c: &mut Criterion, name: &str) {
     let mut group = c.benchmark_group(format!("{name}_derivatives"));
     group.bench_function("generated_step_derivatives", |b| {
         b.iter(|| gen.derivatives(&mut gws, black_box(&x), black_box(&u), &mut x_next, &mut fx, &mut fu).unwrap())
+    });
+    let spec = robot.functions()[1];
+    assert_eq!(spec.symbol, format!("{name}_step_derivatives"));
+    let mut portable = spec.portable_workspace().unwrap();
+    group.bench_function("generated_step_derivatives_portable", |b| {
+        b.iter(|| {
+            spec.call(
+                &mut portable,
+                &[black_box(&x), black_box(&u)],
+                &mut [&mut x_next, fx.as_mut_slice(), fu.as_mut_slice()],
+            )
+            .unwrap()
+        })
     });
     group.bench_function("generated_step", |b| {
         b.iter(|| gen.step(&mut gws, black_box(&x), black_box(&u), &mut x_next).unwrap())

@@ -65,14 +65,18 @@ def main(argv: list[str] | None = None) -> int:
 
     fmt = lambda ns: "n/a" if ns is None else f"{ns / 1e3:.2f}"  # noqa: E731
     print(f"us per call (medians); Pinocchio {pin.__version__} from Python, {args.number} calls x {args.repeat}")
-    head = ("robot", "generated fx,fu", "generated step", "native FD", "Pinocchio ABA der. (est. C++)", "raw Python", "trivial call", "generated/Pinocchio")
-    print(f"{head[0]:<7} {head[1]:>15} {head[2]:>14} {head[3]:>10} {head[4]:>29} {head[5]:>10} {head[6]:>12} {head[7]:>19}")
+    head = ("robot", "generated fx,fu", "portable build", "generated step", "native FD", "Pinocchio ABA der. (est. C++)", "raw Python", "trivial call", "generated/Pinocchio")
+    print(f"{head[0]:<7} {head[1]:>15} {head[2]:>14} {head[3]:>14} {head[4]:>10} {head[5]:>29} {head[6]:>10} {head[7]:>12} {head[8]:>19}")
     for robot in args.robots:
         p = time_pinocchio(robot, args.number, args.repeat)
-        gen, step, fd = (criterion_ns(args.criterion, f"{robot}_derivatives", b) for b in ("generated_step_derivatives", "generated_step", "native_fd_derivatives"))
+        gen, portable, step, fd = (
+            criterion_ns(args.criterion, f"{robot}_derivatives", b)
+            for b in ("generated_step_derivatives", "generated_step_derivatives_portable", "generated_step", "native_fd_derivatives")
+        )
         ratio = "n/a" if gen is None else f"{gen / p['estimate']:.2f}"
-        print(f"{robot:<7} {fmt(gen):>15} {fmt(step):>14} {fmt(fd):>10} {fmt(p['estimate']):>29} {fmt(p['python']):>10} {fmt(p['trivial']):>12} {ratio:>19}")
-    print("generated fx,fu: the discrete step's Jacobians (ABA derivatives, M^-1 and the Euler composition);")
+        print(f"{robot:<7} {fmt(gen):>15} {fmt(portable):>14} {fmt(step):>14} {fmt(fd):>10} {fmt(p['estimate']):>29} {fmt(p['python']):>10} {fmt(p['trivial']):>12} {ratio:>19}")
+    print("generated fx,fu: the discrete step's Jacobians (ABA derivatives, M^-1 and the Euler composition),")
+    print("  as the solver calls them (the AVX2 build where the CPU has it); portable build: the same function's SSE2 build;")
     print("Pinocchio: ddq/dq, ddq/dv and M^-1 of the continuous dynamics only.")
     return 0
 

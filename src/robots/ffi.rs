@@ -27,6 +27,9 @@ pub struct FunctionSpec {
     /// C symbol.
     pub symbol: &'static str,
     eval: EvalFn,
+    /// The same C compiled for AVX2 (x86-64 with a GCC-like compiler; `build.rs`), which gives
+    /// the same results bit for bit: used on CPUs that have AVX2.
+    eval_avx2: Option<EvalFn>,
     work: WorkFn,
     sparsity_in: SparsityFn,
     sparsity_out: SparsityFn,
@@ -85,10 +88,19 @@ pub struct RobotSpec {
 
 include!(concat!(env!("OUT_DIR"), "/generated_robots.rs"));
 
+/// Whether the CPU has AVX2.
+fn has_avx2() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    return std::arch::is_x86_feature_detected!("avx2");
+    #[cfg(not(target_arch = "x86_64"))]
+    false
+}
+
 /// Scratch memory of one generated function, for one caller.
 #[derive(Debug)]
 pub struct Workspace {
     owner: &'static str,
+    eval: EvalFn,
     arg: Vec<*const f64>,
     res: Vec<*mut f64>,
     iw: Vec<i64>,
@@ -101,8 +113,25 @@ unsafe impl Send for Workspace {}
 
 impl FunctionSpec {
     /// A workspace sized for this function, after checking that the compiled function's
-    /// arguments are dense and match the manifest.
+    /// arguments are dense and match the manifest. Calls through it run the AVX2 build of
+    /// the function where the CPU has AVX2 (the same results, faster), else the portable one.
     pub fn workspace(&'static self) -> Result<Workspace> {
+        self.workspace_for(self.eval_avx2.filter(|_| has_avx2()).unwrap_or(self.eval))
+    }
+
+    /// A workspace whose calls always run the portable build of the function: for checking
+    /// the AVX2 build against it.
+    pub fn portable_workspace(&'static self) -> Result<Workspace> {
+        self.workspace_for(self.eval)
+    }
+
+    /// Whether [`FunctionSpec::workspace`] calls a build of the function other than the
+    /// portable one on this CPU.
+    pub fn runs_avx2(&self) -> bool {
+        self.eval_avx2.is_some() && has_avx2()
+    }
+
+    fn workspace_for(&'static self, eval: EvalFn) -> Result<Workspace> {
         let (mut n_arg, mut n_res, mut n_iw, mut n_w) = (0i64, 0i64, 0i64, 0i64);
         // SAFETY: the work function only writes the four sizes.
         let rc = unsafe { (self.work)(&mut n_arg, &mut n_res, &mut n_iw, &mut n_w) };
@@ -117,6 +146,7 @@ impl FunctionSpec {
         }
         Ok(Workspace {
             owner: self.symbol,
+            eval,
             arg: vec![std::ptr::null(); n_arg as usize],
             res: vec![std::ptr::null_mut(); n_res as usize],
             iw: vec![0; n_iw as usize],
@@ -190,9 +220,10 @@ impl FunctionSpec {
         for (slot, y) in ws.res.iter_mut().zip(outputs.iter_mut()) {
             *slot = y.as_mut_ptr();
         }
-        // SAFETY: `ws` was sized by this function's work routine (owner checked above); every
-        // argument pointer refers to a live slice of the manifest's (dense) length.
-        let rc = unsafe { (self.eval)(ws.arg.as_ptr(), ws.res.as_ptr(), ws.iw.as_mut_ptr(), ws.w.as_mut_ptr(), 0) };
+        // SAFETY: `ws` was sized by this function's work routine (owner checked above) and calls
+        // one of its two builds, which share that routine; every argument pointer refers to a
+        // live slice of the manifest's (dense) length.
+        let rc = unsafe { (ws.eval)(ws.arg.as_ptr(), ws.res.as_ptr(), ws.iw.as_mut_ptr(), ws.w.as_mut_ptr(), 0) };
         ws.arg.fill(std::ptr::null());
         ws.res.fill(std::ptr::null_mut());
         if rc != 0 {
