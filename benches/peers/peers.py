@@ -15,7 +15,9 @@ initial controls, built twice from the same model file (``generated/coman/model.
 ``check_conversion`` proves the conversion before anything is timed: Crocoddyl's rollout of
 hddp's controls gives hddp's states, and both report the same total cost for that trajectory.
 Timings are per iteration (whole solve divided by iterations, one thread each), and per phase:
-derivatives along the trajectory, backward pass, one rollout with costs.
+derivatives along the trajectory, backward pass, one rollout with costs. The solves are
+interleaved (each round solves every problem once with every solver), and a ratio is the median
+of the rounds' ratios, so that a shared machine's changing load reaches both sides alike.
 """
 
 from __future__ import annotations
@@ -79,8 +81,9 @@ def weighted_reaches(w: float) -> list[tuple[str, tuple[float, ...], float]]:
     return [(frame, target, w ** (len(reaches) - k)) for k, (frame, target) in enumerate(reaches)]
 
 
-def weighted_problem_file(w: float, max_iterations: int) -> str:
-    """The weighted Test 2 at ``w`` as a problem file for ``hddp solve``."""
+def weighted_problem_file(w: float, max_iterations: int, euler_structure: bool = False) -> str:
+    """The weighted Test 2 at ``w`` as a problem file for ``hddp solve``; ``euler_structure``:
+    with the solver's option of that name (the backward pass's products over the rows of v')."""
     lines = [
         'robot = "coman"',
         f"horizon = {HORIZON}",
@@ -89,6 +92,7 @@ def weighted_problem_file(w: float, max_iterations: int) -> str:
         'solver = "ilqr"',
         "[settings]",
         f"max_iterations = {max_iterations}",
+        *(["euler_structure = true"] if euler_structure else []),
     ]
     for frame, target, weight in weighted_reaches(w):
         lines += ["[[tasks]]", 'kind = "reach"', f'frame = "{frame}"', f"target = {list(target)}", 'timing = "both"', f"weight = {weight!r}"]
@@ -161,44 +165,62 @@ def median_ms(f, repeat: int) -> float:
     return statistics.median(runs)
 
 
-def time_crocoddyl(w: float, kind: str, iterations: int, repeat: int) -> Timing:
-    """Crocoddyl's DDP or FDDP on the weighted Test 2: a solve of at most ``iterations``, and its phases."""
-    problem, _, us0 = crocoddyl_problem(w)
-    make = {"ddp": crocoddyl.SolverDDP, "fddp": crocoddyl.SolverFDDP}[kind]
+class CrocoddylRun:
+    """Crocoddyl's DDP or FDDP on the weighted Test 2: solves of at most ``iterations``."""
 
-    def solve() -> int:
-        solver = make(problem)
-        solver.solve(problem.rollout(us0), us0, iterations, False)
-        return solver.iter
+    def __init__(self, w: float, kind: str, iterations: int):
+        self.problem, _, self.us0 = crocoddyl_problem(w)
+        self.make = {"ddp": crocoddyl.SolverDDP, "fddp": crocoddyl.SolverFDDP}[kind]
+        self.iterations = iterations
+        self.per: list[float] = []
+        self.done = 0
+        self.once()  # warm up
+        self.per.clear()
 
-    solve()  # warm up
-    per, done = [], 0
-    for _ in range(repeat):
+    def once(self) -> float:
+        """One solve; its ms per iteration (also kept)."""
+        solver = self.make(self.problem)
         t = time.perf_counter()
-        done = solve()
-        per.append((time.perf_counter() - t) * 1e3 / max(done, 1))
-    solver = make(problem)
-    xs, us = problem.rollout(us0), us0
-    solver.setCandidate(xs, us, True)
-    solver.calcDiff()
-    derivatives = median_ms(solver.calcDiff, repeat * 10)
-    backward = median_ms(solver.backwardPass, repeat * 10)
-    rollout = median_ms(lambda: solver.tryStep(0.0), repeat * 10)  # a replay of the nominal: a full rollout
-    return Timing(statistics.median(per), done, derivatives, backward, rollout)
+        solver.solve(self.problem.rollout(self.us0), self.us0, self.iterations, False)
+        ms = (time.perf_counter() - t) * 1e3 / max(solver.iter, 1)
+        self.done = solver.iter
+        self.per.append(ms)
+        return ms
+
+    def timing(self, repeat: int) -> Timing:
+        """The median solve and the phases, each timed alone at the initial trajectory."""
+        solver = self.make(self.problem)
+        solver.setCandidate(self.problem.rollout(self.us0), self.us0, True)
+        solver.calcDiff()
+        derivatives = median_ms(solver.calcDiff, repeat * 10)
+        backward = median_ms(solver.backwardPass, repeat * 10)
+        rollout = median_ms(lambda: solver.tryStep(0.0), repeat * 10)  # a replay of the nominal: a full rollout
+        return Timing(statistics.median(self.per), self.done, derivatives, backward, rollout)
 
 
-def time_hddp(problem_file: str, repeat: int) -> Timing:
-    """``hddp solve``: ms per iteration from its reported solve time, phases from its log."""
-    per, phases = [], {"linearize_s": [], "backward_s": []}
-    iterations = 0
-    for _ in range(repeat):
-        s = hddp_solve(problem_file)
-        iterations = s["iterations"]
-        per.append(s["solve_time_s"] * 1e3 / iterations)
+class HddpRun:
+    """``hddp solve`` on a problem file: ms per iteration from its reported solve time, phases
+    from its log."""
+
+    def __init__(self, problem_file: str):
+        self.problem_file = problem_file
+        self.per: list[float] = []
+        self.phases: dict[str, list[float]] = {"linearize_s": [], "backward_s": []}
+        self.iterations = 0
+
+    def once(self) -> float:
+        s = hddp_solve(self.problem_file)
+        self.iterations = s["iterations"]
+        ms = s["solve_time_s"] * 1e3 / self.iterations
+        self.per.append(ms)
         for e in s["log"]:
-            for key in phases:
-                phases[key].append(e["phases"][key] * 1e3)
-    return Timing(statistics.median(per), iterations, statistics.median(phases["linearize_s"]), statistics.median(phases["backward_s"]))
+            for key, values in self.phases.items():
+                values.append(e["phases"][key] * 1e3)
+        return ms
+
+    def timing(self) -> Timing:
+        med = {k: statistics.median(v) for k, v in self.phases.items()}
+        return Timing(statistics.median(self.per), self.iterations, med["linearize_s"], med["backward_s"])
 
 
 def fmt(v: float | None) -> str:
@@ -209,32 +231,64 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="scripts/bench-peers", description=__doc__.split("\n\n")[0])
     parser.add_argument("--weights", nargs="+", type=float, default=[10.0, 100.0, 1000.0], help="w of Table II (default 10 100 1000)")
     parser.add_argument("--iterations", type=int, default=50, help="iteration limit of every solve (default 50)")
-    parser.add_argument("--repeat", type=int, default=5, help="solves per figure, median reported (default 5)")
+    parser.add_argument("--repeat", type=int, default=9, help="interleaved rounds, medians reported (default 9)")
     args = parser.parse_args(argv)
     if not hddp_binary().is_file():
         raise SystemExit(f"error: {hddp_binary()} is missing; run `cargo build --release` (or set HDDP_BIN)")
     print(f"# Crocoddyl {crocoddyl.__version__} (pin {pin.__version__}) beside hddp, one thread each; "
-          f"{os.uname().machine}, {os.cpu_count()} cores; median of {args.repeat} solves of at most {args.iterations} iterations")
-    rows = []
+          f"{os.uname().machine}, {os.cpu_count()} cores; medians of {args.repeat} interleaved rounds of solves of at most {args.iterations} iterations")
+    runs = []
     for w in args.weights:
         check = check_conversion(w)
         print(f"conversion at w = {w:g}: states agree to {check['state_gap']:.1e}, costs to {check['relative_gap']:.1e} (relative)")
-        ilqr = time_hddp(weighted_problem_file(w, args.iterations), args.repeat)
-        ddp = time_crocoddyl(w, "ddp", args.iterations, args.repeat)
-        fddp = time_crocoddyl(w, "fddp", args.iterations, args.repeat)
-        rows.append((w, ilqr, ddp, fddp))
+        runs.append(
+            (
+                w,
+                HddpRun(weighted_problem_file(w, args.iterations)),
+                HddpRun(weighted_problem_file(w, args.iterations, euler_structure=True)),
+                CrocoddylRun(w, "ddp", args.iterations),
+                CrocoddylRun(w, "fddp", args.iterations),
+            )
+        )
     strict_file = (ROOT / "examples" / "test2.toml").read_text().replace("# [settings]", f"[settings]\nmax_iterations = {args.iterations}", 1)
-    strict = time_hddp(strict_file, args.repeat)
+    strict = HddpRun(strict_file)
+    # Interleaved: every round solves each problem once with each solver, so that a change of
+    # load on the machine reaches all of them; a ratio is the median of the rounds' ratios.
+    ratios: dict[float, list[float]] = {w: [] for w, *_ in runs}
+    euler_ratios: dict[float, list[float]] = {w: [] for w, *_ in runs}
+    strict_ratios = []
+    for _ in range(args.repeat):
+        ddp_round = []
+        for w, ilqr, euler, ddp, fddp in runs:
+            a = ilqr.once()
+            b = ddp.once()
+            e = euler.once()
+            fddp.once()
+            ratios[w].append(a / b)
+            euler_ratios[w].append(e / b)
+            ddp_round.append(b)
+        strict_ratios.append(strict.once() / statistics.median(ddp_round))
     print()
     print("| w | solver | ms/iteration | iterations | derivatives ms | backward ms | rollout ms | vs Crocoddyl DDP |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    for w, ilqr, ddp, fddp in rows:
-        for name, t in (("hddp weighted iLQR", ilqr), ("Crocoddyl DDP", ddp), ("Crocoddyl FDDP", fddp)):
-            print(f"| {w:g} | {name} | {t.per_iteration:.3f} | {t.iterations} | {fmt(t.derivatives)} | {fmt(t.backward)} | {fmt(t.rollout)} | {t.per_iteration / ddp.per_iteration:.2f}x |")
-    ddp_median = statistics.median(r[2].per_iteration for r in rows)
-    print(f"| - | hddp HDDP, strict K = 4 (examples/test2.toml) | {strict.per_iteration:.3f} | {strict.iterations} | {fmt(strict.derivatives)} | {fmt(strict.backward)} | | {strict.per_iteration / ddp_median:.2f}x (median DDP) |")
-    ratios = [r[1].per_iteration / r[2].per_iteration for r in rows]
-    print(f"\nweighted iLQR / Crocoddyl DDP per iteration: median {statistics.median(ratios):.2f}x")
+    for w, ilqr, euler, ddp, fddp in runs:
+        paired = {"hddp weighted iLQR": statistics.median(ratios[w]), "hddp weighted iLQR, euler_structure": statistics.median(euler_ratios[w])}
+        for name, t in (
+            ("hddp weighted iLQR", ilqr.timing()),
+            ("hddp weighted iLQR, euler_structure", euler.timing()),
+            ("Crocoddyl DDP", ddp.timing(args.repeat)),
+            ("Crocoddyl FDDP", fddp.timing(args.repeat)),
+        ):
+            ratio = paired.get(name, t.per_iteration / statistics.median(ddp.per))
+            print(f"| {w:g} | {name} | {t.per_iteration:.3f} | {t.iterations} | {fmt(t.derivatives)} | {fmt(t.backward)} | {fmt(t.rollout)} | {ratio:.2f}x |")
+    st = strict.timing()
+    print(f"| - | hddp HDDP, strict K = 4 (examples/test2.toml) | {st.per_iteration:.3f} | {st.iterations} | {fmt(st.derivatives)} | {fmt(st.backward)} | | {statistics.median(strict_ratios):.2f}x (median DDP) |")
+    per_w = [statistics.median(r) for r in ratios.values()]
+    per_w_euler = [statistics.median(r) for r in euler_ratios.values()]
+    print(
+        f"\nweighted iLQR / Crocoddyl DDP per iteration (median over {args.repeat} interleaved rounds, per w): median {statistics.median(per_w):.2f}x; "
+        f"with euler_structure {statistics.median(per_w_euler):.2f}x"
+    )
     return 0
 
 
