@@ -386,10 +386,13 @@ fn main() {
 }
 
 /// Whether the generated C is also compiled for AVX2: on x86-64 targets with a GCC-like
-/// compiler (the flags below are theirs). `src/robots/ffi.rs` picks that build at run time on
-/// CPUs that have AVX2.
+/// compiler (the flags below are theirs), unless `HDDP_PORTABLE_ONLY=1` (half the C compile
+/// time; the tests' throw-away copies of the crate set it). `src/robots/ffi.rs` picks that
+/// build at run time on CPUs that have AVX2.
 fn avx2_build() -> bool {
-    std::env::var("CARGO_CFG_TARGET_ARCH").is_ok_and(|a| a == "x86_64")
+    println!("cargo::rerun-if-env-changed=HDDP_PORTABLE_ONLY");
+    !std::env::var("HDDP_PORTABLE_ONLY").is_ok_and(|v| v == "1")
+        && std::env::var("CARGO_CFG_TARGET_ARCH").is_ok_and(|a| a == "x86_64")
         && !cc::Build::new().try_get_compiler().is_ok_and(|c| c.is_like_msvc())
 }
 

@@ -84,6 +84,8 @@ impl Copy {
             .args(["check", "--locked", "--offline", "--lib", "--config", &separate])
             .current_dir(&self.dir)
             .env("CARGO_TARGET_DIR", target_dir())
+            // The copy's C is compiled once, portable only (its AVX2 twin checks nothing here).
+            .env("HDDP_PORTABLE_ONLY", "1")
             .env_remove("CARGO_MANIFEST_DIR")
             .output()
             .expect("run cargo");

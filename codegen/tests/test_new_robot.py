@@ -59,7 +59,9 @@ def test_a_new_urdf_is_generated_built_and_checked(tmp_path):
     # the main crate's lib, bin and build-script artifacts; a harmless profile setting of the
     # copy's hddp alone gives it hashes of its own. (target/debug/hddp is still overwritten:
     # the main crate's next cargo build puts its own back.)
-    env = dict(os.environ, CARGO_TARGET_DIR=str(ROOT / "target"))
+    # HDDP_PORTABLE_ONLY: the copy's C compiled once, without its AVX2 twin (tests/generated_avx2.rs
+    # checks that one on the committed robots).
+    env = dict(os.environ, CARGO_TARGET_DIR=str(ROOT / "target"), HDDP_PORTABLE_ONLY="1")
     separate = "profile.dev.package.hddp.codegen-units=255"
     run = subprocess.run(["cargo", "run", "-q", "--locked", "--config", separate, "--", "check-derivatives", "--robot", "synth"],
                          cwd=copy, env=env, capture_output=True, text=True)

@@ -58,9 +58,10 @@ impl Linearization {
         }
     }
 
-    /// Evaluates every derivative at `traj`, the dynamics' on `workers`' threads; a
-    /// non-finite derivative is an error naming its source and step (it would otherwise pass
-    /// for a missing curvature). The first error by step is returned, whatever the threads.
+    /// Evaluates every derivative at `traj`, the dynamics' on `workers`' threads (the tasks'
+    /// on the caller meanwhile); a non-finite derivative is an error naming its source and
+    /// step (it would otherwise pass for a missing curvature). The dynamics' first error by
+    /// step is returned, whatever the threads, else the tasks' first.
     pub(crate) fn compute<D: DiscreteDynamics>(
         &mut self,
         problem: &mut Problem<D>,
@@ -77,9 +78,45 @@ impl Linearization {
             }
         }
         let (fx, fu) = (Disjoint::new(&mut self.fx), Disjoint::new(&mut self.fu));
-        let dynamics = &problem.dynamics;
-        workers.for_each_step(n, &|_, slot, i| {
-            // SAFETY: `for_each_step` hands out each step once.
+        let (tasks, dynamics) = (&mut problem.tasks, &problem.dynamics);
+        let (running, final_) = (&mut self.running, &mut self.final_);
+        // The tasks' derivatives on the caller, while the other threads start on the dynamics'.
+        let mut task_models = || -> Result<()> {
+            for (k, task) in tasks.iter_mut().enumerate() {
+                if let Some(models) = &mut running[k] {
+                    for (i, q) in models.iter_mut().enumerate() {
+                        q.clear();
+                        task.add_running_derivatives(
+                            i,
+                            traj.states[i].as_slice(),
+                            traj.controls[i].as_slice(),
+                            1.0,
+                            q,
+                        )?;
+                        if !quadratic_finite(q) {
+                            return Err(not_finite(
+                                &format!("the running-cost derivatives of task {} ('{}')", k + 1, task.name()),
+                                i,
+                            ));
+                        }
+                    }
+                }
+                let q = &mut final_[k];
+                q.clear();
+                if task.timing().final_() {
+                    task.add_final_derivatives(traj.states[n].as_slice(), 1.0, q)?;
+                    if !quadratic_finite(q) {
+                        return Err(not_finite(
+                            &format!("the final-cost derivatives of task {} ('{}')", k + 1, task.name()),
+                            n,
+                        ));
+                    }
+                }
+            }
+            Ok(())
+        };
+        workers.for_each_step_after(&mut task_models, n, &|_, slot, i| {
+            // SAFETY: `for_each_step_after` hands out each step once.
             let (fx, fu) = unsafe { (fx.get(i), fu.get(i)) };
             let (x, u) = (traj.states[i].as_slice(), traj.controls[i].as_slice());
             dynamics.derivatives(&mut slot.ws, x, u, &mut slot.x_next, fx, fu)?;
@@ -89,31 +126,6 @@ impl Linearization {
                 Err(not_finite("the dynamics Jacobians", i))
             }
         })?;
-        for (k, task) in problem.tasks.iter_mut().enumerate() {
-            if let Some(models) = &mut self.running[k] {
-                for (i, q) in models.iter_mut().enumerate() {
-                    q.clear();
-                    task.add_running_derivatives(i, traj.states[i].as_slice(), traj.controls[i].as_slice(), 1.0, q)?;
-                    if !quadratic_finite(q) {
-                        return Err(not_finite(
-                            &format!("the running-cost derivatives of task {} ('{}')", k + 1, task.name()),
-                            i,
-                        ));
-                    }
-                }
-            }
-            let q = &mut self.final_[k];
-            q.clear();
-            if task.timing().final_() {
-                task.add_final_derivatives(traj.states[problem.horizon].as_slice(), 1.0, q)?;
-                if !quadratic_finite(q) {
-                    return Err(not_finite(
-                        &format!("the final-cost derivatives of task {} ('{}')", k + 1, task.name()),
-                        problem.horizon,
-                    ));
-                }
-            }
-        }
         if let Some(slack) = &mut self.slack {
             slack.apply(&mut problem.tasks, traj.states[problem.horizon].as_slice(), &mut self.final_)?;
         }

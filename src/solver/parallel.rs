@@ -1,6 +1,8 @@
 //! The multi-threaded linearization: the steps of the horizon shared out, one at a time from
 //! a counter, between the caller and threads started once per solver, each thread with its
-//! own dynamics workspace (the generated functions' work arrays belong to their caller).
+//! own dynamics workspace (the generated functions' work arrays belong to their caller). The
+//! caller first runs what is not shared out by step (the tasks' derivatives, with the tasks'
+//! own workspaces) while the other threads start on the steps.
 //!
 //! Why not a thread-pool crate: a fork-join from a thread outside rayon's pool pushes its job
 //! through a segmented injector queue that allocates a block every 63 jobs (measured: 159
@@ -267,11 +269,30 @@ impl<D: DiscreteDynamics> Workers<D> {
     /// whatever the threads. A thread stops at its first error (its steps increase, so that is
     /// its earliest); the others go on, so every earlier step is done by someone.
     pub(crate) fn for_each_step(&self, n: usize, f: &StepFn<'_, D::Workspace>) -> Result<()> {
+        self.for_each_step_after(&mut || Ok(()), n, f)
+    }
+
+    /// [`Self::for_each_step`], the caller running `first` before it claims steps, while the
+    /// other threads start on them: work that is not shared out step by step (the tasks'
+    /// derivatives, which use the tasks' own workspaces) overlaps theirs. The error of the
+    /// earliest failed step if any, else `first`'s.
+    pub(crate) fn for_each_step_after(
+        &self,
+        first: &mut (dyn FnMut() -> Result<()> + Send),
+        n: usize,
+        f: &StepFn<'_, D::Workspace>,
+    ) -> Result<()> {
         for slot in &self.slots {
             lock(slot).error = None;
         }
         let next = AtomicUsize::new(0);
+        let first = Mutex::new((first, Ok(())));
         self.run(&|t| {
+            if t == 0 {
+                let mut guard = lock(&first);
+                let (run, result) = &mut *guard;
+                *result = run();
+            }
             let mut slot = lock(&self.slots[t]);
             loop {
                 let i = next.fetch_add(1, Ordering::Relaxed);
@@ -284,15 +305,18 @@ impl<D: DiscreteDynamics> Workers<D> {
                 }
             }
         });
-        let mut first: Option<(usize, Error)> = None;
+        let mut earliest: Option<(usize, Error)> = None;
         for slot in &self.slots {
             if let Some((i, e)) = lock(slot).error.take() {
-                if first.as_ref().is_none_or(|(j, _)| i < *j) {
-                    first = Some((i, e));
+                if earliest.as_ref().is_none_or(|(j, _)| i < *j) {
+                    earliest = Some((i, e));
                 }
             }
         }
-        first.map_or(Ok(()), |(_, e)| Err(e))
+        match earliest {
+            Some((_, e)) => Err(e),
+            None => first.into_inner().unwrap_or_else(PoisonError::into_inner).1,
+        }
     }
 }
 
@@ -351,6 +375,41 @@ mod tests {
             assert!(done.iter().all(|d| d.load(Ordering::Relaxed) == 1));
             assert_eq!(runs[0].load(Ordering::Relaxed), 1, "the caller runs its part");
             assert!(runs.iter().all(|r| r.load(Ordering::Relaxed) <= 1));
+        }
+    }
+
+    #[test]
+    fn the_callers_first_job_runs_once_and_its_error_comes_after_the_steps() {
+        use crate::dynamics::LinearSystem;
+        use nalgebra::{DMatrix, DVector};
+        let sys = LinearSystem::new(DMatrix::identity(2, 2), DMatrix::identity(2, 1), DVector::zeros(2)).unwrap();
+        for threads in [1, 3] {
+            let workers = Workers::new(&sys, threads).unwrap();
+            let done: Vec<AtomicUsize> = (0..40).map(|_| AtomicUsize::new(0)).collect();
+            let (mut runs, mut on) = (0, None);
+            let step = |_: usize, _: &mut Slot<_>, i: usize| -> Result<()> {
+                done[i].fetch_add(1, Ordering::Relaxed);
+                Ok(())
+            };
+            let mut first = || -> Result<()> {
+                runs += 1;
+                on = Some(std::thread::current().id());
+                Err(Error::invalid("first", "fails"))
+            };
+            let result = workers.for_each_step_after(&mut first, done.len(), &step);
+            assert!(matches!(result, Err(Error::Invalid { .. })), "{threads} threads: {result:?}");
+            assert_eq!((runs, on), (1, Some(std::thread::current().id())), "{threads} threads");
+            assert!(done.iter().all(|d| d.load(Ordering::Relaxed) == 1), "{threads} threads: every step once");
+            // A failed step's error comes first.
+            let failing = |_: usize, _: &mut Slot<_>, i: usize| -> Result<()> {
+                if i == 7 {
+                    Err(Error::Numerical { what: "step".into(), message: "7".into() })
+                } else {
+                    Ok(())
+                }
+            };
+            let result = workers.for_each_step_after(&mut || Err(Error::invalid("first", "fails")), 40, &failing);
+            assert!(matches!(result, Err(Error::Numerical { .. })), "{threads} threads: {result:?}");
         }
     }
 
