@@ -727,3 +727,29 @@ fn the_lowest_tasks_lagrangian_curvature_shortens_the_final_pull_to_the_same_opt
         assert!((a - b).abs() <= 1e-3 * b, "{name}: effort {a:e} against {b:e} without the curvature");
     }
 }
+
+#[test]
+fn an_overshooting_restoration_is_retried_at_the_retry_level() {
+    // Table I's Test 3 trial 40 (`problems/test3_trial40.toml`, seed 2015) without the retry
+    // (`retry_level = 0`) takes 266 iterations: for 200 of them its joint trials break a met
+    // reach's bound, the full restoration drives the reach to ~1e-15 and costs the effort more
+    // than the step gained, and only tiny steps pass. Restored again at the retry level, such
+    // a trial passes: the same optimum in 108 iterations.
+    let path = root().join("tests/reference/problems/test3_trial40.toml");
+    let mut spec = parse(&std::fs::read_to_string(path).unwrap()).unwrap().resolve(Overrides::default()).unwrap();
+    let retried = spec.solve().unwrap();
+    spec.settings.retry_level = 0.0;
+    let plain = spec.solve().unwrap();
+    for (what, s) in [("retried", &retried), ("plain", &plain)] {
+        assert_eq!(s.status.to_string(), "converged", "{what}: {:?}", s.costs);
+        assert!(s.costs[..2].iter().all(|&c| c <= 1e-8), "{what}: reaches {:?}", &s.costs[..2]);
+    }
+    assert!(
+        2 * retried.iterations <= plain.iterations,
+        "{} iterations with the retry, {} without",
+        retried.iterations,
+        plain.iterations
+    );
+    let (a, b) = (retried.costs[2], plain.costs[2]);
+    assert!((a - b).abs() <= 1e-4 * b, "effort {a} with the retry, {b} without");
+}

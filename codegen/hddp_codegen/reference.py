@@ -59,7 +59,7 @@ MAX_HORIZON = 100_000
 SETTINGS_KEYS = (
     "max_iterations", "tol_abs", "tol_rel", "rank_tol", "lambda_init", "lambda_min", "mu_init", "reg_min",
     "reg_max", "reg_factor", "step_beta", "step_min", "armijo", "state_bound", "line_search",
-    "corrections", "hold_satisfied", "hold_level", "restore_level", "use_slack", "release_floor", "release_clamps",
+    "corrections", "hold_satisfied", "hold_level", "restore_level", "retry_level", "use_slack", "release_floor", "release_clamps",
     "gradient_in_range", "lock_final_state", "lock_iterations", "final_pull", "pull_early", "lagrangian_curvature",
     "pull_interpolated", "pull_descent", "euler_structure", "threads",
 )

@@ -25,7 +25,7 @@
 //! max_iterations = 500           # 1..=100000
 //! # tol_abs, tol_rel, rank_tol, lambda_init, lambda_min, mu_init, reg_min, reg_max, reg_factor,
 //! # step_beta, step_min, armijo, state_bound, corrections, hold_satisfied, hold_level,
-//! # restore_level, use_slack, release_floor, release_clamps, gradient_in_range,
+//! # restore_level, retry_level, use_slack, release_floor, release_clamps, gradient_in_range,
 //! # lock_final_state, lock_iterations, final_pull, pull_early, pull_interpolated,
 //! # pull_descent, lagrangian_curvature, euler_structure, threads: see hddp::solver::Settings
 //! line_search = "auto"           # "auto" (default), "joint" or "sequential"

@@ -57,6 +57,8 @@ pub(crate) struct LineSearch {
     /// The accepted trajectory.
     pub best: Trajectory,
     corrected: Trajectory,
+    unrestored: Trajectory,
+    unrestored_costs: Vec<f64>,
     trial_costs: Vec<f64>,
     corrected_costs: Vec<f64>,
     trial_steps: Vec<f64>,
@@ -136,6 +138,8 @@ impl LineSearch {
             trial: Trajectory::zeros(nx, nu, horizon),
             best: Trajectory::zeros(nx, nu, horizon),
             corrected: Trajectory::zeros(nx, nu, horizon),
+            unrestored: Trajectory::zeros(nx, nu, horizon),
+            unrestored_costs: vec![0.0; tasks],
             trial_costs: vec![0.0; tasks],
             corrected_costs: vec![0.0; tasks],
             trial_steps: vec![0.0; tasks],
@@ -213,15 +217,38 @@ impl LineSearch {
             // sufficient decrease ([`hopeless`]), as the sequential search does not restore a
             // trial whose own task has.
             let hopeless = hopeless(&self.trial_costs, at.nominal_costs, &self.model, alpha, settings);
+            let retry = settings.retry_level > 0.0 && settings.corrections == 1;
+            let mut restored = 0;
             for _ in 0..settings.corrections {
-                if judged != Verdict::Worse
-                    || tasks < 2
-                    || hopeless
-                    || !self.restore(problem, workers, &mut at, tasks - 2, settings)?
-                {
+                if judged != Verdict::Worse || tasks < 2 || hopeless {
                     break;
                 }
+                if retry {
+                    self.unrestored.copy_from(&self.trial);
+                    self.unrestored_costs.copy_from_slice(&self.trial_costs);
+                }
+                if !self.restore(problem, workers, &mut at, tasks - 2, settings.restore_level, true, settings)? {
+                    break;
+                }
+                restored += 1;
                 judged = judge(&self.trial_costs, &self.model);
+            }
+            // The restoration overshot: the higher tasks are back within their bounds but the
+            // lowest task lost more than the step gained. The same trial is restored again,
+            // aiming the tasks near their tolerance at the retry level
+            // (`Settings::retry_level`), with the linearization the first one made there.
+            if retry && restored == 1 && judged == Verdict::Worse {
+                let within = (0..tasks - 1).all(|k| {
+                    self.trial_costs[k]
+                        <= higher_bound(at.nominal_costs[k], at.nominal_costs[k], at.lowest[k], settings.tol_abs)
+                });
+                if within {
+                    self.trial.copy_from(&self.unrestored);
+                    self.trial_costs.copy_from_slice(&self.unrestored_costs);
+                    if self.restore(problem, workers, &mut at, tasks - 2, settings.retry_level, false, settings)? {
+                        judged = judge(&self.trial_costs, &self.model);
+                    }
+                }
             }
             if judged == Verdict::Better {
                 std::mem::swap(&mut self.trial, &mut self.best);
@@ -240,20 +267,25 @@ impl LineSearch {
         Ok(())
     }
 
-    /// Restores tasks `0..=j` on the trial: a new linearization there and a backward pass in
+    /// Restores tasks `0..=j` on the trial: a new linearization there (unless `relinearize` is
+    /// false: the restorations' linearization is already at this trial) and a backward pass in
     /// which those tasks pull towards their optimum (with the pull of [`pull`] if within
-    /// their tolerance) and the tasks below hold (pull 0: they keep their model where the
-    /// restoration leaves it), applied in full around the trial. `false` if it failed.
+    /// their tolerance, or towards `level` of it with `level > 0`, as `Settings::restore_level`)
+    /// and the tasks below hold (pull 0: they keep their model where the restoration leaves
+    /// it), applied in full around the trial. `false` if it failed.
+    #[allow(clippy::too_many_arguments)]
     fn restore<D: DiscreteDynamics, B: BackwardPass>(
         &mut self,
         problem: &mut Problem<D>,
         workers: &mut Workers<D>,
         at: &mut Around<'_, B>,
         j: usize,
+        level: f64,
+        relinearize: bool,
         settings: &Settings,
     ) -> Result<bool> {
         let r = &mut self.restoration;
-        if r.lin.compute(problem, workers, &self.trial).is_err() {
+        if relinearize && r.lin.compute(problem, workers, &self.trial).is_err() {
             return Ok(false);
         }
         for (k, pass) in r.reg.iter_mut().enumerate() {
@@ -262,9 +294,7 @@ impl LineSearch {
                 true if r.lin.full_pull(k) => 1.0,
                 // A task near its tolerance, to `restore_level` of the tolerance or of its
                 // lowest cost so far, if higher (`Settings::restore_level`).
-                true if settings.restore_level > 0.0 && c < NEAR_TOLERANCE * tol => {
-                    pull_to(c, settings.restore_level * tol.max(at.lowest[k]))
-                }
+                true if level > 0.0 && c < NEAR_TOLERANCE * tol => pull_to(c, level * tol.max(at.lowest[k])),
                 true => pull(c, settings),
                 false => 0.0,
             };
@@ -342,7 +372,9 @@ impl LineSearch {
             if higher(&self.trial_costs, &self.costs) {
                 break;
             }
-            if !self.restore(problem, workers, at, k - 1, settings)? || !own(&self.trial_costs, &self.costs) {
+            if !self.restore(problem, workers, at, k - 1, settings.restore_level, true, settings)?
+                || !own(&self.trial_costs, &self.costs)
+            {
                 return Ok(false);
             }
         }

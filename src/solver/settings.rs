@@ -85,6 +85,15 @@ pub struct Settings {
     /// solve of the task), which the tasks below pay for through the task's multiplier
     /// (`docs/hddp-derivation.md` 6.5).
     pub restore_level: f64,
+    /// With `retry_level = l > 0`: when a joint trial, restored once (`corrections = 1`),
+    /// still fails only because the lowest task lost more than the step gained (every higher
+    /// task back within its bound: the restoration drove the met tasks far below their
+    /// tolerance, which the lowest task pays for), the same trial is restored again, aiming
+    /// the tasks near their tolerance at `l max(tol_abs, c*)` as `restore_level` does. The
+    /// second restoration reuses the first one's linearization (the same trial). `[0, 1)`;
+    /// default 0.25, the hold level; 0: off. Measured in `docs/results.md` (Test 3's
+    /// iterations -22%, efforts and the other tests unchanged).
+    pub retry_level: f64,
     /// Whether a task within `tol_abs` leaves the tasks below the slack of the cascade (3):
     /// once the higher tasks have settled, a satisfied final least-squares task (a reach) aims
     /// at a point on its tolerance instead of at zero, the point where the next such task gains
@@ -221,6 +230,7 @@ impl Default for Settings {
             hold_satisfied: true,
             hold_level: HOLD_LEVEL,
             restore_level: 0.0,
+            retry_level: HOLD_LEVEL,
             use_slack: false,
             release_clamps: false,
             gradient_in_range: false,
@@ -297,6 +307,9 @@ impl Settings {
         }
         if !(self.restore_level >= 0.0 && self.restore_level < 1.0) {
             return Err(Error::invalid("restore_level", format!("{}; must be in [0, 1)", self.restore_level)));
+        }
+        if !(self.retry_level >= 0.0 && self.retry_level < 1.0) {
+            return Err(Error::invalid("retry_level", format!("{}; must be in [0, 1)", self.retry_level)));
         }
         if !(1..=super::parallel::MAX_THREADS).contains(&self.threads) {
             return Err(Error::invalid(
@@ -380,6 +393,8 @@ setters! {
     hold_level: f64,
     /// See [`Settings::restore_level`].
     restore_level: f64,
+    /// See [`Settings::retry_level`].
+    retry_level: f64,
     /// See [`Settings::use_slack`].
     use_slack: bool,
     /// See [`Settings::release_clamps`].
@@ -429,6 +444,8 @@ mod tests {
         for bad in [1.0, -0.1, f64::INFINITY, f64::NAN] {
             let err = Settings::builder().restore_level(bad).build().unwrap_err().to_string();
             assert!(err.contains("restore_level") && err.contains("[0, 1)"), "{err}");
+            let err = Settings::builder().retry_level(bad).build().unwrap_err().to_string();
+            assert!(err.contains("retry_level") && err.contains("[0, 1)"), "{err}");
         }
         let ok = Settings::builder().hold_level(1.0).restore_level(0.9).build().unwrap();
         assert_eq!((ok.hold_level, ok.restore_level), (1.0, 0.9));
