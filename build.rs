@@ -378,7 +378,7 @@ fn main() {
         .unwrap_or_else(|e| fail(format!("cannot write {}: {e}", target.display())));
 
     if !sources.is_empty() {
-        cc::Build::new().files(&sources).opt_level(3).debug(false).warnings(false).compile("hddp_generated");
+        c_build().files(&sources).compile("hddp_generated");
         if avx2 {
             compile_avx2(&sources, &out_dir);
         }
@@ -431,12 +431,13 @@ fn compile_avx2(sources: &[PathBuf], out_dir: &Path) {
         std::fs::write(&path, wrapper).unwrap_or_else(|e| fail(format!("cannot write {}: {e}", path.display())));
         wrappers.push(path);
     }
-    cc::Build::new()
-        .files(&wrappers)
-        .opt_level(3)
-        .debug(false)
-        .warnings(false)
-        .flag("-mavx2")
-        .flag("-ffp-contract=off")
-        .compile("hddp_generated_avx2");
+    c_build().files(&wrappers).flag("-mavx2").flag("-ffp-contract=off").compile("hddp_generated_avx2");
+}
+
+/// The compiler settings of both builds of the generated C: optimised even in debug builds,
+/// no debug information, no warnings (the code is CasADi's).
+fn c_build() -> cc::Build {
+    let mut build = cc::Build::new();
+    build.opt_level(3).debug(false).warnings(false);
+    build
 }

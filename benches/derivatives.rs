@@ -31,8 +31,8 @@ fn bench_robot(c: &mut Criterion, name: &str) {
     group.bench_function("generated_step_derivatives", |b| {
         b.iter(|| gen.derivatives(&mut gws, black_box(&x), black_box(&u), &mut x_next, &mut fx, &mut fu).unwrap())
     });
-    let spec = robot.functions()[1];
-    assert_eq!(spec.symbol, format!("{name}_step_derivatives"));
+    let symbol = format!("{name}_step_derivatives");
+    let spec = robot.functions().into_iter().find(|f| f.symbol == symbol).unwrap();
     let mut portable = spec.portable_workspace().unwrap();
     group.bench_function("generated_step_derivatives_portable", |b| {
         b.iter(|| {

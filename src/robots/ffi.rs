@@ -116,7 +116,12 @@ impl FunctionSpec {
     /// arguments are dense and match the manifest. Calls through it run the AVX2 build of
     /// the function where the CPU has AVX2 (the same results, faster), else the portable one.
     pub fn workspace(&'static self) -> Result<Workspace> {
-        self.workspace_for(self.eval_avx2.filter(|_| has_avx2()).unwrap_or(self.eval))
+        self.workspace_for(self.avx2().unwrap_or(self.eval))
+    }
+
+    /// The AVX2 build, where it was compiled and the CPU has AVX2.
+    fn avx2(&self) -> Option<EvalFn> {
+        self.eval_avx2.filter(|_| has_avx2())
     }
 
     /// A workspace whose calls always run the portable build of the function: for checking
@@ -128,7 +133,7 @@ impl FunctionSpec {
     /// Whether [`FunctionSpec::workspace`] calls a build of the function other than the
     /// portable one on this CPU.
     pub fn runs_avx2(&self) -> bool {
-        self.eval_avx2.is_some() && has_avx2()
+        self.avx2().is_some()
     }
 
     fn workspace_for(&'static self, eval: EvalFn) -> Result<Workspace> {

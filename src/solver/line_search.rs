@@ -57,8 +57,6 @@ pub(crate) struct LineSearch {
     /// The accepted trajectory.
     pub best: Trajectory,
     corrected: Trajectory,
-    unrestored: Trajectory,
-    unrestored_costs: Vec<f64>,
     trial_costs: Vec<f64>,
     corrected_costs: Vec<f64>,
     trial_steps: Vec<f64>,
@@ -138,8 +136,6 @@ impl LineSearch {
             trial: Trajectory::zeros(nx, nu, horizon),
             best: Trajectory::zeros(nx, nu, horizon),
             corrected: Trajectory::zeros(nx, nu, horizon),
-            unrestored: Trajectory::zeros(nx, nu, horizon),
-            unrestored_costs: vec![0.0; tasks],
             trial_costs: vec![0.0; tasks],
             corrected_costs: vec![0.0; tasks],
             trial_steps: vec![0.0; tasks],
@@ -217,37 +213,31 @@ impl LineSearch {
             // sufficient decrease ([`hopeless`]), as the sequential search does not restore a
             // trial whose own task has.
             let hopeless = hopeless(&self.trial_costs, at.nominal_costs, &self.model, alpha, settings);
-            let retry = settings.retry_level > 0.0 && settings.corrections == 1;
-            let mut restored = 0;
+            let mut restored = false;
             for _ in 0..settings.corrections {
                 if judged != Verdict::Worse || tasks < 2 || hopeless {
                     break;
                 }
-                if retry {
-                    self.unrestored.copy_from(&self.trial);
-                    self.unrestored_costs.copy_from_slice(&self.trial_costs);
-                }
                 if !self.restore(problem, workers, &mut at, tasks - 2, settings.restore_level, true, settings)? {
                     break;
                 }
-                restored += 1;
+                restored = true;
                 judged = judge(&self.trial_costs, &self.model);
             }
             // The restoration overshot: the higher tasks are back within their bounds but the
-            // lowest task lost more than the step gained. The same trial is restored again,
-            // aiming the tasks near their tolerance at the retry level
-            // (`Settings::retry_level`), with the linearization the first one made there.
-            if retry && restored == 1 && judged == Verdict::Worse {
-                let within = (0..tasks - 1).all(|k| {
-                    self.trial_costs[k]
-                        <= higher_bound(at.nominal_costs[k], at.nominal_costs[k], at.lowest[k], settings.tol_abs)
-                });
-                if within {
-                    self.trial.copy_from(&self.unrestored);
-                    self.trial_costs.copy_from_slice(&self.unrestored_costs);
-                    if self.restore(problem, workers, &mut at, tasks - 2, settings.retry_level, false, settings)? {
-                        judged = judge(&self.trial_costs, &self.model);
-                    }
+            // lowest task lost more than the step gained. The same trial (which the restoration
+            // left in `corrected`) is restored again, aiming the tasks near their tolerance at
+            // the retry level (`Settings::retry_level`), from the linearization the first
+            // restoration made there (so only after exactly one).
+            let overshot = restored
+                && judged == Verdict::Worse
+                && (0..tasks - 1)
+                    .all(|k| !above_bound(self.trial_costs[k], at.nominal_costs[k], at.lowest[k], settings));
+            if overshot && settings.retry_level > 0.0 && settings.corrections == 1 {
+                std::mem::swap(&mut self.trial, &mut self.corrected);
+                std::mem::swap(&mut self.trial_costs, &mut self.corrected_costs);
+                if self.restore(problem, workers, &mut at, tasks - 2, settings.retry_level, false, settings)? {
+                    judged = judge(&self.trial_costs, &self.model);
                 }
             }
             if judged == Verdict::Better {
@@ -272,7 +262,8 @@ impl LineSearch {
     /// which those tasks pull towards their optimum (with the pull of [`pull`] if within
     /// their tolerance, or towards `level` of it with `level > 0`, as `Settings::restore_level`)
     /// and the tasks below hold (pull 0: they keep their model where the restoration leaves
-    /// it), applied in full around the trial. `false` if it failed.
+    /// it), applied in full around the trial. `false` if it failed; on success the trial as it
+    /// was, with its costs, is left in `corrected` (`corrected_costs`).
     #[allow(clippy::too_many_arguments)]
     fn restore<D: DiscreteDynamics, B: BackwardPass>(
         &mut self,
@@ -410,7 +401,7 @@ fn verdict(
 ) -> Verdict {
     for k in 0..trial.len() {
         let (c, t) = (nominal[k], trial[k]);
-        if t > higher_bound(c, c, lowest[k], settings.tol_abs) {
+        if above_bound(t, c, lowest[k], settings) {
             return Verdict::Worse;
         }
         let predicted = model.decrease(k, alpha);
@@ -523,6 +514,12 @@ pub const COST_ROUNDOFF: f64 = 1e-9;
 pub fn higher_bound(before: f64, nominal: f64, lowest: f64, tol_abs: f64) -> f64 {
     let slack = if lowest < tol_abs { tol_abs } else { lowest + tol_abs };
     (before.max(nominal) * (1.0 + COST_ROUNDOFF)).max(slack)
+}
+
+/// Whether a joint trial's cost `trial` of a task breaks that task's bound ([`higher_bound`]
+/// around its nominal cost `nominal`): the task then decides the trial's verdict, worse.
+fn above_bound(trial: f64, nominal: f64, lowest: f64, settings: &Settings) -> bool {
+    trial > higher_bound(nominal, nominal, lowest, settings.tol_abs)
 }
 
 /// Whether a task's decrease from `before` to `after` is progress the tasks below may pay for:
