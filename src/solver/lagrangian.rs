@@ -24,7 +24,7 @@
 //!
 //! The task's gradient, and with it its first-order step, are unchanged.
 
-use super::linalg::{ridged_solve, transpose_into};
+use super::linalg::{gemm_tr, ridged_solve, transpose_into};
 use super::parallel::{lock, Disjoint, Workers};
 use super::trajectory::Trajectory;
 use crate::dynamics::DiscreteDynamics;
@@ -160,14 +160,16 @@ impl Lagrangian {
 
     /// The multipliers of the lowest task's stationarity on the final residuals of the tasks
     /// above it (`min |grad_U E + J^T nu|`, ridged normal equations), and the constraints'
-    /// costate `J_x^T nu` at `x_N`. `false` (and nothing to add) if no task above has a final
-    /// residual or the normal equations are singular.
-    pub(crate) fn multipliers(
+    /// costate `J_x^T nu` at `x_N`, over `n` steps whose Jacobians `(fx_i, fu_i)` `jacobians(i)`
+    /// gives (asked for from the last step down; `None`: not available, the linearization
+    /// failed there). `false` (and nothing to add) if no task above has a final residual, the
+    /// normal equations are singular, or a step's Jacobians were not available.
+    pub(crate) fn multipliers<'j>(
         &mut self,
         tasks: &mut [Box<dyn Task>],
         x_n: &[f64],
-        fx: &[DMatrix<f64>],
-        fu: &[DMatrix<f64>],
+        n: usize,
+        jacobians: &mut dyn FnMut(usize) -> Option<(&'j DMatrix<f64>, &'j DMatrix<f64>)>,
         running: Option<&[Quadratic]>,
         final_: &Quadratic,
     ) -> Result<bool> {
@@ -193,18 +195,19 @@ impl Lagrangian {
         self.costate[0].copy_from(&final_.x);
         gram.fill(0.0);
         rhs.fill(0.0);
-        for i in (0..fx.len()).rev() {
+        for i in (0..n).rev() {
+            let Some((fx, fu)) = jacobians(i) else { return Ok(false) };
             let [p, p_next] = &mut self.costate;
-            sens_u.gemm_tr(1.0, &fu[i], &s, 0.0);
-            self.grad_u.gemv_tr(1.0, &fu[i], p, 0.0);
-            p_next.gemv_tr(1.0, &fx[i], p, 0.0);
+            gemm_tr(1.0, fu, &s, 0.0, &mut sens_u);
+            gemm_tr(1.0, fu, p, 0.0, &mut self.grad_u);
+            gemm_tr(1.0, fx, p, 0.0, p_next);
             if let Some(running) = running {
                 self.grad_u += &running[i].u;
                 *p_next += &running[i].x;
             }
-            gram.gemm_tr(1.0, &sens_u, &sens_u, 1.0);
-            rhs.column_mut(0).gemv_tr(-1.0, &sens_u, &self.grad_u, 1.0);
-            s_next.gemm_tr(1.0, &fx[i], &s, 0.0);
+            gemm_tr(1.0, &sens_u, &sens_u, 1.0, &mut gram);
+            gemm_tr(-1.0, &sens_u, &self.grad_u, 1.0, &mut rhs);
+            gemm_tr(1.0, fx, &s, 0.0, &mut s_next);
             std::mem::swap(&mut s, &mut s_next);
             self.costate.swap(0, 1);
         }
@@ -217,9 +220,10 @@ impl Lagrangian {
         let [lambda, lambda_prev] = &mut self.costate;
         lambda.copy_from(&final_.x);
         *lambda += &self.final_costate;
-        for i in (0..fx.len()).rev() {
+        for i in (0..n).rev() {
+            let Some((fx, _)) = jacobians(i) else { return Ok(false) };
             self.adjoints[i].copy_from(lambda);
-            lambda_prev.gemv_tr(1.0, &fx[i], lambda, 0.0);
+            gemm_tr(1.0, fx, lambda, 0.0, lambda_prev);
             if let Some(running) = running {
                 *lambda_prev += &running[i].x;
             }

@@ -3,13 +3,13 @@
 
 use super::final_lock::FinalLock;
 use super::lagrangian::Lagrangian;
-use super::parallel::{Disjoint, Workers};
+use super::parallel::{Disjoint, Steps, Workers};
 use super::slack::Slack;
 use super::trajectory::Trajectory;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::{Error, Result};
 use crate::problem::Problem;
-use crate::tasks::Quadratic;
+use crate::tasks::{Quadratic, Task};
 use nalgebra::{DMatrix, DVector};
 
 /// Per step, the lower and the upper bounds of the control variation.
@@ -59,9 +59,11 @@ impl Linearization {
     }
 
     /// Evaluates every derivative at `traj`, the dynamics' on `workers`' threads (the tasks'
-    /// on the caller meanwhile); a non-finite derivative is an error naming its source and
-    /// step (it would otherwise pass for a missing curvature). The dynamics' first error by
-    /// step is returned, whatever the threads, else the tasks' first.
+    /// and the lowest task's multipliers on the caller meanwhile, the multipliers' sweep behind
+    /// the threads' steps), then the Lagrangian curvature on the threads; a non-finite
+    /// derivative is an error naming its source and step (it would otherwise pass for a
+    /// missing curvature). The dynamics' first error by step is returned, whatever the
+    /// threads, else the tasks' first.
     pub(crate) fn compute<D: DiscreteDynamics>(
         &mut self,
         problem: &mut Problem<D>,
@@ -80,42 +82,31 @@ impl Linearization {
         let (fx, fu) = (Disjoint::new(&mut self.fx), Disjoint::new(&mut self.fu));
         let (tasks, dynamics) = (&mut problem.tasks, &problem.dynamics);
         let (running, final_) = (&mut self.running, &mut self.final_);
-        // The tasks' derivatives on the caller, while the other threads start on the dynamics'.
-        let mut task_models = || -> Result<()> {
-            for (k, task) in tasks.iter_mut().enumerate() {
-                if let Some(models) = &mut running[k] {
-                    for (i, q) in models.iter_mut().enumerate() {
-                        q.clear();
-                        task.add_running_derivatives(
-                            i,
-                            traj.states[i].as_slice(),
-                            traj.controls[i].as_slice(),
-                            1.0,
-                            q,
-                        )?;
-                        if !quadratic_finite(q) {
-                            return Err(not_finite(
-                                &format!("the running-cost derivatives of task {} ('{}')", k + 1, task.name()),
-                                i,
-                            ));
-                        }
-                    }
-                }
-                let q = &mut final_[k];
-                q.clear();
-                if task.timing().final_() {
-                    task.add_final_derivatives(traj.states[n].as_slice(), 1.0, q)?;
-                    if !quadratic_finite(q) {
-                        return Err(not_finite(
-                            &format!("the final-cost derivatives of task {} ('{}')", k + 1, task.name()),
-                            n,
-                        ));
-                    }
-                }
+        let (slack, lock) = (&mut self.slack, &self.lock);
+        let mut lagrangian = self.lagrangian.as_mut().filter(|l| l.active);
+        let x_n = traj.states[n].as_slice();
+        // On the caller, while the other threads start on the dynamics' derivatives (from the
+        // last step): the tasks' derivatives, then the lowest task's multipliers, whose sweep
+        // runs backwards behind the threads (and helps them when it catches up).
+        let mut first = |steps: &mut Steps<'_, D::Workspace>| -> Result<()> {
+            task_models(tasks, running, final_, traj)?;
+            if let Some(slack) = slack {
+                slack.apply(tasks, x_n, final_)?;
+            }
+            if let Some(lock) = lock {
+                lock.apply(x_n, final_);
+            }
+            // Without a constraint (no final residual above, or singular normal equations)
+            // the lowest task keeps Gauss-Newton, and the second derivatives are not needed.
+            if let Some(lag) = lagrangian.as_deref_mut() {
+                let low = tasks.len() - 1;
+                // SAFETY: step i's Jacobians are read only once `wait_for(i)` says it is done.
+                let mut jacobians = |i| steps.wait_for(i).then(|| unsafe { (fx.done(i), fu.done(i)) });
+                lag.active = lag.multipliers(tasks, x_n, n, &mut jacobians, running[low].as_deref(), &final_[low])?;
             }
             Ok(())
         };
-        workers.for_each_step_after(&mut task_models, n, &|_, slot, i| {
+        workers.for_each_step_after(&mut first, n, &|_, slot, i| {
             // SAFETY: `for_each_step_after` hands out each step once.
             let (fx, fu) = unsafe { (fx.get(i), fu.get(i)) };
             let (x, u) = (traj.states[i].as_slice(), traj.controls[i].as_slice());
@@ -126,23 +117,8 @@ impl Linearization {
                 Err(not_finite("the dynamics Jacobians", i))
             }
         })?;
-        if let Some(slack) = &mut self.slack {
-            slack.apply(&mut problem.tasks, traj.states[problem.horizon].as_slice(), &mut self.final_)?;
-        }
-        if let Some(lock) = &self.lock {
-            lock.apply(traj.states[problem.horizon].as_slice(), &mut self.final_);
-        }
-        // The multipliers first: without a constraint (no final residual above, or singular
-        // normal equations) the lowest task keeps Gauss-Newton, and the second derivatives
-        // are not needed.
         if let Some(lag) = self.lagrangian.as_mut().filter(|l| l.active) {
-            let low = problem.tasks.len() - 1;
-            let x_n = traj.states[problem.horizon].as_slice();
-            let running = self.running[low].as_deref();
-            lag.active = lag.multipliers(&mut problem.tasks, x_n, &self.fx, &self.fu, running, &self.final_[low])?;
-            if lag.active {
-                lag.differentiate(workers, &problem.dynamics, traj, &self.fx, &self.fu)?;
-            }
+            lag.differentiate(workers, &problem.dynamics, traj, &self.fx, &self.fu)?;
         }
         Ok(())
     }
@@ -165,6 +141,42 @@ fn finite<R: nalgebra::Dim, C: nalgebra::Dim, S: nalgebra::RawStorage<f64, R, C>
     m: &nalgebra::Matrix<f64, R, C, S>,
 ) -> bool {
     m.iter().sum::<f64>().is_finite() || m.iter().all(|v| v.is_finite())
+}
+
+/// Every task's running and final models along `traj`, into `running` and `final_`.
+fn task_models(
+    tasks: &mut [Box<dyn Task>],
+    running: &mut [Option<Vec<Quadratic>>],
+    final_: &mut [Quadratic],
+    traj: &Trajectory,
+) -> Result<()> {
+    let n = traj.controls.len();
+    for (k, task) in tasks.iter_mut().enumerate() {
+        if let Some(models) = &mut running[k] {
+            for (i, q) in models.iter_mut().enumerate() {
+                q.clear();
+                task.add_running_derivatives(i, traj.states[i].as_slice(), traj.controls[i].as_slice(), 1.0, q)?;
+                if !quadratic_finite(q) {
+                    return Err(not_finite(
+                        &format!("the running-cost derivatives of task {} ('{}')", k + 1, task.name()),
+                        i,
+                    ));
+                }
+            }
+        }
+        let q = &mut final_[k];
+        q.clear();
+        if task.timing().final_() {
+            task.add_final_derivatives(traj.states[n].as_slice(), 1.0, q)?;
+            if !quadratic_finite(q) {
+                return Err(not_finite(
+                    &format!("the final-cost derivatives of task {} ('{}')", k + 1, task.name()),
+                    n,
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 fn quadratic_finite(q: &Quadratic) -> bool {

@@ -117,7 +117,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let policy = Policy::zeros(tasks, nx, nu, horizon);
         Ok(Solver {
             backward,
-            workers: Workers::new(&problem.dynamics, settings.threads)?,
+            workers: Workers::new(&problem.dynamics, settings.threads, problem.horizon)?,
             nominal: Trajectory::zeros(nx, nu, horizon),
             costs: vec![0.0; tasks],
             lin: Linearization::new(&problem, settings.euler_structure),

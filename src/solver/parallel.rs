@@ -1,8 +1,10 @@
 //! The multi-threaded linearization: the steps of the horizon shared out, one at a time from
-//! a counter, between the caller and threads started once per solver, each thread with its
-//! own dynamics workspace (the generated functions' work arrays belong to their caller). The
-//! caller first runs what is not shared out by step (the tasks' derivatives, with the tasks'
-//! own workspaces) while the other threads start on the steps.
+//! a counter (from the last step down), between the caller and threads started once per
+//! solver, each thread with its own dynamics workspace (the generated functions' work arrays
+//! belong to their caller). The caller first runs what is not shared out by step (the tasks'
+//! derivatives, with the tasks' own workspaces; the lowest task's multipliers, a backward
+//! sweep over the steps' Jacobians that waits for each step to be done and runs unclaimed
+//! steps itself while it waits) while the other threads start on the steps.
 //!
 //! Why not a thread-pool crate: a fork-join from a thread outside rayon's pool pushes its job
 //! through a segmented injector queue that allocates a block every 63 jobs (measured: 159
@@ -235,20 +237,97 @@ pub(crate) struct Slot<W> {
 /// The work of one step for [`Workers::for_each_step`]: `f(thread, its slot, step)`.
 pub(crate) type StepFn<'a, W> = dyn Fn(usize, &mut Slot<W>, usize) -> Result<()> + Sync + 'a;
 
-/// The threads of a linearization and their slots, built once per solver.
+/// The threads of a linearization, their slots, and which steps of the current fork-join are
+/// done; built once per solver.
 pub(crate) struct Workers<D: DiscreteDynamics> {
     pool: Option<ForkJoin>,
     pub slots: Vec<Mutex<Slot<D::Workspace>>>,
+    /// Per step of the horizon, whether its work is done (set after it succeeded).
+    done: Vec<AtomicBool>,
+    /// Whether a step of the current fork-join failed or panicked.
+    failed: AtomicBool,
+}
+
+/// What the caller's first job of [`Workers::for_each_step_after`] sees of the steps: it may
+/// wait for one, and run unclaimed ones itself meanwhile.
+pub(crate) struct Steps<'a, W> {
+    claims: &'a Claims<'a, W>,
+    slot: &'a mut Slot<W>,
+}
+
+impl<W> Steps<'_, W> {
+    /// Waits until step `i` is done, running unclaimed steps here meanwhile (the steps are
+    /// claimed from the end of the horizon, so a backward sweep behind them waits little);
+    /// `false` if a step failed (the fork-join then returns the earliest failed step's error),
+    /// and whatever `i`'s outputs are then, they must not be read.
+    pub(crate) fn wait_for(&mut self, i: usize) -> bool {
+        loop {
+            if self.claims.done[i].load(Ordering::Acquire) {
+                return true;
+            }
+            if self.claims.failed.load(Ordering::Acquire) {
+                return false;
+            }
+            if !self.claims.run_one(0, self.slot) {
+                std::hint::spin_loop();
+            }
+        }
+    }
+}
+
+/// The steps of one fork-join: claimed one at a time, from the last.
+struct Claims<'a, W> {
+    next: AtomicUsize,
+    n: usize,
+    f: &'a StepFn<'a, W>,
+    done: &'a [AtomicBool],
+    failed: &'a AtomicBool,
+}
+
+impl<W> Claims<'_, W> {
+    /// Claims the next step and runs it on thread `t`; `false` if none was left. A failed
+    /// step's error is kept in `slot` if it is the earliest the slot has seen; a step that
+    /// fails or panics marks the fork-join failed, so that nobody waits for it.
+    fn run_one(&self, t: usize, slot: &mut Slot<W>) -> bool {
+        let claim = self.next.fetch_add(1, Ordering::Relaxed);
+        if claim >= self.n {
+            return false;
+        }
+        let i = self.n - 1 - claim;
+        let unwinding = FailOnUnwind(self.failed);
+        match (self.f)(t, slot, i) {
+            Ok(()) => self.done[i].store(true, Ordering::Release),
+            Err(e) => {
+                if slot.error.as_ref().is_none_or(|(j, _)| i < *j) {
+                    slot.error = Some((i, e));
+                }
+                self.failed.store(true, Ordering::Release);
+            }
+        }
+        std::mem::forget(unwinding);
+        true
+    }
+}
+
+/// Marks the fork-join failed when dropped, which only happens if its step panicked.
+struct FailOnUnwind<'a>(&'a AtomicBool);
+
+impl Drop for FailOnUnwind<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
 }
 
 impl<D: DiscreteDynamics> Workers<D> {
-    /// `threads` workers for `dynamics` (1: no extra thread).
-    pub(crate) fn new(dynamics: &D, threads: usize) -> Result<Self> {
+    /// `threads` workers for `dynamics` (1: no extra thread), for fork-joins over at most
+    /// `steps` steps.
+    pub(crate) fn new(dynamics: &D, threads: usize, steps: usize) -> Result<Self> {
         let slots = (0..threads)
             .map(|_| Ok(Mutex::new(Slot { ws: dynamics.workspace()?, x_next: vec![0.0; dynamics.nx()], error: None })))
             .collect::<Result<Vec<_>>>()?;
         let pool = if threads > 1 { Some(ForkJoin::new(threads)?) } else { None };
-        Ok(Workers { pool, slots })
+        let done = (0..steps).map(|_| AtomicBool::new(false)).collect();
+        Ok(Workers { pool, slots, done, failed: AtomicBool::new(false) })
     }
 
     /// The caller's workspace (slot 0), for what runs on the caller's thread alone: rollouts.
@@ -265,45 +344,42 @@ impl<D: DiscreteDynamics> Workers<D> {
     }
 
     /// Runs `f(t, slot, i)` for every step `i < n`, each claimed exactly once from a counter
-    /// by one of the threads (`t`, with its slot); the error of the earliest step that failed,
-    /// whatever the threads. A thread stops at its first error (its steps increase, so that is
-    /// its earliest); the others go on, so every earlier step is done by someone.
+    /// (from the last step down) by one of the threads (`t`, with its slot); the error of the
+    /// earliest step that failed, whatever the threads (a thread goes on after a failed step,
+    /// so every step is run by someone).
     pub(crate) fn for_each_step(&self, n: usize, f: &StepFn<'_, D::Workspace>) -> Result<()> {
-        self.for_each_step_after(&mut || Ok(()), n, f)
+        self.for_each_step_after(&mut |_| Ok(()), n, f)
     }
 
     /// [`Self::for_each_step`], the caller running `first` before it claims steps, while the
     /// other threads start on them: work that is not shared out step by step (the tasks'
-    /// derivatives, which use the tasks' own workspaces) overlaps theirs. The error of the
-    /// earliest failed step if any, else `first`'s.
+    /// derivatives, which use the tasks' own workspaces; a sweep backwards over the steps'
+    /// outputs, which waits for each with [`Steps::wait_for`]) overlaps theirs. The error of
+    /// the earliest failed step if any, else `first`'s.
     pub(crate) fn for_each_step_after(
         &self,
-        first: &mut (dyn FnMut() -> Result<()> + Send),
+        first: &mut (dyn FnMut(&mut Steps<'_, D::Workspace>) -> Result<()> + Send),
         n: usize,
         f: &StepFn<'_, D::Workspace>,
     ) -> Result<()> {
+        assert!(n <= self.done.len(), "{n} steps for workers built for {}", self.done.len());
         for slot in &self.slots {
             lock(slot).error = None;
         }
-        let next = AtomicUsize::new(0);
+        for d in &self.done[..n] {
+            d.store(false, Ordering::Relaxed);
+        }
+        self.failed.store(false, Ordering::Relaxed);
+        let claims = Claims { next: AtomicUsize::new(0), n, f, done: &self.done, failed: &self.failed };
         let first = Mutex::new((first, Ok(())));
         self.run(&|t| {
+            let mut slot = lock(&self.slots[t]);
             if t == 0 {
                 let mut guard = lock(&first);
                 let (run, result) = &mut *guard;
-                *result = run();
+                *result = run(&mut Steps { claims: &claims, slot: &mut slot });
             }
-            let mut slot = lock(&self.slots[t]);
-            loop {
-                let i = next.fetch_add(1, Ordering::Relaxed);
-                if i >= n {
-                    return;
-                }
-                if let Err(e) = f(t, &mut slot, i) {
-                    slot.error = Some((i, e));
-                    return;
-                }
-            }
+            while claims.run_one(t, &mut slot) {}
         });
         let mut earliest: Option<(usize, Error)> = None;
         for slot in &self.slots {
@@ -348,6 +424,17 @@ impl<'a, T> Disjoint<'a, T> {
         // SAFETY: in range (above), and unaliased by the caller's contract.
         unsafe { &mut *self.ptr.add(i) }
     }
+
+    /// Element `i`, to read, for as long as the items stay borrowed (panics if out of range).
+    ///
+    /// # Safety
+    /// Nobody may write element `i` any more: call it only once its step is done
+    /// ([`Steps::wait_for`] returned `true`).
+    pub(crate) unsafe fn done(&self, i: usize) -> &'a T {
+        assert!(i < self.len, "step {i} of {}", self.len);
+        // SAFETY: in range (above), and no longer written by the caller's contract.
+        unsafe { &*self.ptr.add(i) }
+    }
 }
 
 #[cfg(test)]
@@ -384,14 +471,14 @@ mod tests {
         use nalgebra::{DMatrix, DVector};
         let sys = LinearSystem::new(DMatrix::identity(2, 2), DMatrix::identity(2, 1), DVector::zeros(2)).unwrap();
         for threads in [1, 3] {
-            let workers = Workers::new(&sys, threads).unwrap();
+            let workers = Workers::new(&sys, threads, 40).unwrap();
             let done: Vec<AtomicUsize> = (0..40).map(|_| AtomicUsize::new(0)).collect();
             let (mut runs, mut on) = (0, None);
             let step = |_: usize, _: &mut Slot<_>, i: usize| -> Result<()> {
                 done[i].fetch_add(1, Ordering::Relaxed);
                 Ok(())
             };
-            let mut first = || -> Result<()> {
+            let mut first = |_: &mut Steps<'_, _>| -> Result<()> {
                 runs += 1;
                 on = Some(std::thread::current().id());
                 Err(Error::invalid("first", "fails"))
@@ -408,8 +495,84 @@ mod tests {
                     Ok(())
                 }
             };
-            let result = workers.for_each_step_after(&mut || Err(Error::invalid("first", "fails")), 40, &failing);
+            let result = workers.for_each_step_after(&mut |_| Err(Error::invalid("first", "fails")), 40, &failing);
             assert!(matches!(result, Err(Error::Numerical { .. })), "{threads} threads: {result:?}");
+        }
+    }
+
+    #[test]
+    fn a_sweep_in_the_first_job_sees_every_step_done_and_a_failed_step_ends_its_wait() {
+        use crate::dynamics::LinearSystem;
+        use nalgebra::{DMatrix, DVector};
+        let sys = LinearSystem::new(DMatrix::identity(2, 2), DMatrix::identity(2, 1), DVector::zeros(2)).unwrap();
+        for threads in [1, 2, 3] {
+            let workers = Workers::new(&sys, threads, 60).unwrap();
+            for _ in 0..20 {
+                let written: Vec<AtomicUsize> = (0..60).map(|_| AtomicUsize::new(0)).collect();
+                let step = |_: usize, _: &mut Slot<_>, i: usize| -> Result<()> {
+                    written[i].store(i + 1, Ordering::Relaxed);
+                    Ok(())
+                };
+                let mut seen = Vec::with_capacity(60);
+                let mut sweep = |steps: &mut Steps<'_, _>| -> Result<()> {
+                    for i in (0..60).rev() {
+                        assert!(steps.wait_for(i), "{threads} threads: step {i} never done");
+                        seen.push(written[i].load(Ordering::Relaxed));
+                    }
+                    Ok(())
+                };
+                workers.for_each_step_after(&mut sweep, 60, &step).unwrap();
+                assert_eq!(
+                    seen,
+                    (1..=60).rev().collect::<Vec<_>>(),
+                    "{threads} threads: a step's output before it was done"
+                );
+            }
+            // A failed step: the wait for it (or a later one) returns false instead of hanging,
+            // and the step's error is the fork-join's.
+            let failing = |_: usize, _: &mut Slot<_>, i: usize| -> Result<()> {
+                if i == 30 {
+                    Err(Error::Numerical { what: "step".into(), message: "30".into() })
+                } else {
+                    Ok(())
+                }
+            };
+            let mut waited = None;
+            let mut sweep = |steps: &mut Steps<'_, _>| -> Result<()> {
+                waited = (0..60).rev().find(|&i| !steps.wait_for(i));
+                Ok(())
+            };
+            let result = workers.for_each_step_after(&mut sweep, 60, &failing);
+            assert!(matches!(&result, Err(Error::Numerical { message, .. }) if message == "30"), "{result:?}");
+            assert!(
+                waited.is_some_and(|i| i <= 30),
+                "{threads} threads: the sweep went past the failed step: {waited:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_panicking_step_does_not_leave_the_first_job_waiting() {
+        use crate::dynamics::LinearSystem;
+        use nalgebra::{DMatrix, DVector};
+        let sys = LinearSystem::new(DMatrix::identity(2, 2), DMatrix::identity(2, 1), DVector::zeros(2)).unwrap();
+        for threads in [1, 2] {
+            let workers = Workers::new(&sys, threads, 10).unwrap();
+            let panicking = |_: usize, _: &mut Slot<_>, i: usize| -> Result<()> {
+                assert!(i != 5, "step 5 fails");
+                Ok(())
+            };
+            let caught = catch_unwind(AssertUnwindSafe(|| {
+                workers.for_each_step_after(
+                    &mut |steps| {
+                        (0..10).rev().all(|i| steps.wait_for(i));
+                        Ok(())
+                    },
+                    10,
+                    &panicking,
+                )
+            }));
+            assert!(caught.is_err(), "{threads} threads: the panic was lost");
         }
     }
 

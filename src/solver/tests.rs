@@ -469,7 +469,7 @@ fn the_lagrangian_multipliers_make_the_effort_stationary_at_the_lexicographic_op
     ) * &sens;
     let effort_weight = lq.specs[2].w;
     let mut problem = lq.problem();
-    let workers = Workers::new(&problem.dynamics, 1).unwrap();
+    let workers = Workers::new(&problem.dynamics, 1, n).unwrap();
     let mut lin = Linearization::new(&problem, true);
     let mut lag = Lagrangian::new(nx, nu, n, 1);
     let optimum = lq.lexicographic_optimum();
@@ -484,7 +484,14 @@ fn the_lagrangian_multipliers_make_the_effort_stationary_at_the_lexicographic_op
         lin.compute(&mut problem, &workers, &traj).unwrap();
         let x_n = traj.states[n].as_slice().to_vec();
         assert!(lag
-            .multipliers(&mut problem.tasks, &x_n, &lin.fx, &lin.fu, lin.running[2].as_deref(), &lin.final_[2])
+            .multipliers(
+                &mut problem.tasks,
+                &x_n,
+                n,
+                &mut |i| Some((&lin.fx[i], &lin.fu[i])),
+                lin.running[2].as_deref(),
+                &lin.final_[2]
+            )
             .unwrap());
         let gradient = &u * (2.0 * effort_weight);
         let residual = &gradient + sens.transpose() * &lag.final_costate;
