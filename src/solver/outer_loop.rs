@@ -28,6 +28,21 @@ const TRUSTED_REGULARIZATION: f64 = 1e-6;
 /// falls back to Gauss-Newton (`Settings::lagrangian_curvature`).
 const CURVATURE_HALVINGS: usize = 4;
 
+/// The lowest task's Lagrangian curvature carries its weight from one iteration to the next as
+/// a trust in its model: after an accepted iteration in which the lowest task's step was
+/// shorter than this (its model promised far more than the line search found), the next
+/// linearization starts from half the weight that iteration used, after a longer step from
+/// twice it (up to 1), after a rejected one from 1. Measured on Table I's 100 trials per test against a weight of 1 at every
+/// linearization: the full curvature left the pulled models barely positive on their range,
+/// and their steps were cut to 1/256-1/128 for several iterations in a row (nominal Test 2:
+/// iterations 9-16, 10-13 rollouts each); with the carried weight Tests 1 and 2 end at efforts
+/// 0.3% lower on average (up to 3.3% in a trial, the reaches unchanged), Test 1's first 10
+/// trials within 1% of their IPOPT references in 7 instead of 2, and Test 3 converges in 20.2
+/// iterations instead of 22.8 (largest 67 instead of 158). A threshold of 0.25 took Tests 1
+/// and 2 to 46.6 and 51.2 iterations (largest 133 and 152); 0.05 kept a third of the efforts'
+/// gain, and a floor of `2^-CURVATURE_HALVINGS` under the halved weight half of Test 2's.
+const CURVATURE_SHORT_STEP: f64 = 0.1;
+
 /// The final pull's target raises its regularization after an accepted step shorter than
 /// `TARGET_STEP_RAISE` and keeps it after one shorter than `TARGET_STEP_RELAX` (Crocoddyl's
 /// rule, after its `th_stepInc` and `th_stepDec`): a target on the final velocities (the
@@ -414,7 +429,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         if let Some(lag) = &mut self.lin.lagrangian {
             let higher = 0..low;
             lag.active = near && running && !locked && !higher.is_empty() && !any_unmet(&self.costs, &higher, tol);
-            lag.weight = 1.0;
+            lag.weight = match self.log.last() {
+                Some(e) if e.accepted && e.curvature > 0.0 && e.steps[low] < CURVATURE_SHORT_STEP => 0.5 * e.curvature,
+                Some(e) if e.accepted && e.curvature > 0.0 => (2.0 * e.curvature).min(1.0),
+                _ => 1.0,
+            };
         }
     }
 
