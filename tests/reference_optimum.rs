@@ -229,9 +229,9 @@ fn the_target_descent_ends_the_conflicting_tests_at_a_lexicographic_optimum() {
     // downhill for the effort, and pulls again (the target's descent, docs/hddp-derivation.md
     // 6.7). The independent check: the IPOPT cascade started from HDDP's solution
     // (`tests/reference/from_hddp/`, the starts in `starts/`) finds the local lexicographic
-    // optimum nearest it. Measured: Test 1 converges after 43 iterations at effort 0.7497 (the
+    // optimum nearest it. Measured: Test 1 converges after 47 iterations at effort 0.7497 (the
     // cascade from there: 0.7490; without the descent 0.8654; the reference from the paper's
-    // start, in another basin of the right shoulder's yaw: 0.684), Test 2 after 51 at 0.7501
+    // start, in another basin of the right shoulder's yaw: 0.684), Test 2 after 49 at 0.7501
     // (the cascade: 0.7504, the reference from the paper's start: 0.7505; without: 0.8635).
     // The reaches are the pull's, as without the descent (Test 2's task 3 0.13% above the
     // references', which spend task 2's tolerance on it).
@@ -257,6 +257,21 @@ fn the_target_descent_ends_the_conflicting_tests_at_a_lexicographic_optimum() {
             solution.costs[last],
             held.costs[last]
         );
+    }
+}
+
+#[test]
+fn with_the_curvatures_weight_carried_test1s_trials_reach_their_references() {
+    // Table I's Test 1 trials 6 and 9 (`tests/reference/tables/`): with the curvature's weight
+    // reset to 1 at every linearization their pulled models were barely positive, the effort's
+    // steps were cut to 1/256 for iterations on end, and the descent ended 2.9% and 2.8% above
+    // the IPOPT references; with the weight carried between iterations (halved after a short
+    // effort step, docs/hddp-derivation.md 6.8) both end within 0.25% of them.
+    for name in ["tables/test1_trial6", "tables/test1_trial9"] {
+        let (spec, reference) = load(name);
+        let solution = spec.solve().unwrap();
+        assert_eq!(solution.status, hddp::solver::Status::Converged, "{name}");
+        assert_at_reference(name, &solution, &spec, &reference, 0.01);
     }
 }
 
