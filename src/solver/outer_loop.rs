@@ -40,7 +40,9 @@ const CURVATURE_HALVINGS: usize = 4;
 /// trials within 1% of their IPOPT references in 7 instead of 2, and Test 3 converges in 20.2
 /// iterations instead of 22.8 (largest 67 instead of 158). A threshold of 0.25 took Tests 1
 /// and 2 to 46.6 and 51.2 iterations (largest 133 and 152); 0.05 kept a third of the efforts'
-/// gain, and a floor of `2^-CURVATURE_HALVINGS` under the halved weight half of Test 2's.
+/// gain, a floor of `2^-CURVATURE_HALVINGS` under the halved weight half of Test 2's, and
+/// keeping the weight after steps of 0.1-0.5 (doubling it only after longer ones) took Tests 1
+/// and 2 to 45.9 and 51.0 iterations.
 const CURVATURE_SHORT_STEP: f64 = 0.1;
 
 /// The final pull's target raises its regularization after an accepted step shorter than
