@@ -44,9 +44,12 @@ pub(crate) struct Lagrangian {
     nu: usize,
     /// Whether this linearization has the curvature (set by the solver before it).
     pub(crate) active: bool,
-    /// The factor of the added curvature, 1 unless the solver halved it to keep the lowest
-    /// task's model positive on its range.
+    /// The factor of the added curvature: the trust the solver carries from one iteration to
+    /// the next, halved by a pass that found the lowest task's model not positive on its range.
     pub(crate) weight: f64,
+    /// The weight of the last halving when the pass fell back to Gauss-Newton (0 otherwise):
+    /// the trust the next linearization starts from.
+    pub(crate) fallback_weight: f64,
     /// `J_x^T nu`: the constraints' part of the Lagrangian's costate at `x_N`.
     pub(crate) final_costate: DVector<f64>,
     /// Per step `i`: the Lagrangian's adjoint at the next step, `lambda_{i+1}`.
@@ -86,6 +89,7 @@ impl Lagrangian {
             nx,
             nu,
             active: false,
+            fallback_weight: 0.0,
             weight: 1.0,
             final_costate: DVector::zeros(nx),
             adjoints: vec![DVector::zeros(nx); horizon],

@@ -31,8 +31,12 @@ const CURVATURE_HALVINGS: usize = 4;
 /// The lowest task's Lagrangian curvature carries its weight from one iteration to the next as
 /// a trust in its model: after an accepted iteration in which the lowest task's step was
 /// shorter than this (its model promised far more than the line search found), the next
-/// linearization starts from half the weight that iteration used, after a longer step from
-/// twice it (up to 1), after a rejected one from 1. Measured on Table I's 100 trials per test against a weight of 1 at every
+/// linearization starts from half the weight that iteration used (or fell back to Gauss-Newton
+/// from), after a longer step from twice it (up to 1), after one in which the lowest task took
+/// no step from the same; from 1 at a solve's start, after a restart of the hierarchy (the pull
+/// began, ended or moved its target; the lock was set) and after an iteration without the
+/// curvature. (A rejected iteration keeps its linearization, and its weight, for the next pass.)
+/// Measured on Table I's 100 trials per test against a weight of 1 at every
 /// linearization: the full curvature left the pulled models barely positive on their range,
 /// and their steps were cut to 1/256-1/128 for several iterations in a row (nominal Test 2:
 /// iterations 9-16, 10-13 rollouts each); with the carried weight Tests 1 and 2 end at efforts
@@ -104,6 +108,10 @@ pub struct Solver<D: DiscreteDynamics, B: BackwardPass> {
     search: LineSearch,
     /// Whether the tasks above the lowest have settled (see `Around::settled`).
     settled: bool,
+    /// Whether the hierarchy or its regularization restarted since the last linearization (a
+    /// pull began, ended or moved its target; the lock was set): the curvature's carried
+    /// weight starts again from 1 (`CURVATURE_SHORT_STEP`).
+    curvature_restarts: bool,
     /// The lowest cost of every task in this solve.
     lowest: Vec<f64>,
     /// The predictions of the last solved backward pass.
@@ -143,6 +151,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             policy,
             search: LineSearch::new(&problem, settings.euler_structure),
             settled: false,
+            curvature_restarts: true,
             lowest: vec![f64::INFINITY; tasks],
             stats: vec![TaskStats::default(); tasks],
             lambda: vec![Schedule::new(settings.lambda_init, settings.lambda_min); tasks],
@@ -206,6 +215,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.lambda.iter_mut().for_each(|s| *s = Schedule::new(0.0, settings.lambda_min));
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
         self.linearized = false;
+        self.curvature_restarts = true;
         Ok(())
     }
 
@@ -225,6 +235,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.lambda.iter_mut().for_each(|s| *s = Schedule::new(settings.lambda_init, floor));
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
         self.linearized = false;
+        self.curvature_restarts = true;
         // The tasks may have changed (the pull swaps them): the multipliers' buffers follow.
         if let Some(lag) = &mut self.lin.lagrangian {
             lag.fit(&self.problem.tasks);
@@ -428,12 +439,25 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let running = self.problem.tasks.last().is_some_and(|t| t.timing().running());
         let low = self.costs.len() - 1;
         let near = self.pulling() || self.log.last().is_some_and(|e| e.predicted[low] <= CURVATURE_NEAR * e.costs[low]);
+        let restarted = std::mem::take(&mut self.curvature_restarts);
         if let Some(lag) = &mut self.lin.lagrangian {
             let higher = 0..low;
             lag.active = near && running && !locked && !higher.is_empty() && !any_unmet(&self.costs, &higher, tol);
+            // The last weight the passes tried: the one used, or the one they fell back from.
+            let tried =
+                self.log.last().map_or(0.0, |e| if e.curvature > 0.0 { e.curvature } else { lag.fallback_weight });
+            lag.fallback_weight = 0.0;
             lag.weight = match self.log.last() {
-                Some(e) if e.accepted && e.curvature > 0.0 && e.steps[low] < CURVATURE_SHORT_STEP => 0.5 * e.curvature,
-                Some(e) if e.accepted && e.curvature > 0.0 => (2.0 * e.curvature).min(1.0),
+                Some(e) if e.accepted && tried > 0.0 && !restarted => {
+                    let step = e.steps[low];
+                    if step == 0.0 {
+                        tried // the lowest task had nothing to gain: no evidence either way
+                    } else if step < CURVATURE_SHORT_STEP {
+                        0.5 * tried
+                    } else {
+                        (2.0 * tried).min(1.0)
+                    }
+                }
                 _ => 1.0,
             };
         }
@@ -595,6 +619,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             halvings += 1;
             lag.weight *= 0.5;
             lag.active = halvings <= CURVATURE_HALVINGS;
+            if !lag.active {
+                lag.fallback_weight = lag.weight;
+            }
             outcome = self.backward.run(&self.lin, &self.reg, &self.settings, &mut self.policy)?;
         }
         Ok(outcome)
@@ -757,10 +784,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             return false;
         }
         // The pass below may halve the lowest task's curvature; the solve keeps its own.
-        let curvature = self.lin.lagrangian.as_ref().map(|l| (l.weight, l.active));
+        let curvature = self.lin.lagrangian.as_ref().map(|l| (l.weight, l.active, l.fallback_weight));
         let outcome = self.pass(true);
-        if let (Some(lag), Some((weight, active))) = (self.lin.lagrangian.as_mut(), curvature) {
-            (lag.weight, lag.active) = (weight, active);
+        if let (Some(lag), Some((weight, active, fallback))) = (self.lin.lagrangian.as_mut(), curvature) {
+            (lag.weight, lag.active, lag.fallback_weight) = (weight, active, fallback);
         }
         // A pass that fails here decides nothing: the solve goes on as without the check.
         if !matches!(outcome, Ok(BackwardOutcome::Solved)) {

@@ -261,6 +261,8 @@ impl<W> Steps<'_, W> {
     /// `false` if a step failed (the fork-join then returns the earliest failed step's error),
     /// and whatever `i`'s outputs are then, they must not be read.
     pub(crate) fn wait_for(&mut self, i: usize) -> bool {
+        assert!(i < self.claims.n, "step {i} of a fork-join over {}", self.claims.n);
+        let mut looks = 0u32;
         loop {
             if self.claims.done[i].load(Ordering::Acquire) {
                 return true;
@@ -269,7 +271,14 @@ impl<W> Steps<'_, W> {
                 return false;
             }
             if !self.claims.run_one(0, self.slot) {
-                std::hint::spin_loop();
+                // Step i is another thread's: watch, yielding now and then (that thread may
+                // be waiting for a core).
+                looks = looks.wrapping_add(1);
+                if looks.is_multiple_of(64) {
+                    std::thread::yield_now();
+                } else {
+                    std::hint::spin_loop();
+                }
             }
         }
     }
@@ -289,6 +298,10 @@ impl<W> Claims<'_, W> {
     /// step's error is kept in `slot` if it is the earliest the slot has seen; a step that
     /// fails or panics marks the fork-join failed, so that nobody waits for it.
     fn run_one(&self, t: usize, slot: &mut Slot<W>) -> bool {
+        // Looked at first, so that a waiting caller does not keep incrementing the counter.
+        if self.next.load(Ordering::Relaxed) >= self.n {
+            return false;
+        }
         let claim = self.next.fetch_add(1, Ordering::Relaxed);
         if claim >= self.n {
             return false;
@@ -355,7 +368,8 @@ impl<D: DiscreteDynamics> Workers<D> {
     /// other threads start on them: work that is not shared out step by step (the tasks'
     /// derivatives, which use the tasks' own workspaces; a sweep backwards over the steps'
     /// outputs, which waits for each with [`Steps::wait_for`]) overlaps theirs. The error of
-    /// the earliest failed step if any, else `first`'s.
+    /// the earliest failed step if any, else `first`'s. One fork-join at a time: the steps'
+    /// flags are the workers' (the solver that owns them calls it from one thread).
     pub(crate) fn for_each_step_after(
         &self,
         first: &mut (dyn FnMut(&mut Steps<'_, D::Workspace>) -> Result<()> + Send),
@@ -430,7 +444,10 @@ impl<'a, T> Disjoint<'a, T> {
     /// # Safety
     /// Nobody may write element `i` any more: call it only once its step is done
     /// ([`Steps::wait_for`] returned `true`).
-    pub(crate) unsafe fn done(&self, i: usize) -> &'a T {
+    pub(crate) unsafe fn done(&self, i: usize) -> &'a T
+    where
+        T: Sync,
+    {
         assert!(i < self.len, "step {i} of {}", self.len);
         // SAFETY: in range (above), and no longer written by the caller's contract.
         unsafe { &*self.ptr.add(i) }

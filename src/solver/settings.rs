@@ -178,7 +178,8 @@ pub struct Settings {
     /// by the Lagrangian's adjoint, Newton's terms (`docs/hddp-derivation.md` section 6.8),
     /// exact where the dynamics have them ([`crate::dynamics::DiscreteDynamics::curvature`]: the
     /// generated robots), else by central differences of the exact Jacobians.
-    /// Halved where it leaves the task's model indefinite, Gauss-Newton after four halvings.
+    /// Halved where it leaves the task's model indefinite, Gauss-Newton after four halvings;
+    /// its weight is carried between iterations, halved after a short step of the task (6.8).
     /// With met reaches the constraints' own curvature joins it (`nu . d2r/dx_N2`, zero for the
     /// final pull's target); outside the pull only near the task's optimum. HDDP's pass only (iLQR and dense POC
     /// ignore it). On by default: it shortens the pulled phase of the paper's conflicting tests

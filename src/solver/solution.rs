@@ -82,7 +82,8 @@ pub struct IterationLog {
     /// plot of the tasks' convergence needs).
     pub task_costs: Vec<f64>,
     /// The weight of the lowest task's Lagrangian curvature in this iteration's backward pass
-    /// (`Settings::lagrangian_curvature`): 1, halved where it left the task's model indefinite,
+    /// (`Settings::lagrangian_curvature`): the trust carried from the iterations before (at most 1,
+    /// halved after a short step of the lowest task), halved where it left the task's model indefinite,
     /// 0 for Gauss-Newton.
     pub curvature: f64,
 }
