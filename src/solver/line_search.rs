@@ -231,9 +231,11 @@ impl LineSearch {
             // restoration made there (so only after exactly one).
             let overshot = restored
                 && judged == Verdict::Worse
+                && settings.retry_level > 0.0
+                && settings.corrections == 1
                 && (0..tasks - 1)
                     .all(|k| !above_bound(self.trial_costs[k], at.nominal_costs[k], at.lowest[k], settings));
-            if overshot && settings.retry_level > 0.0 && settings.corrections == 1 {
+            if overshot {
                 std::mem::swap(&mut self.trial, &mut self.corrected);
                 std::mem::swap(&mut self.trial_costs, &mut self.corrected_costs);
                 if self.restore(problem, workers, &mut at, tasks - 2, settings.retry_level, false, settings)? {

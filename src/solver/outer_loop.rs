@@ -444,11 +444,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             let higher = 0..low;
             lag.active = near && running && !locked && !higher.is_empty() && !any_unmet(&self.costs, &higher, tol);
             // The last weight the passes tried: the one used, or the one they fell back from.
-            let tried =
-                self.log.last().map_or(0.0, |e| if e.curvature > 0.0 { e.curvature } else { lag.fallback_weight });
-            lag.fallback_weight = 0.0;
-            lag.weight = match self.log.last() {
-                Some(e) if e.accepted && tried > 0.0 && !restarted => {
+            let fallback = std::mem::take(&mut lag.fallback_weight);
+            let last = self.log.last().filter(|e| e.accepted && !restarted);
+            let tried = last.map_or(0.0, |e| if e.curvature > 0.0 { e.curvature } else { fallback });
+            lag.weight = match last {
+                Some(e) if tried > 0.0 => {
                     let step = e.steps[low];
                     if step == 0.0 {
                         tried // the lowest task had nothing to gain: no evidence either way

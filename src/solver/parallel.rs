@@ -198,16 +198,23 @@ fn spin_for_job(shared: &Shared, seen: u64) {
     let start = Instant::now();
     let mut looks = 0u32;
     while shared.posted.load(Ordering::Acquire) == seen {
-        looks = looks.wrapping_add(1);
-        if looks.is_multiple_of(64) {
-            if start.elapsed() >= SPIN_BEFORE_PARKING {
-                return;
-            }
-            std::thread::yield_now();
-        } else {
-            std::hint::spin_loop();
+        if spin(&mut looks) && start.elapsed() >= SPIN_BEFORE_PARKING {
+            return;
         }
     }
+}
+
+/// One look of a spin-wait: `sched_yield` every 64th look (the awaited thread may be waiting
+/// for a core), a spin-loop hint otherwise; `true` when it yielded.
+fn spin(looks: &mut u32) -> bool {
+    *looks = looks.wrapping_add(1);
+    let yielded = looks.is_multiple_of(64);
+    if yielded {
+        std::thread::yield_now();
+    } else {
+        std::hint::spin_loop();
+    }
+    yielded
 }
 
 impl Drop for ForkJoin {
@@ -271,14 +278,7 @@ impl<W> Steps<'_, W> {
                 return false;
             }
             if !self.claims.run_one(0, self.slot) {
-                // Step i is another thread's: watch, yielding now and then (that thread may
-                // be waiting for a core).
-                looks = looks.wrapping_add(1);
-                if looks.is_multiple_of(64) {
-                    std::thread::yield_now();
-                } else {
-                    std::hint::spin_loop();
-                }
+                spin(&mut looks); // step i is another thread's
             }
         }
     }
