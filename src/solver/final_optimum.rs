@@ -73,6 +73,27 @@ const DESCENT_SHORTEST: f64 = 1e-3;
 const DESCENT_PIN: f64 = 1e-4;
 const LEVEL_MARGIN: f64 = 0.5;
 
+/// How much lower (relative) a task's cost must be for a second static solve's result to
+/// replace the first's ([`FinalOptimum::solve`]): the trajectory reaches the static optimum's
+/// unmet costs only to about 0.1-0.2% (Table I's Test 2 against its references).
+const SECOND_SOLVE_MARGIN: f64 = 1e-3;
+
+/// Whether the block's costs `a` are lexicographically lower than `b`: the first task whose
+/// costs differ by more than `tol_abs` and [`SECOND_SOLVE_MARGIN`] of `b`'s (two costs within
+/// `tol_abs` count as equal) is lower in `a`.
+fn lexicographically_lower(a: &[f64], b: &[f64], tol_abs: f64) -> bool {
+    for (&x, &y) in a.iter().zip(b) {
+        if !(x.is_finite() && y.is_finite()) {
+            return x.is_finite() && !y.is_finite();
+        }
+        if (x < tol_abs && y < tol_abs) || (x - y).abs() <= tol_abs.max(SECOND_SOLVE_MARGIN * y) {
+            continue;
+        }
+        return x < y;
+    }
+    false
+}
+
 /// Halvings of a descent's level correction whose cost did not fall.
 const CORRECTION_HALVINGS: usize = 8;
 
@@ -146,6 +167,9 @@ pub(crate) struct FinalOptimum {
     levels: Vec<f64>,
     /// Newton iterations of the last solve.
     pub(crate) iterations: usize,
+    /// A first solve's result and the block's costs there, while a second one runs.
+    first: DVector<f64>,
+    first_costs: Vec<f64>,
 }
 
 impl FinalOptimum {
@@ -195,6 +219,8 @@ impl FinalOptimum {
             free_dims: 0,
             levels: vec![0.0; lens.len()],
             iterations: 0,
+            first: DVector::zeros(nx),
+            first_costs: vec![0.0; lens.len()],
             block,
         }
     }
@@ -207,6 +233,17 @@ impl FinalOptimum {
 
     /// The static lexicographic optimum of the block nearest `x0`, written into `out`; tasks
     /// within `tol_abs` at `x0` are the constraints. Never lexicographically worse than `x0`.
+    ///
+    /// A solve that spends its `ITERATIONS` is done again with every task met on the way a
+    /// constraint at once ([`Self::passes`]), and the second result kept if it is
+    /// lexicographically lower ([`lexicographically_lower`]). Measured on Table I's 300 trials:
+    /// 10 first solves spent their iterations, a task met on the way held under its bound as
+    /// an objective while the tasks below crept along that bound (Test 1 trial 0: task 2 5.1%
+    /// above the IPOPT cascade's stage optimum, which the second solve reaches in 25). Making
+    /// such a task a constraint at once in every solve reaches the same costs at other points
+    /// of the static optima, from which the target's descent ends the nominal Test 1's effort
+    /// 2.7% higher (0.7698) and the nominal at-rest Test 2's 1.85 times higher (9.84), Table
+    /// I's means within 0.05%.
     pub(crate) fn solve(
         &mut self,
         tasks: &mut [Box<dyn Task>],
@@ -214,6 +251,27 @@ impl FinalOptimum {
         tol_abs: f64,
         out: &mut DVector<f64>,
     ) -> Result<()> {
+        self.passes(tasks, x0, tol_abs, false)?;
+        if self.iterations >= ITERATIONS {
+            let spent = self.iterations;
+            self.first.copy_from(&self.x);
+            self.first_costs.copy_from_slice(&self.costs);
+            self.passes(tasks, x0, tol_abs, true)?;
+            if !lexicographically_lower(&self.costs, &self.first_costs, tol_abs) {
+                self.x.copy_from(&self.first);
+                self.costs.copy_from_slice(&self.first_costs);
+            }
+            self.iterations += spent;
+        }
+        out.copy_from(&self.x);
+        Ok(())
+    }
+
+    /// The hierarchical Newton iterations of [`Self::solve`] from `x0`, in passes: a task met
+    /// on the way is a constraint from the next pass on, with its multipliers in the curvature
+    /// of the tasks below; with `at_once`, such a task ends its pass at once, else the pass
+    /// goes on until no task falls.
+    fn passes(&mut self, tasks: &mut [Box<dyn Task>], x0: &DVector<f64>, tol_abs: f64, at_once: bool) -> Result<()> {
         self.x.copy_from(x0);
         self.iterations = 0;
         for pass in 0..PASSES {
@@ -231,18 +289,20 @@ impl FinalOptimum {
                 self.iterations += 1;
                 self.targets(tol_abs);
                 self.newton_step(tasks, PIN)?;
-                if !self.search(tasks, tol_abs)? {
+                if !self.search(tasks, tol_abs)? || (at_once && self.met_on_the_way(tol_abs)) {
                     break;
                 }
             }
-            // A task met on the way is a constraint from now on: another pass, with its
-            // multipliers in the curvature of the tasks below.
-            if !(0..self.met.len()).any(|p| !self.met[p] && self.costs[p] < tol_abs) {
+            if !self.met_on_the_way(tol_abs) {
                 break;
             }
         }
-        out.copy_from(&self.x);
         Ok(())
+    }
+
+    /// Whether a task unmet at the start of this pass is within `tol_abs` now.
+    fn met_on_the_way(&self, tol_abs: f64) -> bool {
+        (0..self.met.len()).any(|p| !self.met[p] && self.costs[p] < tol_abs)
     }
 
     /// Whether a task of the block is outside `tol_abs` at the last solve's optimum: the
@@ -865,5 +925,37 @@ pub(crate) mod tests {
             }
             assert!(optimum.unmet(tol_abs), "{name}: task 2 conflicts with task 1");
         }
+    }
+
+    #[test]
+    fn a_solve_that_spends_its_iterations_is_done_again_with_the_met_tasks_as_constraints() {
+        // Table I's Test 1 trial 0, from where HDDP's first iteration ends (no reach met):
+        // task 1 is met after about 20 Newton iterations. The first solve's pass goes on with it
+        // as an objective held under its bound, creeps along that bound and spends the 100
+        // iterations with task 2 at 2.479e-2, 5.1% above the IPOPT cascade's stage optimum;
+        // the second, with task 1 a constraint as soon as it is met (its multipliers in task
+        // 2's curvature), reaches that optimum in 25 more.
+        let dir = format!("{}/tests/reference/tables", env!("CARGO_MANIFEST_DIR"));
+        let text = std::fs::read_to_string(format!("{dir}/test1_trial0.toml")).unwrap();
+        let mut spec = parse(&text).unwrap().resolve(Overrides::default()).unwrap();
+        let path = format!("{dir}/test1_trial0.json");
+        let reference: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let optimum2 = reference["stages"][1]["optimum"].as_f64().unwrap();
+        spec.settings.max_iterations = 1;
+        let x_1 = spec.solve().unwrap().trajectory.states.last().unwrap().clone();
+        let mut tasks = spec.build_tasks().unwrap();
+        let (tol_abs, tol_rel) = (spec.settings.tol_abs, spec.settings.tol_rel);
+        let mut optimum = FinalOptimum::new(&tasks, 0..2, x_1.len());
+        let mut x = DVector::zeros(x_1.len());
+        optimum.solve(&mut tasks, &x_1, tol_abs, &mut x).unwrap();
+        let mut cost = |k: usize, x: &DVector<f64>| tasks[k].final_cost(x.as_slice()).unwrap();
+        assert!(cost(0, &x_1) > 1e3 * tol_abs, "task 1 already met at the start: {:e}", cost(0, &x_1));
+        assert!(cost(0, &x) < tol_abs, "task 1 at {:e}", cost(0, &x));
+        let task2 = cost(1, &x);
+        assert!(
+            task2 <= optimum2 * (1.0 + tol_rel) && task2 >= optimum2 * (1.0 - 1e-9),
+            "task 2 at {task2:e}, the reference's stage optimum {optimum2:e}"
+        );
+        assert!(optimum.iterations <= ITERATIONS + 40, "{} Newton iterations", optimum.iterations);
     }
 }
