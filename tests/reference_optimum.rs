@@ -133,24 +133,28 @@ fn with_met_reaches_the_efforts_curvature_converges_test3s_trials() {
 }
 
 #[test]
-fn test3s_trials_above_their_references_end_at_a_local_lexicographic_optimum() {
+fn table1s_trials_above_their_references_end_at_a_local_lexicographic_optimum() {
     // Table I's Test 3 trials 6 and 9 end 18% and 19% above their references from the paper's
-    // start (efforts 0.1522 and 0.1796 against 0.1291 and 0.1514). The IPOPT cascade started
-    // from HDDP's solutions (`tests/reference/from_hddp/`, the starts in `starts/`) ends at
-    // 0.1519 and 0.1793: HDDP stops at the local lexicographic optimum nearest it (0.2% above,
-    // the reaches at 1e-9 where the cascade spends their 1e-8 tolerance): an optimum of the
-    // same compatible hierarchy in a basin other than the reference's, not short of one.
-    for k in [6, 9] {
-        let (spec, reference) = load(&format!("tables/test3_trial{k}"));
-        let (_, local) = load(&format!("from_hddp/test3_trial{k}"));
+    // start (efforts 0.1522 and 0.1796 against 0.1291 and 0.1514); Test 1's trials 1 and 8,
+    // 1.3% and 1.8% above (0.9830 and 1.2529 against 0.9704 and 1.2310). The IPOPT cascade
+    // started from HDDP's solutions (`tests/reference/from_hddp/`, the starts in `starts/`)
+    // ends at 0.1519, 0.1793, 0.9810 and 1.2515: HDDP stops at the local lexicographic optimum
+    // nearest it (0.1-0.2% above: the reaches at 1e-9 where the cascade spends their 1e-8
+    // tolerance, or task 1 held at 0.98 of it), an optimum of the same hierarchy in a basin
+    // other than the reference's, not short of one.
+    for (test, k) in [(3, 6), (3, 9), (1, 1), (1, 8)] {
+        let (spec, reference) = load(&format!("tables/test{test}_trial{k}"));
+        let (_, local) = load(&format!("from_hddp/test{test}_trial{k}"));
         let solution = spec.solve().unwrap();
-        let what = format!("Test 3, trial {k}");
+        let what = format!("Test {test}, trial {k}");
         assert_eq!(solution.status.to_string(), "converged", "{what}: {:?}", solution.costs);
         assert!(solution.iterations <= 50, "{what}: {} iterations", solution.iterations);
         assert_higher_at_reference(&what, &solution, &spec, &reference);
         let last = solution.costs.len() - 1;
         let (ours, theirs) = (solution.costs[last], local["costs"][last].as_f64().unwrap());
-        assert!(ours <= 1.01 * theirs, "{what}: effort {ours}, the cascade's from HDDP's solution {theirs}");
+        assert!(ours <= 1.005 * theirs, "{what}: effort {ours}, the cascade's from HDDP's solution {theirs}");
+        let cold = reference["costs"][last].as_f64().unwrap();
+        assert!(theirs > 1.01 * cold, "{what}: the cascade from HDDP's solution at {theirs}, from the paper's start {cold}");
     }
 }
 
