@@ -154,7 +154,10 @@ fn table1s_trials_above_their_references_end_at_a_local_lexicographic_optimum() 
         let (ours, theirs) = (solution.costs[last], local["costs"][last].as_f64().unwrap());
         assert!(ours <= 1.005 * theirs, "{what}: effort {ours}, the cascade's from HDDP's solution {theirs}");
         let cold = reference["costs"][last].as_f64().unwrap();
-        assert!(theirs > 1.01 * cold, "{what}: the cascade from HDDP's solution at {theirs}, from the paper's start {cold}");
+        assert!(
+            theirs > 1.01 * cold,
+            "{what}: the cascade from HDDP's solution at {theirs}, from the paper's start {cold}"
+        );
     }
 }
 
