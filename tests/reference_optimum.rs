@@ -134,15 +134,16 @@ fn with_met_reaches_the_efforts_curvature_converges_test3s_trials() {
 
 #[test]
 fn table1s_trials_above_their_references_end_at_a_local_lexicographic_optimum() {
-    // Table I's Test 3 trials 6 and 9 end 18% and 19% above their references from the paper's
-    // start (efforts 0.1522 and 0.1796 against 0.1291 and 0.1514); Test 1's trials 1 and 8,
-    // 1.3% and 1.8% above (0.9830 and 1.2529 against 0.9704 and 1.2310). The IPOPT cascade
-    // started from HDDP's solutions (`tests/reference/from_hddp/`, the starts in `starts/`)
-    // ends at 0.1519, 0.1793, 0.9810 and 1.2515: HDDP stops at the local lexicographic optimum
+    // Table I's Test 3 trials 6, 7 and 9 end 18%, 8% and 19% above their references from the
+    // paper's start (efforts 0.1522, 0.1835 and 0.1796 against 0.1291, 0.1692 and 0.1514);
+    // Test 1's trials 1 and 8, 1.3% and 1.8% above (0.9830 and 1.2529 against 0.9704 and
+    // 1.2310). The IPOPT cascade started from HDDP's solutions (`tests/reference/from_hddp/`,
+    // the starts in `starts/`) ends at 0.1519, 0.1832, 0.1793, 0.9810 and 1.2515: HDDP stops
+    // at the local lexicographic optimum
     // nearest it (0.1-0.2% above: the reaches at 1e-9 where the cascade spends their 1e-8
     // tolerance, or task 1 held at 0.98 of it), an optimum of the same hierarchy in a basin
     // other than the reference's, not short of one.
-    for (test, k) in [(3, 6), (3, 9), (1, 1), (1, 8)] {
+    for (test, k) in [(3, 6), (3, 7), (3, 9), (1, 1), (1, 8)] {
         let (spec, reference) = load(&format!("tables/test{test}_trial{k}"));
         let (_, local) = load(&format!("from_hddp/test{test}_trial{k}"));
         let solution = spec.solve().unwrap();

@@ -19,7 +19,7 @@ from hddp_codegen.robots import ROOT
 # (`tables/`, problems written by `hddp reproduce --problems`).
 TABLES = ROOT / "tests" / "reference" / "tables"
 # The cascades started from HDDP's solutions of Tests 1 and 2, of Test 1's trials 1 and 8 and of Test 3's
-# trials 6 and 9 (`from_hddp/`, the starts in `starts/`).
+# trials 6, 7 and 9 (`from_hddp/`, the starts in `starts/`).
 FROM_HDDP = ROOT / "tests" / "reference" / "from_hddp"
 COMMITTED = (sorted((ROOT / "tests" / "reference").glob("*.json")) + sorted(TABLES.glob("*.json"))
              + sorted(FROM_HDDP.glob("*.json")))
