@@ -776,3 +776,42 @@ fn an_overshooting_restoration_is_retried_at_the_retry_level() {
     let (a, b) = (retried.costs[2], plain.costs[2]);
     assert!((a - b).abs() <= 1e-4 * b, "effort {a} with the retry, {b} without");
 }
+
+#[test]
+fn under_joint_limits_on_top_the_pulls_target_respects_them_and_the_physical_tests_converge() {
+    // The physical Tests 1 and 2 (`problems/test{1,2}_limits.toml`: the URDF's position limits
+    // as task 1, torque limits, N = 100). The reaches' static optimum alone puts two joints
+    // 0.2-0.3 rad beyond their limits (the limits task at 0.14 there): a pull towards it stalled
+    // with its target at 1.4e3, and Test 2 ran to the iteration limit at effort 13.6 (Test 1
+    // converged after 244 iterations). With the limits a constraint of the static problem
+    // (`Task::final_constraint`) the target lies on the same reach optima within the limits,
+    // the pull begins after the first iteration, and both converge in 33 and 36 iterations,
+    // with the reaches at the references' values and efforts 1.6 times the references'.
+    for name in ["test1_limits", "test2_limits"] {
+        let (spec, reference) = load(name);
+        let solution = spec.solve().unwrap();
+        assert_eq!(solution.status.to_string(), "converged", "{name}: {:?}", solution.costs);
+        assert!(solution.iterations <= 60, "{name}: {} iterations", solution.iterations);
+        assert!(solution.log[1].pulled, "{name}: the pull did not begin after the first iteration");
+        // Met tasks met; the unmet reaches within 0.2% of the references' stage optima (the
+        // static optimum gives the torso reach only what the right wrist's leaves flat,
+        // `the_target_descent_ends_the_conflicting_tests_at_a_lexicographic_optimum`).
+        let (tol_abs, stages) = (spec.settings.tol_abs, reference["stages"].as_array().unwrap());
+        let last = solution.costs.len() - 1;
+        for k in 0..last {
+            let (ours, theirs) = (solution.costs[k], stages[k]["optimum"].as_f64().unwrap());
+            let fine = if theirs < 1.01 * tol_abs { ours < tol_abs } else { (ours - theirs).abs() <= 2e-3 * theirs };
+            assert!(fine, "{name}: task {} at {ours:e}, the reference's {theirs:e}", k + 1);
+        }
+        let effort = reference["costs"][last].as_f64().unwrap();
+        assert!(
+            solution.costs[last] <= 2.0 * effort,
+            "{name}: effort {}, the reference's {effort}",
+            solution.costs[last]
+        );
+        let limits: Vec<f64> = spec.robot.native_model().unwrap().joints().iter().map(|j| j.limits.effort).collect();
+        for u in &solution.trajectory.controls {
+            assert!(u.iter().zip(&limits).all(|(v, l)| v.abs() <= *l), "{name}: a torque beyond its limit: {u}");
+        }
+    }
+}

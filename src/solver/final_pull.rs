@@ -112,6 +112,10 @@ impl Task for Target {
 pub(crate) struct FinalPull {
     /// The pulled tasks: the final-only tasks right above the lowest.
     block: Range<usize>,
+    /// The tasks of the static problem that places the target: the block, and every task
+    /// above it if each has a final part with a residual the final posture must respect
+    /// ([`Task::final_constraint`]: joint limits on top), as its constraints.
+    static_block: Range<usize>,
     optimum: FinalOptimum,
     /// `x_N*`, the static optimum the target holds, and whether [`Self::conflicting`] has just
     /// solved it from the final state the pull begins at.
@@ -167,6 +171,9 @@ impl FinalPull {
         if !FinalOptimum::applies(tasks, block.clone()) {
             return None;
         }
+        let above_final = (0..block.start).all(|k| tasks[k].timing().final_());
+        let static_block =
+            if above_final && FinalOptimum::applies(tasks, 0..block.start) { 0..block.end } else { block.clone() };
         // Its reference and weights are placeholders until a pull begins.
         let posture = StatePosture::new("final pull", Timing::Final, vec![0.0; nx], vec![PULL_WEIGHT; nx]).ok()?;
         let target_posture = Arc::new(Mutex::new(posture));
@@ -174,7 +181,8 @@ impl FinalPull {
             target_task: Box::new(Target(target_posture.clone())),
             target_posture,
             weights: vec![0.0; nx],
-            optimum: FinalOptimum::new(tasks, block.clone(), nx),
+            optimum: FinalOptimum::new(tasks, static_block.clone(), nx),
+            static_block,
             saved: Vec::with_capacity(block.len()),
             block,
             target: DVector::zeros(nx),
@@ -211,10 +219,11 @@ impl FinalPull {
         any_unmet(costs, &self.block, tol_abs)
     }
 
-    /// Whether the block is the whole hierarchy above the lowest task (no task above it whose
-    /// cost the static optimum would ignore).
+    /// Whether the static problem covers the whole hierarchy above the lowest task (no task
+    /// above it whose cost the static optimum would ignore): the block is on top, or every
+    /// task above it is a constraint of the static problem (joint limits).
     pub(crate) fn on_top(&self) -> bool {
-        self.block.start == 0
+        self.static_block.start == 0
     }
 
     /// Whether the block's static optimum nearest the final state `x_n` leaves one of its
@@ -469,7 +478,7 @@ impl FinalPull {
             return Ok(false);
         }
         self.stand_out(tasks);
-        let levels = &self.first_costs[self.block.clone()];
+        let levels = &self.first_costs[self.static_block.clone()];
         let moved = self.optimum.descend(
             tasks,
             &self.best_target,
@@ -524,7 +533,7 @@ impl FinalPull {
     /// the best: the lowest task lower, the block's tasks within the levels of the first.
     fn beats_best(&self, costs: &[f64], tol_abs: f64) -> bool {
         let low = costs.len() - 1;
-        let within = self.block.clone().all(|k| within_level(self.round_costs[k], self.first_costs[k], tol_abs));
+        let within = self.static_block.clone().all(|k| within_level(self.round_costs[k], self.first_costs[k], tol_abs));
         within && costs[low] < self.best_costs[low] - negligible(costs[low])
     }
 

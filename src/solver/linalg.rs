@@ -506,9 +506,15 @@ pub(crate) const RIDGE: f64 = 1e-12;
 
 /// Solves the normal equations `(G + RIDGE tr(G) I) x = b` in place: `gram[..m, ..m]` (a Gram
 /// matrix, overwritten by its factor) and `b[..m, 0]` (overwritten by `x`). False, `b`
-/// untouched, if the factorisation fails (a non-finite entry).
+/// untouched, if the factorisation fails (a non-finite entry) or `G` is zero (the Jacobians
+/// vanish, as a joint-limits hinge's inside its bounds: nothing to solve for, where a ridge
+/// of `RIDGE` times the smallest double would have turned any right-hand side into infinities).
 pub(crate) fn ridged_solve(gram: &mut DMatrix<f64>, m: usize, b: &mut DMatrix<f64>) -> bool {
-    let ridge = RIDGE * (0..m).map(|d| gram[(d, d)]).sum::<f64>().max(f64::MIN_POSITIVE);
+    let trace = (0..m).map(|d| gram[(d, d)]).sum::<f64>();
+    if trace == 0.0 {
+        return false;
+    }
+    let ridge = RIDGE * trace.max(f64::MIN_POSITIVE);
     for d in 0..m {
         gram[(d, d)] += ridge;
     }

@@ -279,7 +279,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                             )?))));
         // A converged pull moves its target downhill for the lowest task along the block's
         // static optima, and pulls again (6.7), until that stops paying; only with no task
-        // above the block, whose cost the static optima would ignore (joint limits, say).
+        // above the block whose cost the static optima would ignore (one without a final
+        // constraint, `Task::final_constraint`).
         if pull.pulling()
             && !pull.descent_over
             && matches!(status, Some(Status::Converged))

@@ -136,7 +136,40 @@ impl JointLimits {
     }
 }
 
-super::state_task!(JointLimits);
+super::state_task!(JointLimits, {
+    fn final_constraint_len(&self) -> usize {
+        if self.timing.final_() {
+            self.lower.len()
+        } else {
+            0
+        }
+    }
+
+    /// `r_k = sqrt(w) h_k(x_k)`, so that `|r|^2` is the final cost; its Jacobian is
+    /// `sqrt(w)` on the coordinates outside their bounds, 0 inside: the static problem's steps
+    /// are free inside the bounds, and its corrections take a coordinate that stepped out back
+    /// onto its bound. (Pinned within [`HOLD_ZONE`] of a bound, as the task's model is, the
+    /// static problem froze the joints that start near one: the physical Test 1's first reach
+    /// stayed at 2.5e-8 and Test 3's second at 1.6e-5.)
+    fn final_constraint(
+        &mut self,
+        x: &[f64],
+        r: &mut nalgebra::DVector<f64>,
+        jx: &mut nalgebra::DMatrix<f64>,
+    ) -> Result<()> {
+        check_vector("x", x, self.lower.len())?;
+        let root = self.weight.sqrt();
+        jx.fill(0.0);
+        for (k, &s) in x.iter().enumerate() {
+            let h = self.hinge(k, s);
+            r[k] = root * h;
+            if h != 0.0 {
+                jx[(k, k)] = root;
+            }
+        }
+        Ok(())
+    }
+});
 
 #[cfg(test)]
 mod tests {
@@ -166,6 +199,34 @@ mod tests {
                 assert!((q.x[k] - fd).abs() < 1e-6, "x {x:?}, k {k}: {} vs {fd}", q.x[k]);
             }
         }
+    }
+
+    #[test]
+    fn the_final_constraint_squares_to_the_final_cost_with_its_jacobian_outside_the_bounds() {
+        let mut t = task();
+        assert_eq!(t.final_constraint_len(), 2);
+        let (mut r, mut j) = (nalgebra::DVector::zeros(2), nalgebra::DMatrix::zeros(2, 2));
+        for x in [[0.3, -7.0], [1.5, 0.0], [-1.5, 0.75], [0.99, 0.49]] {
+            t.final_constraint(&x, &mut r, &mut j).unwrap();
+            assert!((r.norm_squared() - t.final_cost(&x).unwrap()).abs() < 1e-15, "x {x:?}");
+            for k in 0..2 {
+                // dr/dx by central differences, away from the kinks.
+                let h = 1e-7;
+                let (mut p, mut m) = (x, x);
+                p[k] += h;
+                m[k] -= h;
+                let (mut rp, mut rm) = (r.clone(), r.clone());
+                t.final_constraint(&p, &mut rp, &mut j.clone()).unwrap();
+                t.final_constraint(&m, &mut rm, &mut j.clone()).unwrap();
+                let fd = (rp[k] - rm[k]) / (2.0 * h);
+                assert!((j[(k, k)] - fd).abs() < 1e-6, "x {x:?}, k {k}: {} vs {fd}", j[(k, k)]);
+            }
+            assert_eq!(j[(0, 1)], 0.0);
+            assert_eq!(j[(1, 0)], 0.0);
+        }
+        // A running-only task has no final part to respect.
+        let running = JointLimits::new(Timing::Running, 1.0, vec![-1.0], vec![1.0]).unwrap();
+        assert_eq!(running.final_constraint_len(), 0);
     }
 
     #[test]

@@ -228,6 +228,21 @@ pub trait Task: Send {
     fn final_residual(&mut self, _x: &[f64], _r: &mut DVector<f64>, _jx: &mut DMatrix<f64>) -> Result<()> {
         Ok(())
     }
+
+    /// Length of a residual `c(x_N)` whose square is the task's final cost, for a task that is
+    /// not a final least-squares task (it has a running cost too, or its residual is only
+    /// piecewise smooth) but whose final part the final posture must respect: above the final
+    /// pull's block it becomes a constraint of the static problem that places the pull's
+    /// target (`docs/hddp-derivation.md` 6.7). Default 0: none.
+    fn final_constraint_len(&self) -> usize {
+        0
+    }
+
+    /// Writes that residual into `r` and its Jacobian into `jx` (`final_constraint_len x
+    /// nx`); called only when [`Task::final_constraint_len`] is not 0.
+    fn final_constraint(&mut self, _x: &[f64], _r: &mut DVector<f64>, _jx: &mut DMatrix<f64>) -> Result<()> {
+        Ok(())
+    }
 }
 
 /// Whether `task` is a final least-squares task: a final cost `|r(x_N)|^2` that gives its
