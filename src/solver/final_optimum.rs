@@ -175,7 +175,7 @@ pub(crate) struct FinalOptimum {
 impl FinalOptimum {
     /// Buffers for the tasks `block` (each a final least-squares task) of a state of `nx`.
     pub(crate) fn new(tasks: &[Box<dyn Task>], block: Range<usize>, nx: usize) -> Self {
-        let lens: Vec<usize> = block.clone().map(|k| residual_len(tasks[k].as_ref())).collect();
+        let lens: Vec<usize> = block.clone().map(|k| tasks[k].final_constraint_len()).collect();
         let rows: usize = lens.iter().sum();
         let longest = lens.iter().copied().max().unwrap_or(0);
         let vectors = || lens.iter().map(|&m| DVector::zeros(m)).collect::<Vec<_>>();
@@ -228,7 +228,7 @@ impl FinalOptimum {
     /// Whether every task of the block has a residual (else there is no static optimum, and no
     /// pull).
     pub(crate) fn applies(tasks: &[Box<dyn Task>], block: Range<usize>) -> bool {
-        block.into_iter().all(|k| residual_len(tasks[k].as_ref()) > 0)
+        block.into_iter().all(|k| tasks[k].final_constraint_len() > 0)
     }
 
     /// The static lexicographic optimum of the block nearest `x0`, written into `out`; tasks
@@ -393,7 +393,7 @@ impl FinalOptimum {
         let mut m = 0;
         for p in 0..self.met.len() {
             let (r, jac) = (&mut self.displaced_residuals[p], &mut self.displaced_jacobians[p]);
-            residual(tasks[start + p].as_mut(), self.trial.as_slice(), r, jac)?;
+            tasks[start + p].final_constraint(self.trial.as_slice(), r, jac)?;
             if self.met[p] {
                 m = transpose_into(jac, &mut self.at, m);
                 continue;
@@ -420,7 +420,7 @@ impl FinalOptimum {
                         self.minus.copy_from(&self.trial);
                         self.minus.axpy(-t, &self.plus, 1.0);
                         let (r, jac) = (&mut self.displaced_residuals[p], &mut self.displaced_jacobians[p]);
-                        residual(tasks[start + p].as_mut(), self.minus.as_slice(), r, jac)?;
+                        tasks[start + p].final_constraint(self.minus.as_slice(), r, jac)?;
                         if r.norm_squared() < cost {
                             self.trial.copy_from(&self.minus);
                             break;
@@ -515,11 +515,11 @@ impl FinalOptimum {
                 self.displaced[c] += side * STEP;
                 let (rs, js) = (&mut self.displaced_residuals, &mut self.displaced_jacobians);
                 let g = if side > 0.0 { &mut self.plus } else { &mut self.minus };
-                residual(tasks[start + p].as_mut(), self.displaced.as_slice(), &mut rs[p], &mut js[p])?;
+                tasks[start + p].final_constraint(self.displaced.as_slice(), &mut rs[p], &mut js[p])?;
                 g.gemv_tr(1.0, &js[p], &rs[p], 0.0);
                 let mut offset = 0;
                 for q in (0..p).filter(|&q| self.met[q]) {
-                    residual(tasks[start + q].as_mut(), self.displaced.as_slice(), &mut rs[q], &mut js[q])?;
+                    tasks[start + q].final_constraint(self.displaced.as_slice(), &mut rs[q], &mut js[q])?;
                     let len = rs[q].len();
                     g.gemv_tr(-0.5, &js[q], &self.multipliers.column(0).rows(offset, len), 1.0);
                     offset += len;
@@ -701,7 +701,7 @@ impl FinalOptimum {
     fn correct(&mut self, tasks: &mut [Box<dyn Task>]) -> Result<()> {
         for (p, k) in self.block.clone().enumerate().filter(|&(p, _)| self.met[p]) {
             let (r, jac) = (&mut self.displaced_residuals[p], &mut self.displaced_jacobians[p]);
-            residual(tasks[k].as_mut(), self.trial.as_slice(), r, jac)?;
+            tasks[k].final_constraint(self.trial.as_slice(), r, jac)?;
             let m = r.len();
             outer_products(jac, jac, &mut self.correction_gram.view_mut((0, 0), (m, m)));
             for d in 0..m {
@@ -716,24 +716,6 @@ impl FinalOptimum {
     }
 }
 
-/// The residual of task `task` in the static problem: its final residual, or for a task
-/// above the final block, its final constraint ([`Task::final_constraint`]).
-fn residual_len(task: &dyn Task) -> usize {
-    match task.final_residual_len() {
-        0 => task.final_constraint_len(),
-        n => n,
-    }
-}
-
-/// Writes the static residual of `task` ([`residual_len`]) at `x` and its Jacobian.
-fn residual(task: &mut dyn Task, x: &[f64], r: &mut DVector<f64>, jx: &mut DMatrix<f64>) -> Result<()> {
-    if task.final_residual_len() > 0 {
-        task.final_residual(x, r, jx)
-    } else {
-        task.final_constraint(x, r, jx)
-    }
-}
-
 /// Residuals, Jacobians and costs (`|r|^2`) of the tasks `block` at the final state `x`.
 fn evaluate_at(
     tasks: &mut [Box<dyn Task>],
@@ -744,7 +726,7 @@ fn evaluate_at(
     costs: &mut [f64],
 ) -> Result<()> {
     for (p, k) in block.clone().enumerate() {
-        residual(tasks[k].as_mut(), x.as_slice(), &mut residuals[p], &mut jacobians[p])?;
+        tasks[k].final_constraint(x.as_slice(), &mut residuals[p], &mut jacobians[p])?;
         costs[p] = residuals[p].norm_squared();
     }
     Ok(())
@@ -953,12 +935,9 @@ pub(crate) mod tests {
         // iterations with task 2 at 2.479e-2, 5.1% above the IPOPT cascade's stage optimum;
         // the second, with task 1 a constraint as soon as it is met (its multipliers in task
         // 2's curvature), reaches that optimum in 25 more.
-        let dir = format!("{}/tests/reference/tables", env!("CARGO_MANIFEST_DIR"));
-        let text = std::fs::read_to_string(format!("{dir}/test1_trial0.toml")).unwrap();
-        let mut spec = parse(&text).unwrap().resolve(Overrides::default()).unwrap();
-        let path = format!("{dir}/test1_trial0.json");
-        let reference: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-        let optimum2 = reference["stages"][1]["optimum"].as_f64().unwrap();
+        let path = format!("{}/tests/reference/tables/test1_trial0.toml", env!("CARGO_MANIFEST_DIR"));
+        let mut spec = parse(&std::fs::read_to_string(path).unwrap()).unwrap().resolve(Overrides::default()).unwrap();
+        let optimum2 = stage_optima("tables/test1_trial0")[1];
         spec.settings.max_iterations = 1;
         let x_1 = spec.solve().unwrap().trajectory.states.last().unwrap().clone();
         let mut tasks = spec.build_tasks().unwrap();

@@ -229,19 +229,21 @@ pub trait Task: Send {
         Ok(())
     }
 
-    /// Length of a residual `c(x_N)` whose square is the task's final cost, for a task that is
-    /// not a final least-squares task (it has a running cost too, or its residual is only
-    /// piecewise smooth) but whose final part the final posture must respect: above the final
-    /// pull's block it becomes a constraint of the static problem that places the pull's
-    /// target (`docs/hddp-derivation.md` 6.7). Default 0: none.
+    /// Length of the residual `c(x_N)` whose square is the task's final cost in the static
+    /// problem that places the final pull's target (`docs/hddp-derivation.md` 6.7): a final
+    /// least-squares task's own residual (the default), or, for a task that is not one (it has
+    /// a running cost too, or a residual only piecewise smooth) but whose final part the final
+    /// posture must respect, that part's: above the pull's block such a task is a constraint of
+    /// the static problem. 0: none.
     fn final_constraint_len(&self) -> usize {
-        0
+        self.final_residual_len()
     }
 
     /// Writes that residual into `r` and its Jacobian into `jx` (`final_constraint_len x
-    /// nx`); called only when [`Task::final_constraint_len`] is not 0.
-    fn final_constraint(&mut self, _x: &[f64], _r: &mut DVector<f64>, _jx: &mut DMatrix<f64>) -> Result<()> {
-        Ok(())
+    /// nx`); called only when [`Task::final_constraint_len`] is not 0. Default: the final
+    /// residual.
+    fn final_constraint(&mut self, x: &[f64], r: &mut DVector<f64>, jx: &mut DMatrix<f64>) -> Result<()> {
+        self.final_residual(x, r, jx)
     }
 }
 
