@@ -778,21 +778,25 @@ fn an_overshooting_restoration_is_retried_at_the_retry_level() {
 }
 
 #[test]
-fn under_joint_limits_on_top_the_pulls_target_respects_them_and_the_physical_tests_converge() {
-    // The physical Tests 1 and 2 (`problems/test{1,2}_limits.toml`: the URDF's position limits
+fn under_joint_limits_on_top_the_physical_tests_converge_near_their_references() {
+    // The physical Tests 1-3 (`problems/test{1,2,3}_limits.toml`: the URDF's position limits
     // as task 1, torque limits, N = 100). The reaches' static optimum alone puts two joints
     // 0.2-0.3 rad beyond their limits (the limits task at 0.14 there): a pull towards it stalled
-    // with its target at 1.4e3, and Test 2 ran to the iteration limit at effort 13.6 (Test 1
-    // converged after 244 iterations). With the limits a constraint of the static problem
-    // (`Task::final_constraint`) the target lies on the same reach optima within the limits,
-    // the pull begins after the first iteration, and both converge in 33 and 36 iterations,
-    // with the reaches at the references' values and efforts 1.6 times the references'.
-    for name in ["test1_limits", "test2_limits"] {
+    // with its target at 1.4e3, and Test 2 ran to the iteration limit at effort 13.6. With the
+    // limits a constraint of the static problem (`Task::final_constraint`) the target lies on
+    // the same reach optima within the limits and the pull begins after the first iteration;
+    // held both ways in their band, the joints that reached it stayed there (efforts 1.6 times
+    // the references' on Tests 1 and 2, 96 times on Test 3). Held one-sidedly, against the
+    // tasks below pushing them out (`Task::hold_against`), all three converge within 0.5%, 4.1%
+    // and 4.4% of the references' efforts.
+    for name in ["test1_limits", "test2_limits", "test3_limits"] {
         let (spec, reference) = load(name);
         let solution = spec.solve().unwrap();
         assert_eq!(solution.status.to_string(), "converged", "{name}: {:?}", solution.costs);
-        assert!(solution.iterations <= 60, "{name}: {} iterations", solution.iterations);
-        assert!(solution.log[1].pulled, "{name}: the pull did not begin after the first iteration");
+        assert!(solution.iterations <= 150, "{name}: {} iterations", solution.iterations);
+        if name != "test3_limits" {
+            assert!(solution.log[1].pulled, "{name}: the pull did not begin after the first iteration");
+        }
         // Met tasks met; the unmet reaches within 0.2% of the references' stage optima (the
         // static optimum gives the torso reach only what the right wrist's leaves flat,
         // `the_target_descent_ends_the_conflicting_tests_at_a_lexicographic_optimum`).
@@ -805,7 +809,7 @@ fn under_joint_limits_on_top_the_pulls_target_respects_them_and_the_physical_tes
         }
         let effort = reference["costs"][last].as_f64().unwrap();
         assert!(
-            solution.costs[last] <= 2.0 * effort,
+            solution.costs[last] <= 1.05 * effort,
             "{name}: effort {}, the reference's {effort}",
             solution.costs[last]
         );

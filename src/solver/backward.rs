@@ -11,6 +11,7 @@ use super::trajectory::Policy;
 use crate::dynamics::DiscreteDynamics;
 use crate::error::Result;
 use crate::problem::Problem;
+use nalgebra::DVector;
 
 /// How a backward pass ended, when it did not fail outright.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -60,6 +61,13 @@ pub(crate) mod sealed {
 
         /// Per-task predictions of the last solved pass.
         fn stats(&self) -> &[TaskStats];
+
+        /// The one-sided task's index and, per step `0..N` then at `x_N`, the direction its
+        /// tasks below push the state in the last pass ([`crate::tasks::Task::set_push`]);
+        /// `None`: the pass does not say (HDDP's pass alone does).
+        fn pushes(&self) -> Option<(usize, &[DVector<f64>])> {
+            None
+        }
     }
 }
 

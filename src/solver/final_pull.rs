@@ -161,6 +161,10 @@ pub(crate) struct FinalPull {
     pub(crate) rounds: usize,
     /// Whether the descent is over in this pull.
     pub(crate) descent_over: bool,
+    /// The state box the tasks above the block keep ([`Task::state_bounds`], their
+    /// intersection; infinite: none), which [`Self::shift`] keeps the moved path inside.
+    lower: Vec<f64>,
+    upper: Vec<f64>,
 }
 
 impl FinalPull {
@@ -174,6 +178,13 @@ impl FinalPull {
         let above_final = (0..block.start).all(|k| tasks[k].timing().final_());
         let static_block =
             if above_final && FinalOptimum::applies(tasks, 0..block.start) { 0..block.end } else { block.clone() };
+        let (mut lower, mut upper) = (vec![f64::NEG_INFINITY; nx], vec![f64::INFINITY; nx]);
+        for (lo, hi) in tasks[..block.start].iter().filter_map(|t| t.state_bounds()) {
+            for j in 0..nx.min(lo.len()).min(hi.len()) {
+                lower[j] = lower[j].max(lo[j]);
+                upper[j] = upper[j].min(hi[j]);
+            }
+        }
         // Its reference and weights are placeholders until a pull begins.
         let posture = StatePosture::new("final pull", Timing::Final, vec![0.0; nx], vec![PULL_WEIGHT; nx]).ok()?;
         let target_posture = Arc::new(Mutex::new(posture));
@@ -210,6 +221,8 @@ impl FinalPull {
             predicted: 0.0,
             rounds: 0,
             descent_over: false,
+            lower,
+            upper,
         })
     }
 
@@ -300,9 +313,13 @@ impl FinalPull {
 
     /// The nominal moved smoothly onto a moved target (the target's descent): per joint
     /// `q_i = q_i^best + (q* - q_N^best) s(i / N)`, the best pull's path plus the interpolated
-    /// start's cubic of the target's move, with the controls that realise it, as
-    /// [`Self::interpolate`] and under its conditions; the target is met exactly and the
-    /// lowest task starts near the best pull's. `false` leaves the nominal the best pull's.
+    /// start's cubic of the target's move, kept inside the state box of the tasks above the
+    /// block (joint limits) wherever the best pull's path and the target are, with the
+    /// controls that realise it, as [`Self::interpolate`] and under its conditions; the target
+    /// is met exactly and the lowest task starts near the best pull's. `false` leaves the
+    /// nominal the best pull's. (Unclamped, the physical Test 2's first move of 0.97 rad took
+    /// joints that rode their limits 1.6 rad past them, and HDDP did not bring them back in
+    /// 450 iterations.)
     pub(crate) fn shift<D: crate::dynamics::DiscreteDynamics>(
         &mut self,
         problem: &crate::problem::Problem<D>,
@@ -349,12 +366,26 @@ impl FinalPull {
         let dynamics = problem.dynamics();
         let (nx, horizon) = (dynamics.nx(), problem.horizon);
         let n = nx / 2;
-        let FinalPull { target, best, before, start_fx, start_fu, start_next, start_factor, start_rhs, .. } = self;
+        let FinalPull {
+            target,
+            best,
+            before,
+            start_fx,
+            start_fu,
+            start_next,
+            start_factor,
+            start_rhs,
+            lower,
+            upper,
+            ..
+        } = self;
         let restore = if shifted { &*best } else { &*before };
         let q = |i: usize, j: usize| {
             let t = i as f64 / horizon as f64;
             if shifted {
-                best.states[i][j] + (target[j] - best.states[horizon][j]) * 0.5 * t * t * (3.0 - t)
+                let (b, goal) = (best.states[i][j], target[j]);
+                let moved = b + (goal - best.states[horizon][j]) * 0.5 * t * t * (3.0 - t);
+                moved.clamp(lower[j].min(b).min(goal), upper[j].max(b).max(goal))
             } else {
                 problem.x0[j] + (target[j] - problem.x0[j]) * 0.5 * t * t * (3.0 - t)
             }
@@ -500,23 +531,38 @@ impl FinalPull {
 
     /// When the pull stops during a round of the descent (the iteration limit, no progress):
     /// the best pull back into `nominal`, `costs` and `gains`, with its target, unless the
-    /// nominal is better by [`Self::descent_round`]'s test; the descent is then over.
+    /// nominal is better by [`Self::descent_round`]'s test; the descent is then over. `true`:
+    /// the best pull is back, a converged one.
     pub(crate) fn keep_best(
         &mut self,
         nominal: &mut Trajectory,
         costs: &mut [f64],
         gains: &mut [DMatrix<f64>],
         tol_abs: f64,
-    ) -> Result<()> {
+    ) -> Result<bool> {
         if self.rounds == 0 || self.descent_over {
-            return Ok(());
+            return Ok(false);
         }
         self.descent_over = true;
         self.real_costs(nominal, costs)?;
-        if !self.beats_best(costs, tol_abs) {
-            self.restore_best(nominal, costs, gains);
+        if self.beats_best(costs, tol_abs) {
+            return Ok(false);
         }
-        Ok(())
+        self.restore_best(nominal, costs, gains);
+        Ok(true)
+    }
+
+    /// Whether the shifted nominal, of task costs `costs`, keeps every task above the block
+    /// within `tol_abs` or its cost at the best pull: else the move is refused as one
+    /// [`Self::shift`] could not realise (a bound the box does not hold, such as a velocity
+    /// limit). Then [`Self::restore_best_nominal`] and a [`Self::shorter_move`].
+    pub(crate) fn shift_keeps_above(&self, costs: &[f64], tol_abs: f64) -> bool {
+        (0..self.block.start).all(|k| costs[k] <= tol_abs.max(self.best_costs[k]))
+    }
+
+    /// The best pull's nominal back into `nominal`, after a refused shift.
+    pub(crate) fn restore_best_nominal(&self, nominal: &mut Trajectory) {
+        nominal.copy_from(&self.best);
     }
 
     /// `costs` with the block's entries replaced by the block's real costs at `nominal`'s final

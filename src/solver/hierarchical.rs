@@ -95,6 +95,11 @@ pub struct Hierarchical {
     /// norm in the free directions at the steps processed so far.
     gradient_in_range: bool,
     grad_scale: Vec<f64>,
+    /// The first one-sided task ([`crate::tasks::Task::one_sided`], joint limits), if a task
+    /// is below it, and per step `0..N` then at `x_N` the direction its tasks below push each
+    /// state coordinate ([`Self::record_push`]).
+    push_task: Option<usize>,
+    push: Vec<DVector<f64>>,
     #[cfg(test)]
     pub(crate) fault: Fault,
 }
@@ -104,7 +109,13 @@ impl sealed::Pass for Hierarchical {
     const LAGRANGIAN: bool = true;
 
     fn for_problem<D: DiscreteDynamics>(problem: &Problem<D>) -> Result<Self> {
-        Ok(Hierarchical::new(problem.num_tasks(), problem.dynamics().nx(), problem.dynamics().nu()))
+        let (tasks, nx) = (problem.num_tasks(), problem.dynamics().nx());
+        let mut pass = Hierarchical::new(tasks, nx, problem.dynamics().nu());
+        pass.push_task = problem.tasks.iter().position(|t| t.one_sided()).filter(|&t| t + 1 < tasks);
+        if pass.push_task.is_some() {
+            pass.push = vec![DVector::zeros(nx); problem.horizon + 1];
+        }
+        Ok(pass)
     }
 
     fn run(
@@ -119,6 +130,10 @@ impl sealed::Pass for Hierarchical {
 
     fn stats(&self) -> &[TaskStats] {
         &self.stats
+    }
+
+    fn pushes(&self) -> Option<(usize, &[DVector<f64>])> {
+        self.push_task.map(|t| (t, &self.push[..]))
     }
 }
 
@@ -169,6 +184,8 @@ impl Hierarchical {
             clamps: Vec::with_capacity(4 * nu),
             gradient_in_range: false,
             grad_scale: vec![0.0; tasks],
+            push_task: None,
+            push: Vec::new(),
             #[cfg(test)]
             fault: Fault::None,
         }
@@ -210,12 +227,43 @@ impl Hierarchical {
                 lag.add_final_curvature(&mut self.vxx[k]);
             }
         }
-        for i in (0..lin.fx.len()).rev() {
+        let horizon = lin.fx.len();
+        self.record_push(horizon, reg);
+        for i in (0..horizon).rev() {
             if let Some(task) = self.step(lin, i, reg, settings, policy) {
                 return Ok(BackwardOutcome::NotPositive { task, step: i });
             }
+            self.record_push(i, reg);
         }
         Ok(BackwardOutcome::Solved)
+    }
+
+    /// For the one-sided task `t` (if any), the direction its tasks below push the state at
+    /// step `i` (`N`: `x_N`), from their value functions there (`self.vx`, at step `i` once it
+    /// is processed): per coordinate `j`, +1 if every task below that is still to be solved
+    /// (pull 1: one within its tolerance pushes nothing) has `V_x[j] <= 0` and one `< 0`
+    /// (lowering its cost-to-go moves `x_j` up), -1 for the mirror case, 0 when they disagree
+    /// or none cares. A bound's multiplier has the sign of `V_x` there, so that is where the
+    /// hold is active, and where it is not the tasks below may take the coordinate inwards
+    /// (`docs/hddp-derivation.md` 2.7). Allocates nothing.
+    fn record_push(&mut self, i: usize, reg: &[TaskPass]) {
+        let Some(t) = self.push_task else { return };
+        let tasks = self.vx.len();
+        for j in 0..self.nx {
+            let (mut up, mut down) = (false, false);
+            for k in (t + 1)..tasks {
+                if reg[k].pull >= 1.0 {
+                    let v = self.vx[k][j];
+                    up |= v < 0.0;
+                    down |= v > 0.0;
+                }
+            }
+            self.push[i][j] = match (up, down) {
+                (true, false) => 1.0,
+                (false, true) => -1.0,
+                _ => 0.0,
+            };
+        }
     }
 
     /// Step `i` of the pass; `Some(k)` if the curvature of task `k` was not positive on its range.

@@ -125,6 +125,13 @@ fn simulate<D: DiscreteDynamics>(
 }
 
 impl LineSearch {
+    /// The linear rollout of the whole policy on `lin` (every step size 1, from `dx_0 = 0`):
+    /// the deviations the step takes, per step, in the linear model.
+    pub(crate) fn linear_step(&mut self, lin: &Linearization, policy: &Policy) -> &Trajectory {
+        self.model.compute(lin, policy);
+        &self.model.dz
+    }
+
     pub(crate) fn new<D: DiscreteDynamics>(problem: &Problem<D>, euler_structure: bool) -> Self {
         let (tasks, nx, nu, horizon) =
             (problem.tasks.len(), problem.dynamics.nx(), problem.dynamics.nu(), problem.horizon);

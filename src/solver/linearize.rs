@@ -123,6 +123,19 @@ impl Linearization {
         Ok(())
     }
 
+    /// Task `k`'s running models again along `traj` (the one-sided hold changed,
+    /// [`crate::tasks::Task::hold_against`]); the dynamics', the other tasks' and the final
+    /// models (which the slack and the lock may have adjusted) stay.
+    pub(crate) fn recompute_running<D: DiscreteDynamics>(
+        &mut self,
+        problem: &mut Problem<D>,
+        k: usize,
+        traj: &Trajectory,
+    ) -> Result<()> {
+        let Some(models) = self.running[k].as_deref_mut() else { return Ok(()) };
+        running_models(k, problem.tasks[k].as_mut(), models, traj)
+    }
+
     /// Whether task `k` steps with its whole gradient (pull 1) in this linearization: its
     /// target shifts onto its tolerance, or its model is the final-state lock's.
     pub(crate) fn full_pull(&self, k: usize) -> bool {
@@ -150,30 +163,41 @@ fn task_models(
     final_: &mut [Quadratic],
     traj: &Trajectory,
 ) -> Result<()> {
-    let n = traj.controls.len();
     for (k, task) in tasks.iter_mut().enumerate() {
-        if let Some(models) = &mut running[k] {
-            for (i, q) in models.iter_mut().enumerate() {
-                q.clear();
-                task.add_running_derivatives(i, traj.states[i].as_slice(), traj.controls[i].as_slice(), 1.0, q)?;
-                if !quadratic_finite(q) {
-                    return Err(not_finite(
-                        &format!("the running-cost derivatives of task {} ('{}')", k + 1, task.name()),
-                        i,
-                    ));
-                }
-            }
+        task_model(k, task.as_mut(), running[k].as_deref_mut(), &mut final_[k], traj)?;
+    }
+    Ok(())
+}
+
+/// Task `k`'s running models (if it has them) and final model along `traj`.
+fn task_model(
+    k: usize,
+    task: &mut dyn Task,
+    running: Option<&mut [Quadratic]>,
+    q: &mut Quadratic,
+    traj: &Trajectory,
+) -> Result<()> {
+    if let Some(models) = running {
+        running_models(k, task, models, traj)?;
+    }
+    q.clear();
+    if task.timing().final_() {
+        let n = traj.controls.len();
+        task.add_final_derivatives(traj.states[n].as_slice(), 1.0, q)?;
+        if !quadratic_finite(q) {
+            return Err(not_finite(&format!("the final-cost derivatives of task {} ('{}')", k + 1, task.name()), n));
         }
-        let q = &mut final_[k];
+    }
+    Ok(())
+}
+
+/// Task `k`'s running models along `traj`.
+fn running_models(k: usize, task: &mut dyn Task, models: &mut [Quadratic], traj: &Trajectory) -> Result<()> {
+    for (i, q) in models.iter_mut().enumerate() {
         q.clear();
-        if task.timing().final_() {
-            task.add_final_derivatives(traj.states[n].as_slice(), 1.0, q)?;
-            if !quadratic_finite(q) {
-                return Err(not_finite(
-                    &format!("the final-cost derivatives of task {} ('{}')", k + 1, task.name()),
-                    n,
-                ));
-            }
+        task.add_running_derivatives(i, traj.states[i].as_slice(), traj.controls[i].as_slice(), 1.0, q)?;
+        if !quadratic_finite(q) {
+            return Err(not_finite(&format!("the running-cost derivatives of task {} ('{}')", k + 1, task.name()), i));
         }
     }
     Ok(())

@@ -28,6 +28,10 @@ const TRUSTED_REGULARIZATION: f64 = 1e-6;
 /// falls back to Gauss-Newton (`Settings::lagrangian_curvature`).
 const CURVATURE_HALVINGS: usize = 4;
 
+/// The most passes solved again in one iteration to make the one-sided hold agree with the
+/// step ([`Solver::hold_consistently`]); the freed set only shrinks over them.
+const HOLD_ROUNDS: usize = 3;
+
 /// The lowest task's Lagrangian curvature carries its weight from one iteration to the next as
 /// a trust in its model: after an accepted iteration in which the lowest task's step was
 /// shorter than this (its model promised far more than the line search found), the next
@@ -293,7 +297,14 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             let tasks = &mut self.problem.tasks;
             let mut moved =
                 pull.descent_round(tasks, &mut self.nominal, &mut self.costs, &mut self.gains, costate, tol)?;
-            while moved && !pull.shift(&self.problem, self.workers.caller_ws(), &mut self.nominal)? {
+            while moved {
+                if pull.shift(&self.problem, self.workers.caller_ws(), &mut self.nominal)? {
+                    task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
+                    if pull.shift_keeps_above(&self.costs, tol) {
+                        break;
+                    }
+                    pull.restore_best_nominal(&mut self.nominal);
+                }
                 moved = pull.shorter_move(&mut self.problem.tasks, tol)?;
             }
             if moved {
@@ -351,7 +362,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             }
             PullState::Pulling if status.is_some() => {
                 // Stopped during a round of the target's descent: the best round, if better.
-                pull.keep_best(&mut self.nominal, &mut self.costs, &mut self.gains, tol)?;
+                let best_back = pull.keep_best(&mut self.nominal, &mut self.costs, &mut self.gains, tol)?;
                 pull.end(&mut self.problem.tasks);
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
                 let kept = pull.kept(&mut self.nominal, &mut self.costs, &mut self.gains, tol);
@@ -360,8 +371,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 self.settled = kept || pull.settled_before();
                 self.restart();
                 self.restore_free_reg();
+                // The best round back is a converged pull: the solve has converged with it.
                 Ok(Some(match status {
                     Some(Status::Converged) if kept => status,
+                    Some(_) if kept && best_back => Some(Status::Converged),
                     _ if done >= limit => Some(Status::IterationLimit),
                     _ => None,
                 }))
@@ -425,6 +438,26 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// Whether the final pull stands in for its tasks now.
     fn pulling(&self) -> bool {
         self.pull.as_ref().is_some_and(|p| p.pulling())
+    }
+
+    /// Whether the pulled hierarchy has stalled: over the last [`PULL_STALL_WINDOW`]
+    /// iterations of one round, every task fell by less than `tol_rel` of its cost per
+    /// iteration on average (or ends within `tol_abs`). Its steps are then accepted but
+    /// tiny, with the target's regularization at its largest, and the paper's criteria never
+    /// see it converge; the pull ends as one that made no progress, and the free hierarchy
+    /// goes on. Measured on the physical Test 3: 240 pulled iterations took the effort from
+    /// 1.937 to 1.930; the free iterations after them to 0.250.
+    fn pull_stalled(&self) -> bool {
+        let n = self.log.len();
+        if !self.pulling() || n <= PULL_STALL_WINDOW {
+            return false;
+        }
+        let window = &self.log[n - PULL_STALL_WINDOW - 1..];
+        let (first, last) = (&window[0], &window[PULL_STALL_WINDOW]);
+        let (tol_abs, tol_rel) = (self.settings.tol_abs, self.settings.tol_rel);
+        let span = PULL_STALL_WINDOW as f64 * tol_rel;
+        window.iter().all(|e| e.pulled && e.descent_round == last.descent_round)
+            && first.costs.iter().zip(&last.costs).all(|(&a, &b)| b < tol_abs || a - b <= span * b)
     }
 
     /// Whether the next linearization gives the lowest task its Lagrangian curvature: when
@@ -523,6 +556,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.abandon_pull();
         if let Some(pull) = &mut self.pull {
             pull.state = PullState::Ready;
+        }
+        for task in &mut self.problem.tasks {
+            task.clear_push();
         }
         self.restart();
         let (problem, settings) = (&mut self.problem, &self.settings);
@@ -729,7 +765,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             times.linearize = t0.elapsed();
         }
         let t1 = Instant::now();
-        let outcome = self.backward_pass()?;
+        let mut outcome = self.backward_pass()?;
+        if outcome == BackwardOutcome::Solved {
+            outcome = self.hold_consistently()?;
+            self.give_pushes();
+        }
         times.backward = t1.elapsed();
         let mut entry = self.spare.pop().unwrap_or_else(|| IterationLog::zeros(tasks));
         entry.iteration = self.log.len() + 1;
@@ -762,7 +802,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         entry.curvature = self.lin.lagrangian.as_ref().filter(|l| l.active).map_or(0.0, |l| l.weight);
         report(&self.settings, &entry);
         self.log.push(entry);
-        let status = status.or((self.log.len() >= self.settings.max_iterations).then_some(Status::IterationLimit));
+        let status = status
+            .or(self.pull_stalled().then_some(Status::NoProgress))
+            .or((self.log.len() >= self.settings.max_iterations).then_some(Status::IterationLimit));
         match self.switch_pull(status)? {
             Some(verdict) => Ok(verdict),
             None => self.switch_lock(status),
@@ -797,6 +839,45 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let stats = self.backward.stats();
         let predicted = |k: usize| predicted_decrease(&stats[k], 1.0);
         (0..tasks).all(|k| satisfied(&self.settings, &self.reg[k], self.costs[k], 0.0, predicted(k)))
+    }
+
+    /// With a one-sided task (joint limits): holds again each coordinate it freed that the
+    /// pass's linear step takes past its bound ([`crate::tasks::Task::hold_against`]), and
+    /// solves the pass again on the task's new models, until the freed set agrees with the
+    /// step or after [`HOLD_ROUNDS`] rounds. A freed coordinate has no curvature in the band,
+    /// and the tasks below may take it anywhere: measured on the physical Test 2, a step took
+    /// joint 6 0.57 rad past its lower bound per unit step, the hinge's cost grew with the
+    /// step's square, and every step size was rejected.
+    fn hold_consistently(&mut self) -> Result<BackwardOutcome> {
+        let Some((t, _)) = self.backward.pushes() else { return Ok(BackwardOutcome::Solved) };
+        for _ in 0..HOLD_ROUNDS {
+            let dz = self.search.linear_step(&self.lin, &self.policy);
+            let task = &mut self.problem.tasks[t];
+            let mut held = false;
+            for (i, (x, dx)) in self.nominal.states.iter().zip(&dz.states).take(self.problem.horizon).enumerate() {
+                held |= task.hold_against(Some(i), x.as_slice(), dx.as_slice());
+            }
+            if !held {
+                break;
+            }
+            self.lin.recompute_running(&mut self.problem, t, &self.nominal)?;
+            let outcome = self.backward_pass()?;
+            if outcome != BackwardOutcome::Solved {
+                return Ok(outcome);
+            }
+        }
+        Ok(BackwardOutcome::Solved)
+    }
+
+    /// Gives the one-sided task (joint limits) the pushes of the pass just solved, for its next
+    /// models ([`crate::tasks::Task::set_push`]); before the line search, whose restoration
+    /// passes would overwrite them.
+    fn give_pushes(&mut self) {
+        let Some((t, pushes)) = self.backward.pushes() else { return };
+        let (last, task) = (pushes.len() - 1, &mut self.problem.tasks[t]);
+        for (i, push) in pushes.iter().enumerate() {
+            task.set_push((i < last).then_some(i), push.as_slice());
+        }
     }
 
     /// Line search and acceptance after a solved backward pass.
@@ -917,6 +998,9 @@ const CURVATURE_NEAR: f64 = 0.9;
 /// motion would replace a lexicographic optimum (effort 0.684 on Test 1) by a worse start
 /// (0.895 after the pull).
 const PULL_FAR: f64 = 1.0;
+
+/// Iterations over which a pulled hierarchy's progress is judged ([`Solver::pull_stalled`]).
+const PULL_STALL_WINDOW: usize = 20;
 
 /// Rows of the verbose table between two repetitions of its header.
 const HEADER_EVERY: usize = 40;

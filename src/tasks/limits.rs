@@ -19,6 +19,12 @@ use crate::model::Model;
 /// it out, the task's cost meets its tolerance, and the line search cuts their steps to 2^-8
 /// (Test 1 with the task on top: the first reach at 0.27 m^2 after 300 iterations, against
 /// 4e-10 after 60 with the band).
+///
+/// The hold is one-sided where the solver says which way the tasks below push
+/// ([`crate::tasks::Task::set_push`]): a coordinate in the band that they would move inwards
+/// is free. Held both ways, a joint that reached its band stayed there: the physical Test 2
+/// ended at an effort of 0.676 against its reference's 0.4196, and with the reference's own
+/// final posture as a target at 0.5605, from where IPOPT's cascade went on to 0.4196.
 pub const HOLD_ZONE: f64 = 0.01;
 
 /// Hinge penalty of the joints' position (and optionally velocity) limits.
@@ -30,6 +36,10 @@ pub struct JointLimits {
     /// Per state coordinate `(q, v)`: the bounds the hinge starts at (infinite: none).
     lower: Vec<f64>,
     upper: Vec<f64>,
+    /// The tasks' below push ([`Task::set_push`]): per running step, `nx` entries each (grown
+    /// to the horizon at the first push), and at the final state; 0: hold both ways.
+    running_push: Vec<f64>,
+    final_push: Vec<f64>,
 }
 
 impl JointLimits {
@@ -55,7 +65,16 @@ impl JointLimits {
         if lower.iter().chain(&upper).all(|b| b.is_infinite()) {
             return Err(Error::invalid("joint limits", "no coordinate has a finite limit"));
         }
-        Ok(JointLimits { name: "joint limits".into(), timing, weight, lower, upper })
+        let final_push = vec![0.0; lower.len()];
+        Ok(JointLimits {
+            name: "joint limits".into(),
+            timing,
+            weight,
+            lower,
+            upper,
+            running_push: Vec::new(),
+            final_push,
+        })
     }
 
     /// The URDF limits of `model`'s joints: positions, and velocities (`|v_j| <= velocity_j`)
@@ -123,11 +142,34 @@ impl JointLimits {
         Ok(self.weight * x.iter().enumerate().map(|(k, &s)| self.hinge(k, s).powi(2)).sum::<f64>())
     }
 
-    fn add(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+    /// Whether coordinate `k` at `s` is freed by `push`: inside its bounds, in the band of one,
+    /// and pushed inwards (the tasks below would move it away from the nearer bound).
+    fn freed(&self, k: usize, s: f64, push: &[f64]) -> bool {
+        let p = push.get(k).copied().unwrap_or(0.0);
+        let inwards = if s > self.upper[k] - HOLD_ZONE { p < 0.0 } else { p > 0.0 };
+        self.hinge(k, s) == 0.0 && self.in_band(k, s, HOLD_ZONE) && inwards
+    }
+
+    /// The span of the push at `step` in `running_push` (`None`: the final push).
+    fn push_span(&self, step: Option<usize>) -> Option<std::ops::Range<usize>> {
+        let n = self.lower.len();
+        step.map(|i| i * n..(i + 1) * n)
+    }
+
+    /// The push at `step` (empty: none yet).
+    fn push(&self, step: Option<usize>) -> &[f64] {
+        match self.push_span(step) {
+            Some(span) => self.running_push.get(span).unwrap_or(&[]),
+            None => &self.final_push,
+        }
+    }
+
+    fn add(&mut self, step: Option<usize>, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
         check_vector("x", x, self.lower.len())?;
+        let push = self.push(step);
         for (k, &s) in x.iter().enumerate() {
             let h = self.hinge(k, s);
-            if h != 0.0 || self.in_band(k, s, HOLD_ZONE) {
+            if h != 0.0 || (self.in_band(k, s, HOLD_ZONE) && !self.freed(k, s, push)) {
                 out.x[k] += 2.0 * scale * self.weight * h;
                 out.xx[(k, k)] += 2.0 * scale * self.weight;
             }
@@ -137,6 +179,47 @@ impl JointLimits {
 }
 
 super::state_task!(JointLimits, {
+    fn one_sided(&self) -> bool {
+        true
+    }
+
+    fn set_push(&mut self, step: Option<usize>, push: &[f64]) {
+        let n = self.lower.len();
+        let slot = match self.push_span(step) {
+            Some(span) => {
+                if self.running_push.len() < span.end {
+                    self.running_push.resize(span.end, 0.0);
+                }
+                &mut self.running_push[span]
+            }
+            None => &mut self.final_push[..],
+        };
+        slot.copy_from_slice(&push[..n]);
+    }
+
+    fn clear_push(&mut self) {
+        self.running_push.fill(0.0);
+        self.final_push.fill(0.0);
+    }
+
+    fn hold_against(&mut self, step: Option<usize>, x: &[f64], dx: &[f64]) -> bool {
+        let mut held = false;
+        for (k, (&s, &d)) in x.iter().zip(dx).enumerate() {
+            if self.freed(k, s, self.push(step)) && (s + d > self.upper[k] || s + d < self.lower[k]) {
+                match self.push_span(step) {
+                    Some(span) => self.running_push[span.start + k] = 0.0,
+                    None => self.final_push[k] = 0.0,
+                }
+                held = true;
+            }
+        }
+        held
+    }
+
+    fn state_bounds(&self) -> Option<(&[f64], &[f64])> {
+        Some((&self.lower, &self.upper))
+    }
+
     fn final_constraint_len(&self) -> usize {
         if self.timing.final_() {
             self.lower.len()
@@ -227,6 +310,44 @@ mod tests {
         // A running-only task has no final part to respect.
         let running = JointLimits::new(Timing::Running, 1.0, vec![-1.0], vec![1.0]).unwrap();
         assert_eq!(running.final_constraint_len(), 0);
+    }
+
+    /// The curvature `add` gives coordinate 0 at step 3 (running) and at the final state.
+    fn curvatures(t: &mut JointLimits, x: [f64; 2]) -> (f64, f64) {
+        let (mut running, mut final_) = (Quadratic::zeros(2, 1), Quadratic::zeros(2, 1));
+        t.add_running_derivatives(3, &x, &[0.0], 1.0, &mut running).unwrap();
+        t.add_final_derivatives(&x, 1.0, &mut final_).unwrap();
+        (running.xx[(0, 0)], final_.xx[(0, 0)])
+    }
+
+    #[test]
+    fn the_hold_frees_a_coordinate_pushed_inwards_and_holds_it_again_against_a_step_past_its_bound() {
+        let mut t = task();
+        let near_upper = [1.0 - HOLD_ZONE / 2.0, 0.0];
+        // No push yet: held both ways in the band, free outside it.
+        assert_eq!(curvatures(&mut t, near_upper), (4.0, 4.0));
+        assert_eq!(curvatures(&mut t, [0.5, 0.0]), (0.0, 0.0));
+        // Pushed down (inwards) at step 3 only: free there, held at the final state and at
+        // the other bound's band, where down is outwards.
+        t.set_push(Some(3), &[-1.0, 0.0]);
+        assert_eq!(curvatures(&mut t, near_upper), (0.0, 4.0));
+        assert_eq!(curvatures(&mut t, [-1.0 + HOLD_ZONE / 2.0, 0.0]).0, 4.0);
+        // Pushed up (outwards): held.
+        t.set_push(Some(3), &[1.0, 0.0]);
+        assert_eq!(curvatures(&mut t, near_upper).0, 4.0);
+        // Freed, then a step that stays inside keeps it free; one past the bound holds it.
+        t.set_push(Some(3), &[-1.0, 0.0]);
+        assert!(!t.hold_against(Some(3), &near_upper, &[HOLD_ZONE / 4.0, 0.0]));
+        assert_eq!(curvatures(&mut t, near_upper).0, 0.0);
+        assert!(t.hold_against(Some(3), &near_upper, &[HOLD_ZONE, 0.0]));
+        assert_eq!(curvatures(&mut t, near_upper).0, 4.0);
+        assert!(!t.hold_against(Some(3), &near_upper, &[HOLD_ZONE, 0.0]), "held already");
+        // A step with no push recorded for it holds nothing; clear_push forgets every push.
+        assert!(!t.hold_against(Some(40), &near_upper, &[1.0, 0.0]));
+        t.set_push(None, &[-1.0, 0.0]);
+        assert_eq!(curvatures(&mut t, near_upper).1, 0.0);
+        t.clear_push();
+        assert_eq!(curvatures(&mut t, near_upper), (4.0, 4.0));
     }
 
     #[test]

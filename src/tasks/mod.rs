@@ -15,7 +15,8 @@
 /// Implements [`Task`] for a type whose cost depends on the state only and is the same
 /// function at every step and at the end; the type provides `name: String`, `timing: Timing`
 /// and the methods `cost(&mut self, x) -> Result<f64>` and
-/// `add(&mut self, x, scale, out) -> Result<()>`; with `, residual` also `residual_len` and
+/// `add(&mut self, step, x, scale, out) -> Result<()>` (`step`: `Some(i)` for the running
+/// cost at step `i`, `None` for the final cost); with `, residual` also `residual_len` and
 /// `residual` (a cost that is a sum of squares, [`Task::final_residual`]).
 macro_rules! state_task {
     ($ty:ty) => {
@@ -61,7 +62,7 @@ macro_rules! state_task {
                 scale: f64,
                 out: &mut $crate::tasks::Quadratic,
             ) -> $crate::Result<()> {
-                self.add(x, scale, out)
+                self.add(Some(_i), x, scale, out)
             }
 
             fn final_cost(&mut self, x: &[f64]) -> $crate::Result<f64> {
@@ -74,7 +75,7 @@ macro_rules! state_task {
                 scale: f64,
                 out: &mut $crate::tasks::Quadratic,
             ) -> $crate::Result<()> {
-                self.add(x, scale, out)
+                self.add(None, x, scale, out)
             }
         }
     };
@@ -244,6 +245,37 @@ pub trait Task: Send {
     /// residual.
     fn final_constraint(&mut self, x: &[f64], r: &mut DVector<f64>, jx: &mut DMatrix<f64>) -> Result<()> {
         self.final_residual(x, r, jx)
+    }
+
+    /// Whether the task holds state coordinates near bounds one-sidedly: only against the
+    /// tasks below pushing them outwards, which it learns from [`Task::set_push`] (joint
+    /// limits; `docs/hddp-derivation.md` 2.7). Default: no.
+    fn one_sided(&self) -> bool {
+        false
+    }
+
+    /// For a [`Task::one_sided`] task: the direction in which the tasks below it would move
+    /// each state coordinate at `step` (`Some(i)`: the running cost's step `i`; `None`: the
+    /// final state), from the last backward pass: `push[j] > 0` up, `< 0` down, 0 no
+    /// agreement (see [`crate::solver::Hierarchical`]). The task's next models use it.
+    /// Default: ignored.
+    fn set_push(&mut self, _step: Option<usize>, _push: &[f64]) {}
+
+    /// Forgets every push ([`Task::set_push`]), as before a solve's first backward pass.
+    fn clear_push(&mut self) {}
+
+    /// For a [`Task::one_sided`] task: holds again (both ways) each coordinate at `step` that
+    /// its push frees and that the linear step `dx` from `x` takes past its bound; `true` if
+    /// any was. The solver asks it after a backward pass, then computes the task's models and
+    /// the pass again: the freed set then agrees with the step the pass takes. Default: none.
+    fn hold_against(&mut self, _step: Option<usize>, _x: &[f64], _dx: &[f64]) -> bool {
+        false
+    }
+
+    /// The box `lower <= x <= upper` on the state that the task keeps, if it is one (joint
+    /// limits): the final pull's moves of the nominal stay inside it. Default: none.
+    fn state_bounds(&self) -> Option<(&[f64], &[f64])> {
+        None
     }
 }
 

@@ -50,7 +50,7 @@ impl StatePosture {
         Ok(x.iter().zip(&self.reference).zip(&self.weights).map(|((a, b), w)| w * (a - b) * (a - b)).sum())
     }
 
-    fn add(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+    fn add(&mut self, _step: Option<usize>, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
         check_vector("x", x, self.reference.len())?;
         for (k, ((a, b), w)) in x.iter().zip(&self.reference).zip(&self.weights).enumerate() {
             out.x[k] += 2.0 * scale * w * (a - b);

@@ -61,7 +61,7 @@ impl FrameReach {
         Ok(self.weight * r.norm_squared())
     }
 
-    fn add(&mut self, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
+    fn add(&mut self, _step: Option<usize>, x: &[f64], scale: f64, out: &mut Quadratic) -> Result<()> {
         check_vector("x", x, 2 * self.nq)?;
         let n = self.nq;
         let s = 2.0 * scale * self.weight;
