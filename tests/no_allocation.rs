@@ -369,3 +369,19 @@ fn hddp_and_ilqr_iterations_with_the_euler_structure_allocate_nothing() {
     });
     assert_eq!(n, 0, "weighted iLQR with the Euler structure allocated {n} times in {ITERATIONS} iterations");
 }
+
+#[test]
+fn hddp_iterations_under_joint_limits_held_one_sidedly_allocate_nothing() {
+    // The physical Test 2 (joint limits as task 1, torque limits, N = 100): every pass records
+    // the tasks' push on the limits, the hold is checked against the pass's step and the
+    // pass solved again where it frees a joint that the step takes past its bound.
+    let spec = problem_file("tests/reference/problems/test2_limits.toml");
+    let mut hddp = Hddp::new(spec.problem().unwrap(), spec.settings.clone()).unwrap();
+    let (counts, status) = allocations_until_done(&mut hddp);
+    assert_eq!(status, hddp::solver::Status::Converged);
+    assert!(hddp.log().iter().any(|e| e.pulled), "the pull never began");
+    assert!(hddp.log().iter().any(|e| e.holds_again > 0), "no pass was solved again for the hold");
+    for (i, &n) in counts.iter().enumerate() {
+        assert_eq!(n, 0, "iteration {} allocated {n} times", i + 1);
+    }
+}

@@ -371,10 +371,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 self.settled = kept || pull.settled_before();
                 self.restart();
                 self.restore_free_reg();
-                // The best round back is a converged pull: the solve has converged with it.
+                // A round that made no progress, the best round back: a converged pull, the
+                // solve has converged with it (at the iteration limit it says so).
                 Ok(Some(match status {
                     Some(Status::Converged) if kept => status,
-                    Some(_) if kept && best_back => Some(Status::Converged),
+                    Some(Status::NoProgress) if kept && best_back => Some(Status::Converged),
                     _ if done >= limit => Some(Status::IterationLimit),
                     _ => None,
                 }))
@@ -441,10 +442,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     }
 
     /// Whether the pulled hierarchy has stalled: over the last [`PULL_STALL_WINDOW`]
-    /// iterations of one round, every task fell by less than `tol_rel` of its cost per
-    /// iteration on average (or ends within `tol_abs`). Its steps are then accepted but
-    /// tiny, with the target's regularization at its largest, and the paper's criteria never
-    /// see it converge; the pull ends as one that made no progress, and the free hierarchy
+    /// iterations of one round, every task changed by less than `tol_rel` of its cost per
+    /// iteration on average (or stayed within `tol_abs`) while some task's regularization
+    /// was above the trusted level. Its steps are then accepted but tiny, with the target's
+    /// regularization near its largest, and the paper's criteria, which trust only undamped
+    /// models, never see it converge (an undamped slow pull converges by them); the pull ends as one that made no progress, and the free hierarchy
     /// goes on. Measured on the physical Test 3: 240 pulled iterations took the effort from
     /// 1.937 to 1.930; the free iterations after them to 0.250.
     fn pull_stalled(&self) -> bool {
@@ -456,8 +458,13 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let (first, last) = (&window[0], &window[PULL_STALL_WINDOW]);
         let (tol_abs, tol_rel) = (self.settings.tol_abs, self.settings.tol_rel);
         let span = PULL_STALL_WINDOW as f64 * tol_rel;
-        window.iter().all(|e| e.pulled && e.descent_round == last.descent_round)
-            && first.costs.iter().zip(&last.costs).all(|(&a, &b)| b < tol_abs || a - b <= span * b)
+        let damped = |e: &IterationLog| e.lambda.iter().any(|&l| l > TRUSTED_REGULARIZATION);
+        window.iter().all(|e| e.pulled && e.descent_round == last.descent_round && damped(e))
+            && first
+                .costs
+                .iter()
+                .zip(&last.costs)
+                .all(|(&a, &b)| (a < tol_abs && b < tol_abs) || (a - b).abs() <= span * b)
     }
 
     /// Whether the next linearization gives the lowest task its Lagrangian curvature: when
@@ -558,7 +565,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             pull.state = PullState::Ready;
         }
         for task in &mut self.problem.tasks {
-            task.clear_push();
+            task.clear_push(self.problem.horizon);
         }
         self.restart();
         let (problem, settings) = (&mut self.problem, &self.settings);
@@ -766,8 +773,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         }
         let t1 = Instant::now();
         let mut outcome = self.backward_pass()?;
+        let mut holds_again = 0;
         if outcome == BackwardOutcome::Solved {
-            outcome = self.hold_consistently()?;
+            (outcome, holds_again) = self.hold_consistently()?;
             self.give_pushes();
         }
         times.backward = t1.elapsed();
@@ -787,6 +795,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         entry.predicted.fill(0.0);
         entry.rollouts = 0;
         entry.phases = times;
+        entry.holds_again = holds_again;
         let status = match outcome {
             BackwardOutcome::NotPositive { .. } => self.raise_all().then_some(Status::NoProgress),
             BackwardOutcome::Solved => self.after_backward(&mut entry)?,
@@ -848,9 +857,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// and the tasks below may take it anywhere: measured on the physical Test 2, a step took
     /// joint 6 0.57 rad past its lower bound per unit step, the hinge's cost grew with the
     /// step's square, and every step size was rejected.
-    fn hold_consistently(&mut self) -> Result<BackwardOutcome> {
-        let Some((t, _)) = self.backward.pushes() else { return Ok(BackwardOutcome::Solved) };
-        for _ in 0..HOLD_ROUNDS {
+    /// Returns the last pass's outcome and how many passes were solved again.
+    fn hold_consistently(&mut self) -> Result<(BackwardOutcome, usize)> {
+        let Some((t, _)) = self.backward.pushes() else { return Ok((BackwardOutcome::Solved, 0)) };
+        for round in 0..HOLD_ROUNDS {
             let dz = self.search.linear_step(&self.lin, &self.policy);
             let task = &mut self.problem.tasks[t];
             let mut held = false;
@@ -858,15 +868,15 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 held |= task.hold_against(Some(i), x.as_slice(), dx.as_slice());
             }
             if !held {
-                break;
+                return Ok((BackwardOutcome::Solved, round));
             }
             self.lin.recompute_running(&mut self.problem, t, &self.nominal)?;
             let outcome = self.backward_pass()?;
             if outcome != BackwardOutcome::Solved {
-                return Ok(outcome);
+                return Ok((outcome, round + 1));
             }
         }
-        Ok(BackwardOutcome::Solved)
+        Ok((BackwardOutcome::Solved, HOLD_ROUNDS))
     }
 
     /// Gives the one-sided task (joint limits) the pushes of the pass just solved, for its next

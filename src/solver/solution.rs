@@ -86,6 +86,9 @@ pub struct IterationLog {
     /// halved after a short step of the lowest task), halved where it left the task's model indefinite,
     /// 0 for Gauss-Newton.
     pub curvature: f64,
+    /// How many times this iteration's backward pass was solved again because its step took
+    /// a joint that the one-sided hold freed past its limit (`Task::hold_against`; at most 3).
+    pub holds_again: usize,
 }
 
 impl IterationLog {
@@ -109,6 +112,7 @@ impl IterationLog {
             descent_round: 0,
             task_costs: vec![0.0; tasks],
             curvature: 0.0,
+            holds_again: 0,
         }
     }
 }

@@ -36,8 +36,9 @@ pub struct JointLimits {
     /// Per state coordinate `(q, v)`: the bounds the hinge starts at (infinite: none).
     lower: Vec<f64>,
     upper: Vec<f64>,
-    /// The tasks' below push ([`Task::set_push`]): per running step, `nx` entries each (grown
-    /// to the horizon at the first push), and at the final state; 0: hold both ways.
+    /// The tasks' below push ([`Task::set_push`]): per running step, `nx` entries each (sized
+    /// to the horizon by [`Task::clear_push`], grown by a push beyond it), and at the final
+    /// state; 0: hold both ways.
     running_push: Vec<f64>,
     final_push: Vec<f64>,
 }
@@ -197,8 +198,9 @@ super::state_task!(JointLimits, {
         slot.copy_from_slice(&push[..n]);
     }
 
-    fn clear_push(&mut self) {
-        self.running_push.fill(0.0);
+    fn clear_push(&mut self, horizon: usize) {
+        self.running_push.clear();
+        self.running_push.resize(horizon * self.lower.len(), 0.0);
         self.final_push.fill(0.0);
     }
 
@@ -346,7 +348,7 @@ mod tests {
         assert!(!t.hold_against(Some(40), &near_upper, &[1.0, 0.0]));
         t.set_push(None, &[-1.0, 0.0]);
         assert_eq!(curvatures(&mut t, near_upper).1, 0.0);
-        t.clear_push();
+        t.clear_push(5);
         assert_eq!(curvatures(&mut t, near_upper), (4.0, 4.0));
     }
 

@@ -261,8 +261,9 @@ pub trait Task: Send {
     /// Default: ignored.
     fn set_push(&mut self, _step: Option<usize>, _push: &[f64]) {}
 
-    /// Forgets every push ([`Task::set_push`]), as before a solve's first backward pass.
-    fn clear_push(&mut self) {}
+    /// Forgets every push ([`Task::set_push`]) and makes room for those of `horizon` steps, as
+    /// before a solve's first backward pass (its iterations then allocate nothing).
+    fn clear_push(&mut self, _horizon: usize) {}
 
     /// For a [`Task::one_sided`] task: holds again (both ways) each coordinate at `step` that
     /// its push frees and that the linear step `dx` from `x` takes past its bound; `true` if

@@ -11,6 +11,7 @@
 //! "task_costs" the problem's own tasks'), "descent_round" (in a pulled iteration, the round
 //! of the target's descent: 0 until the first converged pull),
 //! "curvature" (the weight of the lowest task's Lagrangian curvature, 0 without),
+//! "holds_again" (the passes solved again for the joint limits' one-sided hold),
 //! "time_s", "phases": {"linearize_s", "backward_s", "line_search_s"}}]}`, for
 //! `solver = "ilqr"` also `"terms"`: the cost of each task of the weighted sum, with `torque_limits` also `"active_limits"`: for each
 //! joint, the number of steps whose control is at its limit, and with a `joint_limits` task
@@ -305,6 +306,7 @@ fn to_json(spec: &ProblemSpec, s: &Solution, terms: Option<&Terms>) -> Result<Va
                 "descent_round": e.descent_round,
                 "task_costs": e.task_costs,
                 "curvature": e.curvature,
+                "holds_again": e.holds_again,
                 "time_s": e.time.as_secs_f64(),
                 "phases": {
                     "linearize_s": e.phases.linearize.as_secs_f64(),
