@@ -446,9 +446,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// iteration on average (or stayed within `tol_abs`) while some task's regularization
     /// was above the trusted level. Its steps are then accepted but tiny, with the target's
     /// regularization near its largest, and the paper's criteria, which trust only undamped
-    /// models, never see it converge (an undamped slow pull converges by them); the pull ends as one that made no progress, and the free hierarchy
-    /// goes on. Measured on the physical Test 3: 240 pulled iterations took the effort from
-    /// 1.937 to 1.930; the free iterations after them to 0.250.
+    /// models, never see it converge (an undamped slow pull converges by them); the pull ends
+    /// as one that made no progress, and the free hierarchy goes on. Measured on the physical
+    /// Test 3: 240 pulled iterations took the effort from 1.937 to 1.930; the free iterations
+    /// after them to 0.250.
     fn pull_stalled(&self) -> bool {
         let n = self.log.len();
         if !self.pulling() || n <= PULL_STALL_WINDOW {
@@ -856,8 +857,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// step or after [`HOLD_ROUNDS`] rounds. A freed coordinate has no curvature in the band,
     /// and the tasks below may take it anywhere: measured on the physical Test 2, a step took
     /// joint 6 0.57 rad past its lower bound per unit step, the hinge's cost grew with the
-    /// step's square, and every step size was rejected.
-    /// Returns the last pass's outcome and how many passes were solved again.
+    /// step's square, and every step size was rejected. Returns the last pass's outcome and
+    /// how many passes were solved again.
     fn hold_consistently(&mut self) -> Result<(BackwardOutcome, usize)> {
         let Some((t, _)) = self.backward.pushes() else { return Ok((BackwardOutcome::Solved, 0)) };
         for round in 0..HOLD_ROUNDS {
