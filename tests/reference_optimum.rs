@@ -787,8 +787,8 @@ fn under_joint_limits_on_top_the_physical_tests_converge_near_their_references()
     // the same reach optima within the limits and the pull begins after the first iteration;
     // held both ways in their band, the joints that reached it stayed there (efforts 1.6 times
     // the references' on Tests 1 and 2, 96 times on Test 3). Held one-sidedly, against the
-    // tasks below pushing them out (`Task::hold_against`), all three converge within 0.5%, 4.1%
-    // and 4.4% of the references' efforts.
+    // tasks below pushing them out (`Task::hold_against`), all three converge within 0.8%, 3.3%
+    // and 0.02% of the references' efforts.
     for name in ["test1_limits", "test2_limits", "test3_limits"] {
         let (spec, reference) = load(name);
         let solution = spec.solve().unwrap();

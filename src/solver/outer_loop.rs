@@ -220,6 +220,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
         self.linearized = false;
         self.curvature_restarts = true;
+        // The one-sided hold's pushes belonged to the trajectory and the hierarchy before (the
+        // pull swaps both): held both ways until the next pass.
+        for task in &mut self.problem.tasks {
+            task.clear_push(self.problem.horizon);
+        }
         Ok(())
     }
 
@@ -240,6 +245,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.mu.iter_mut().for_each(|s| *s = Schedule::new(settings.mu_init, 0.0));
         self.linearized = false;
         self.curvature_restarts = true;
+        // The one-sided hold's pushes belonged to the trajectory and the hierarchy before (the
+        // pull swaps both): held both ways until the next pass.
+        for task in &mut self.problem.tasks {
+            task.clear_push(self.problem.horizon);
+        }
         // The tasks may have changed (the pull swaps them): the multipliers' buffers follow.
         if let Some(lag) = &mut self.lin.lagrangian {
             lag.fit(&self.problem.tasks);
@@ -447,7 +457,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// was above the trusted level. Its steps are then accepted but tiny, with the target's
     /// regularization near its largest, and the paper's criteria, which trust only undamped
     /// models, never see it converge (an undamped slow pull converges by them); the pull ends
-    /// as one that made no progress, and the free hierarchy goes on. Measured on the physical
+    /// as one that made no progress: a best round of the target's descent, if one converged,
+    /// comes back and ends the solve, else the free hierarchy goes on. Measured on the physical
     /// Test 3: 240 pulled iterations took the effort from 1.937 to 1.930; the free iterations
     /// after them to 0.250.
     fn pull_stalled(&self) -> bool {
@@ -564,9 +575,6 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         self.abandon_pull();
         if let Some(pull) = &mut self.pull {
             pull.state = PullState::Ready;
-        }
-        for task in &mut self.problem.tasks {
-            task.clear_push(self.problem.horizon);
         }
         self.restart();
         let (problem, settings) = (&mut self.problem, &self.settings);
@@ -777,7 +785,10 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         let mut holds_again = 0;
         if outcome == BackwardOutcome::Solved {
             (outcome, holds_again) = self.hold_consistently()?;
-            self.give_pushes();
+            // A pass that failed on a round recorded the pushes of its last steps only.
+            if outcome == BackwardOutcome::Solved {
+                self.give_pushes();
+            }
         }
         times.backward = t1.elapsed();
         let mut entry = self.spare.pop().unwrap_or_else(|| IterationLog::zeros(tasks));
@@ -801,6 +812,11 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             BackwardOutcome::NotPositive { .. } => self.raise_all().then_some(Status::NoProgress),
             BackwardOutcome::Solved => self.after_backward(&mut entry)?,
         };
+        if let Some((t, _)) = self.backward.pushes().filter(|_| self.linearized && outcome == BackwardOutcome::Solved) {
+            // Rejected: the next pass reuses this linearization, whose joint-limit models then
+            // follow the pushes just given.
+            self.lin.recompute_running(&mut self.problem, t, &self.nominal)?;
+        }
         entry.time = t0.elapsed();
         entry.locked = self.lin.lock.as_ref().is_some_and(|l| l.active);
         entry.pulled = self.pulling();

@@ -36,7 +36,7 @@ pub struct JointLimits {
     /// Per state coordinate `(q, v)`: the bounds the hinge starts at (infinite: none).
     lower: Vec<f64>,
     upper: Vec<f64>,
-    /// The tasks' below push ([`Task::set_push`]): per running step, `nx` entries each (sized
+    /// The push of the tasks below ([`Task::set_push`]): per running step, `nx` entries each (sized
     /// to the horizon by [`Task::clear_push`], grown by a push beyond it), and at the final
     /// state; 0: hold both ways.
     running_push: Vec<f64>,
@@ -185,7 +185,7 @@ super::state_task!(JointLimits, {
     }
 
     fn set_push(&mut self, step: Option<usize>, push: &[f64]) {
-        let n = self.lower.len();
+        let n = self.lower.len().min(push.len());
         let slot = match self.push_span(step) {
             Some(span) => {
                 if self.running_push.len() < span.end {
@@ -195,7 +195,7 @@ super::state_task!(JointLimits, {
             }
             None => &mut self.final_push[..],
         };
-        slot.copy_from_slice(&push[..n]);
+        slot[..n].copy_from_slice(&push[..n]);
     }
 
     fn clear_push(&mut self, horizon: usize) {

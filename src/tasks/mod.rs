@@ -261,8 +261,9 @@ pub trait Task: Send {
     /// Default: ignored.
     fn set_push(&mut self, _step: Option<usize>, _push: &[f64]) {}
 
-    /// Forgets every push ([`Task::set_push`]) and makes room for those of `horizon` steps, as
-    /// before a solve's first backward pass (its iterations then allocate nothing).
+    /// For a [`Task::one_sided`] task: forgets every push ([`Task::set_push`]) and makes room
+    /// for those of `horizon` steps, as when a solve starts or its trajectory and hierarchy
+    /// are replaced (the final pull); the iterations then allocate nothing. Default: nothing.
     fn clear_push(&mut self, _horizon: usize) {}
 
     /// For a [`Task::one_sided`] task: holds again (both ways) each coordinate at `step` that
