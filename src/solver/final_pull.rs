@@ -21,7 +21,7 @@
 use super::final_lock::{any_unmet, final_block, final_coords};
 use super::final_optimum::{within_level, FinalOptimum};
 use super::line_search::{higher_bound, negligible};
-use super::trajectory::Trajectory;
+use super::trajectory::{task_costs, Trajectory};
 use crate::error::Result;
 use crate::tasks::{Quadratic, StatePosture, Task, Timing};
 use nalgebra::{DMatrix, DVector};
@@ -165,6 +165,8 @@ pub(crate) struct FinalPull {
     /// intersection; infinite: none), which [`Self::shift`] keeps the moved path inside.
     lower: Vec<f64>,
     upper: Vec<f64>,
+    /// The costs of the tasks above the block at a shifted nominal ([`Self::shift`]).
+    above_costs: Vec<f64>,
 }
 
 impl FinalPull {
@@ -172,6 +174,7 @@ impl FinalPull {
     /// right above the lowest task.
     pub(crate) fn new(tasks: &[Box<dyn Task>], nx: usize, nu: usize, horizon: usize) -> Option<Self> {
         let block = final_block(tasks)?;
+        let above = block.start;
         if !FinalOptimum::applies(tasks, block.clone()) {
             return None;
         }
@@ -223,6 +226,7 @@ impl FinalPull {
             descent_over: false,
             lower,
             upper,
+            above_costs: vec![0.0; above],
         })
     }
 
@@ -317,16 +321,28 @@ impl FinalPull {
     /// block (joint limits) wherever the best pull's path and the target are, with the
     /// controls that realise it, as [`Self::interpolate`] and under its conditions; the target
     /// is met exactly and the lowest task starts near the best pull's. `false` leaves the
-    /// nominal the best pull's. (Unclamped, the physical Test 2's first move of 0.97 rad took
+    /// nominal the best pull's: also when the moved path puts a task above the block outside
+    /// `tol_abs` and above its cost at the best pull (a bound the box does not hold, such as
+    /// a velocity limit). (Unclamped, the physical Test 2's first move of 0.97 rad took
     /// joints that rode their limits 1.6 rad past them, and HDDP did not bring them back in
     /// 450 iterations.)
     pub(crate) fn shift<D: crate::dynamics::DiscreteDynamics>(
         &mut self,
-        problem: &crate::problem::Problem<D>,
+        problem: &mut crate::problem::Problem<D>,
         ws: &mut D::Workspace,
         nominal: &mut Trajectory,
+        tol_abs: f64,
     ) -> Result<bool> {
-        self.realise(problem, ws, nominal, true)
+        if !self.realise(problem, ws, nominal, true)? {
+            return Ok(false);
+        }
+        let above = self.block.start;
+        task_costs(&mut problem.tasks[..above], nominal, &mut self.above_costs)?;
+        if (0..above).all(|k| self.above_costs[k] <= tol_abs.max(self.best_costs[k])) {
+            return Ok(true);
+        }
+        nominal.copy_from(&self.best);
+        Ok(false)
     }
 
     /// Whether the nominal can be moved onto the target by [`Self::shift`] (the conditions of
@@ -550,19 +566,6 @@ impl FinalPull {
         }
         self.restore_best(nominal, costs, gains);
         Ok(true)
-    }
-
-    /// Whether the shifted nominal, of task costs `costs`, keeps every task above the block
-    /// within `tol_abs` or its cost at the best pull: else the move is refused as one
-    /// [`Self::shift`] could not realise (a bound the box does not hold, such as a velocity
-    /// limit). Then [`Self::restore_best_nominal`] and a [`Self::shorter_move`].
-    pub(crate) fn shift_keeps_above(&self, costs: &[f64], tol_abs: f64) -> bool {
-        (0..self.block.start).all(|k| costs[k] <= tol_abs.max(self.best_costs[k]))
-    }
-
-    /// The best pull's nominal back into `nominal`, after a refused shift.
-    pub(crate) fn restore_best_nominal(&self, nominal: &mut Trajectory) {
-        nominal.copy_from(&self.best);
     }
 
     /// `costs` with the block's entries replaced by the block's real costs at `nominal`'s final

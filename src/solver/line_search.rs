@@ -128,7 +128,7 @@ impl LineSearch {
     /// The linear rollout of the whole policy on `lin` (every step size 1, from `dx_0 = 0`):
     /// the deviations the step takes, per step, in the linear model.
     pub(crate) fn linear_step(&mut self, lin: &Linearization, policy: &Policy) -> &Trajectory {
-        self.model.compute(lin, policy);
+        self.model.rollout(lin, policy);
         &self.model.dz
     }
 
@@ -467,21 +467,8 @@ impl ModelChange {
 
     /// The linear rollout of the whole policy (every step size 1) and each task's model along it.
     fn compute(&mut self, lin: &Linearization, policy: &Policy) {
-        let dz = &mut self.dz;
-        self.dx.fill(0.0);
-        dz.states[0].fill(0.0);
-        for i in 0..dz.controls.len() {
-            let u = &mut dz.controls[i];
-            u.fill(0.0);
-            for ff in &policy.feedforward {
-                *u += &ff[i];
-            }
-            u.gemv(-1.0, &policy.gains[i], &self.dx, 1.0);
-            self.next.gemv(1.0, &lin.fx[i], &self.dx, 0.0);
-            self.next.gemv(1.0, &lin.fu[i], u, 1.0);
-            std::mem::swap(&mut self.dx, &mut self.next);
-            dz.states[i + 1].copy_from(&self.dx);
-        }
+        self.rollout(lin, policy);
+        let dz = &self.dz;
         let n = dz.controls.len();
         for k in 0..self.linear.len() {
             let (mut l, mut q) = (0.0, 0.0);
@@ -501,6 +488,25 @@ impl ModelChange {
             q += dz.states[n].dot(&self.tmp_x);
             self.linear[k] = l;
             self.quadratic[k] = q;
+        }
+    }
+
+    /// The linear rollout of the whole policy (every step size 1, from `dx_0 = 0`) into `dz`.
+    fn rollout(&mut self, lin: &Linearization, policy: &Policy) {
+        let dz = &mut self.dz;
+        self.dx.fill(0.0);
+        dz.states[0].fill(0.0);
+        for i in 0..dz.controls.len() {
+            let u = &mut dz.controls[i];
+            u.fill(0.0);
+            for ff in &policy.feedforward {
+                *u += &ff[i];
+            }
+            u.gemv(-1.0, &policy.gains[i], &self.dx, 1.0);
+            self.next.gemv(1.0, &lin.fx[i], &self.dx, 0.0);
+            self.next.gemv(1.0, &lin.fu[i], u, 1.0);
+            std::mem::swap(&mut self.dx, &mut self.next);
+            dz.states[i + 1].copy_from(&self.dx);
         }
     }
 }

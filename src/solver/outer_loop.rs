@@ -307,14 +307,7 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             let tasks = &mut self.problem.tasks;
             let mut moved =
                 pull.descent_round(tasks, &mut self.nominal, &mut self.costs, &mut self.gains, costate, tol)?;
-            while moved {
-                if pull.shift(&self.problem, self.workers.caller_ws(), &mut self.nominal)? {
-                    task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
-                    if pull.shift_keeps_above(&self.costs, tol) {
-                        break;
-                    }
-                    pull.restore_best_nominal(&mut self.nominal);
-                }
+            while moved && !pull.shift(&mut self.problem, self.workers.caller_ws(), &mut self.nominal, tol)? {
                 moved = pull.shorter_move(&mut self.problem.tasks, tol)?;
             }
             if moved {
