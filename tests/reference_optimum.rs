@@ -788,7 +788,8 @@ fn under_joint_limits_on_top_the_physical_tests_converge_near_their_references()
     // held both ways in their band, the joints that reached it stayed there (efforts 1.6 times
     // the references' on Tests 1 and 2, 96 times on Test 3). Held one-sidedly, against the
     // tasks below pushing them out (`Task::hold_against`), all three converge within 0.8%, 3.3%
-    // and 0.02% of the references' efforts.
+    // and 0.02% of the references' efforts; with the target's descent repairing a round whose
+    // pull ended lower just above a reach's level (`FinalOptimum::repair`), Test 2 within 2.1%.
     for name in ["test1_limits", "test2_limits", "test3_limits"] {
         let (spec, reference) = load(name);
         let solution = spec.solve().unwrap();
@@ -809,7 +810,7 @@ fn under_joint_limits_on_top_the_physical_tests_converge_near_their_references()
         }
         let effort = reference["costs"][last].as_f64().unwrap();
         assert!(
-            solution.costs[last] <= 1.05 * effort,
+            solution.costs[last] <= 1.025 * effort,
             "{name}: effort {}, the reference's {effort}",
             solution.costs[last]
         );

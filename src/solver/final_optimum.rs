@@ -363,7 +363,7 @@ impl FinalOptimum {
             self.trial.copy_from(&self.x);
             self.trial.gemv(-sub / norm, &z, &self.solution.column(0).rows(0, free), 1.0);
             for _ in 0..CORRECTIONS {
-                self.correct_to_levels(tasks, tol_abs)?;
+                self.correct_to_levels(tasks, LEVEL_MARGIN * tol_abs)?;
             }
             self.evaluate_trial(tasks)?;
             let fine = self.trial_costs.iter().zip(levels).all(|(&c, &l)| within_level(c, l, tol_abs));
@@ -381,14 +381,50 @@ impl FinalOptimum {
         Ok(if predicted.is_finite() { predicted } else { 0.0 })
     }
 
+    /// The repair of a round whose pull ended with a task of the block just above its level
+    /// (`docs/hddp-derivation.md` 6.7): the pull's final state `x_end` corrected back onto the
+    /// block, the met tasks to their residuals at the round's target `x_star`, each unmet task
+    /// above its level to that level ([`Self::correct_to_levels`] with no margin: the pull
+    /// spends its target's tolerance again). The corrected point goes into `out`; `false`
+    /// (`out` untouched) if it is not within the levels.
+    pub(crate) fn repair(
+        &mut self,
+        tasks: &mut [Box<dyn Task>],
+        x_star: &DVector<f64>,
+        x_end: &DVector<f64>,
+        levels: &[f64],
+        tol_abs: f64,
+        out: &mut DVector<f64>,
+    ) -> Result<bool> {
+        self.levels.copy_from_slice(levels);
+        for p in 0..self.met.len() {
+            self.met[p] = levels[p] < tol_abs;
+        }
+        self.x.copy_from(x_star);
+        self.evaluate(tasks)?;
+        for p in 0..self.met.len() {
+            self.targets[p].copy_from(&self.residuals[p]);
+        }
+        self.trial.copy_from(x_end);
+        for _ in 0..CORRECTIONS {
+            self.correct_to_levels(tasks, 0.0)?;
+        }
+        self.evaluate_trial(tasks)?;
+        let fine = self.trial_costs.iter().zip(levels).all(|(&c, &l)| within_level(c, l, tol_abs))
+            && self.trial.iter().all(|v| v.is_finite());
+        if fine {
+            out.copy_from(&self.trial);
+        }
+        Ok(fine)
+    }
+
     /// The correction of a descent's trial: the met tasks back onto their targets
     /// ([`Self::correct`]), then each unmet task more than `LEVEL_MARGIN tol_abs` above its
     /// level back to that by one Gauss-Newton step on its cost along its gradient, projected
     /// off the met tasks' Jacobians and the gradients of the unmet tasks above it (to first
     /// order the step moves none of them).
-    fn correct_to_levels(&mut self, tasks: &mut [Box<dyn Task>], tol_abs: f64) -> Result<()> {
+    fn correct_to_levels(&mut self, tasks: &mut [Box<dyn Task>], margin: f64) -> Result<()> {
         self.correct(tasks)?;
-        let margin = LEVEL_MARGIN * tol_abs;
         let start = self.block.start;
         let mut m = 0;
         for p in 0..self.met.len() {
@@ -802,6 +838,46 @@ pub(crate) mod tests {
             assert_eq!(optimum.descend(&mut tasks, &x_star, &zero, &levels, 1.0, tol_abs, &mut out).unwrap(), 0.0);
             assert_eq!(out, x_star, "{name}: a zero gradient moved the target");
         }
+    }
+
+    #[test]
+    fn a_repair_brings_a_posture_just_above_a_level_back_onto_the_levels_nearby() {
+        // Test 2's static optimum from the arms hanging; a final posture displaced from it along
+        // the gradient of task 2 (the first unmet reach) until that task is 1.5 tol_abs above
+        // its level (as a pull that spent its target's tolerance along it ends): the repair
+        // brings every task back within its level (task 2 to it, no margin), moves the posture
+        // by far less than the displacement's scale, and leaves the velocities alone.
+        let spec = example("test2");
+        let mut tasks = spec.build_tasks().unwrap();
+        let tol_abs = spec.settings.tol_abs;
+        let nx = 22;
+        let block = 0..tasks.len() - 1;
+        let mut optimum = FinalOptimum::new(&tasks, block.clone(), nx);
+        let mut x_star = DVector::zeros(nx);
+        optimum.solve(&mut tasks, &DVector::zeros(nx), tol_abs, &mut x_star).unwrap();
+        let levels: Vec<f64> = block.clone().map(|k| tasks[k].final_cost(x_star.as_slice()).unwrap()).collect();
+        assert!(levels[0] < tol_abs && levels[1] > tol_abs, "levels {levels:?}");
+        let (mut r, mut jac) = (DVector::zeros(3), DMatrix::zeros(3, nx));
+        tasks[1].final_constraint(x_star.as_slice(), &mut r, &mut jac).unwrap();
+        let up = jac.tr_mul(&r) * 2.0;
+        let mut x_end = x_star.clone();
+        for (j, g) in up.iter().enumerate() {
+            x_end[j] += 1.5 * tol_abs * g / up.norm_squared();
+        }
+        x_end[nx - 1] = 0.3;
+        let raised = tasks[1].final_cost(x_end.as_slice()).unwrap();
+        assert!(raised > levels[1] + tol_abs, "task 2 only {:e} above its level", raised - levels[1]);
+        let mut out = DVector::zeros(nx);
+        assert!(optimum.repair(&mut tasks, &x_star, &x_end, &levels, tol_abs, &mut out).unwrap());
+        for (p, k) in block.clone().enumerate() {
+            let c = tasks[k].final_cost(out.as_slice()).unwrap();
+            assert!(within_level(c, levels[p], tol_abs), "task {} at {c:e}, level {:e}", k + 1, levels[p]);
+        }
+        let repaired = tasks[1].final_cost(out.as_slice()).unwrap();
+        assert!(repaired <= levels[1] + 0.5 * tol_abs, "task 2 {:e} above its level", repaired - levels[1]);
+        let moved = (&out - &x_end).norm();
+        assert!(moved > 0.0 && moved < 1e-5, "the repair moved the posture by {moved:e}");
+        assert_eq!(out[nx - 1], 0.3, "a velocity moved");
     }
 
     #[test]

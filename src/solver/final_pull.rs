@@ -159,6 +159,9 @@ pub(crate) struct FinalPull {
     radius: f64,
     predicted: f64,
     pub(crate) rounds: usize,
+    /// Whether the last move's pull was repaired ([`Round::Repaired`]), and the repaired target.
+    repaired: bool,
+    repaired_target: DVector<f64>,
     /// Whether the descent is over in this pull.
     pub(crate) descent_over: bool,
     /// The state box the tasks above the block keep ([`Task::state_bounds`], their
@@ -167,6 +170,19 @@ pub(crate) struct FinalPull {
     upper: Vec<f64>,
     /// The costs of the tasks above the block at a shifted nominal ([`Self::shift`]).
     above_costs: Vec<f64>,
+}
+
+/// What a round of the target's descent did ([`FinalPull::descent_round`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Round {
+    /// The target moved along the static optima: the caller shifts the nominal onto it.
+    Moved,
+    /// The pull ended lower but with a task of the block just above its level: the target is
+    /// the pull's final posture corrected back onto the levels, and the pull goes on from its
+    /// nominal.
+    Repaired,
+    /// The descent is over; the best pull is the nominal.
+    Over,
 }
 
 impl FinalPull {
@@ -223,6 +239,8 @@ impl FinalPull {
             radius: DESCENT_RADIUS,
             predicted: 0.0,
             rounds: 0,
+            repaired: false,
+            repaired_target: DVector::zeros(nx),
             descent_over: false,
             lower,
             upper,
@@ -289,6 +307,7 @@ impl FinalPull {
         self.before_settled = settled;
         self.state = PullState::Pulling;
         self.rounds = 0;
+        self.repaired = false;
         self.descent_over = false;
         self.radius = DESCENT_RADIUS;
         Ok(())
@@ -450,12 +469,16 @@ impl FinalPull {
     /// `x_N` in that iterate's linearization, so that the lowest task's optimal cost has the
     /// gradient `-costate` with respect to the target). Keeps the converged pull if it is the
     /// best so far (the lowest task lower than the best's and the block's real costs within
-    /// the levels of the first, [`within_level`]), else writes the best back into `nominal`,
+    /// the levels of the first, [`within_level`]). A pull that ended lower with a task of the
+    /// block at most `tol_abs` beyond its level (its effort spent the target's tolerance along
+    /// that task's gradient) is repaired once per move: the target becomes its final posture
+    /// corrected back onto the levels ([`FinalOptimum::repair`]) and the pull goes on from
+    /// `nominal` ([`Round::Repaired`]). Otherwise it writes the best back into `nominal`,
     /// `costs` and `gains` and shrinks the trust region; a kept round's decrease against the
     /// one its move predicted widens the region (above 3/4) or narrows it (below 1/4). Then it
-    /// moves the target along the block's static optima ([`FinalOptimum::descend`]), `true`,
-    /// unless the rounds are spent, the region is too small, or no move predicts a decrease
-    /// above `DESCENT_STOP` of the lowest task's cost: `false`, the descent is over, the best
+    /// moves the target along the block's static optima ([`FinalOptimum::descend`]),
+    /// [`Round::Moved`], unless the rounds are spent, the region is too small, or no move
+    /// predicts a decrease above `DESCENT_STOP` of the lowest task's cost: [`Round::Over`], the descent is over, the best
     /// pull is the nominal and the target is its own. The caller then shifts the nominal onto
     /// the moved target ([`Self::shift`]). Allocates nothing.
     #[allow(clippy::too_many_arguments)]
@@ -467,7 +490,7 @@ impl FinalPull {
         gains: &mut [DMatrix<f64>],
         costate: Option<&DVector<f64>>,
         tol_abs: f64,
-    ) -> Result<bool> {
+    ) -> Result<Round> {
         let low = costs.len() - 1;
         self.real_costs(nominal, costs)?;
         let first = self.rounds == 0;
@@ -475,6 +498,20 @@ impl FinalPull {
             self.first_costs.copy_from_slice(&self.round_costs);
         }
         let better = first || self.beats_best(costs, tol_abs);
+        let was_repaired = std::mem::replace(&mut self.repaired, false);
+        if !better && !was_repaired && self.repairable(costs, tol_abs) {
+            let x_end = &nominal.states[nominal.controls.len()];
+            self.stand_out(tasks);
+            let levels = &self.first_costs[self.static_block.clone()];
+            let fine = self.optimum.repair(tasks, &self.target, x_end, levels, tol_abs, &mut self.repaired_target);
+            self.stand_in(tasks);
+            if fine? {
+                self.repaired = true;
+                self.target.copy_from(&self.repaired_target);
+                self.publish_target();
+                return Ok(Round::Repaired);
+            }
+        }
         match costate {
             Some(c) if better => {
                 if !first {
@@ -495,7 +532,7 @@ impl FinalPull {
                 self.best_gradient.neg_mut();
             }
             // No gradient at the first converged pull: nothing to descend along.
-            None if first => return Ok(false),
+            None if first => return Ok(Round::Over),
             _ => {
                 self.restore_best(nominal, costs, gains);
                 self.radius *= 0.25;
@@ -503,9 +540,21 @@ impl FinalPull {
         }
         self.rounds += 1;
         if self.rounds > DESCENT_ROUNDS {
-            return Ok(false);
+            return Ok(Round::Over);
         }
-        self.next_move(tasks, tol_abs)
+        Ok(if self.next_move(tasks, tol_abs)? { Round::Moved } else { Round::Over })
+    }
+
+    /// Whether a pull that is not the best (costs `costs`, the block's real ones in
+    /// `round_costs`) is worth a repair: the lowest task lower than the best's, and every task
+    /// of the block within `tol_abs` of what [`Self::beats_best`] allows.
+    fn repairable(&self, costs: &[f64], tol_abs: f64) -> bool {
+        let low = costs.len() - 1;
+        let near = self
+            .static_block
+            .clone()
+            .all(|k| within_level(self.round_costs[k], self.first_costs[k] + tol_abs, tol_abs));
+        near && costs[low] < self.best_costs[low] - negligible(costs[low])
     }
 
     /// After [`Self::shift`] refused the move (a control beyond the bounds or not finite): a

@@ -3,7 +3,7 @@
 
 use super::backward::{pull, BackwardOutcome, BackwardPass, TaskPass, TaskStats};
 use super::final_lock::{any_unmet, FinalLock};
-use super::final_pull::{FinalPull, PullState};
+use super::final_pull::{FinalPull, PullState, Round};
 use super::lagrangian::Lagrangian;
 use super::line_search::{negligible, predicted_decrease, Around, LineSearch};
 use super::linearize::Linearization;
@@ -305,8 +305,22 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         {
             let costate = self.lin.lagrangian.as_ref().filter(|l| l.active).map(|l| &l.final_costate);
             let tasks = &mut self.problem.tasks;
-            let mut moved =
-                pull.descent_round(tasks, &mut self.nominal, &mut self.costs, &mut self.gains, costate, tol)?;
+            let round = pull.descent_round(tasks, &mut self.nominal, &mut self.costs, &mut self.gains, costate, tol)?;
+            if round == Round::Repaired {
+                if self.settings.verbose {
+                    eprintln!(
+                        "target's descent, round {}: the pull ended lower with a task of the block just above its level; the target is its final posture corrected back onto the levels",
+                        pull.rounds
+                    );
+                }
+                task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
+                self.settled = false;
+                self.restart();
+                // As after a move: the target is met to within its tolerance.
+                self.lambda.iter_mut().for_each(|l| l.value = 0.0);
+                return Ok(Some(None));
+            }
+            let mut moved = round == Round::Moved;
             while moved && !pull.shift(&mut self.problem, self.workers.caller_ws(), &mut self.nominal, tol)? {
                 moved = pull.shorter_move(&mut self.problem.tasks, tol)?;
             }
