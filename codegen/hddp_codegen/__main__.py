@@ -120,7 +120,7 @@ def cmd_reference(args: argparse.Namespace) -> int:
     try:
         starts = reference.RHO_STARTS if args.starts is None else _parse_starts(args.starts)
         failed = reference.run_batch(args.problems, args.out_dir, args.verbose, args.tol_abs, args.max_iter, args.jobs,
-                                     rho_starts=starts, start=args.start)
+                                     rho_starts=starts, start=args.start, hard_limits=args.hard_limits)
     except reference.ProblemError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -190,6 +190,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--start", metavar="SOLUTION.json",
                    help="start the cascade from the controls of a solution (hddp solve --out, or a reference) instead "
                    "of the problem's initial controls: a local lexicographic optimum near it (one problem only)")
+    p.add_argument("--hard-limits", action="store_true",
+                   help="the joint_limits tasks' bounds also bound the NLP's states (a stricter problem, well posed "
+                   "where the hinge's constraint degenerates: velocity limits)")
     p.set_defaults(run=cmd_reference)
 
     p = sub.add_parser(

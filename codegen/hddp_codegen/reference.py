@@ -613,8 +613,10 @@ class Cascade:
     functions (a block-banded Jacobian, a block-diagonal Hessian), an order of magnitude faster
     than CasADi's generic MX derivatives."""
 
-    def __init__(self, problem: Problem):
+    def __init__(self, problem: Problem, hard_limits: bool = False):
         self.problem = p = problem
+        #: Whether the joint-limits tasks' hinge bounds are also bounds of the states (``--hard-limits``).
+        self.hard_limits = hard_limits
         self.sym = sym = _symbolic(p.urdf)
         nv, n, k_tasks = p.nv, p.horizon, len(p.tasks)
         nx = 2 * nv
@@ -761,6 +763,11 @@ class Cascade:
             for i in range(self.problem.horizon):
                 lower[i * self.nz: i * self.nz + self.nu] = -self.problem.torque_limits
                 upper[i * self.nz: i * self.nz + self.nu] = self.problem.torque_limits
+        for t in (t for t in self.problem.tasks if self.hard_limits and t.kind == "joint_limits"):
+            for i in range(self.problem.horizon):  # x_{i+1} follows u_i
+                at = i * self.nz + self.nu
+                lower[at: at + self.nx] = np.maximum(lower[at: at + self.nx], t.lower)
+                upper[at: at + self.nx] = np.minimum(upper[at: at + self.nx], t.upper)
         args = {
             "lbx": np.concatenate([lower, np.zeros(k)]),
             "ubx": np.concatenate([upper, np.where(elastic, np.inf, 0.0)]),
@@ -863,12 +870,16 @@ def stage_objectives(problem: Problem) -> list[tuple[str, list[int]]]:
 
 
 def solve(problem: Problem, verbose: bool = False, max_iter: int = MAX_ITER, log=print,
-          rho_starts: tuple[float, ...] = RHO_STARTS, start: Start | None = None) -> dict:
+          rho_starts: tuple[float, ...] = RHO_STARTS, start: Start | None = None, hard_limits: bool = False) -> dict:
     """Solves the cascade, re-simulates with Pinocchio, and returns the reference (a dict in
     the JSON layout of :func:`render`). The first stage starts from the rollout of the
     problem's initial controls, or of ``start``'s controls (another solver's solution: the
-    cascade then finds the lexicographic optimum nearest to it, a local one)."""
-    cascade = Cascade(problem)
+    cascade then finds the lexicographic optimum nearest to it, a local one). With
+    ``hard_limits`` the joint-limits tasks' bounds also bound the NLP's states: a stricter
+    problem (no coordinate beyond its bound at all, where the hinge allows sqrt(tol_abs / w)),
+    well posed where the hinge's constraint is degenerate (many velocity limits active: its
+    gradient vanishes on the bounds, and IPOPT's effort stages fail)."""
+    cascade = Cascade(problem, hard_limits)
     u0 = np.tile(problem.initial_controls, (problem.horizon, 1)) if start is None else start.controls
     w = cascade.pack(cascade.rollout(u0), u0)
     stages: list[Stage] = []
@@ -925,7 +936,8 @@ def _result(problem: Problem, cascade: Cascade, stages: list[dict], nlp_states: 
         "made_by": f"scripts/codegen reference {_display_path(problem.path)}"
         + (f" --tol-abs {problem.tol_abs_override!r}" if problem.tol_abs_override is not None else "")
         + (f" --starts {','.join(f'{r:g}' for r in rho_starts)}" if rho_starts != tuple(sorted(RHO_STARTS)) else "")
-        + (f" --start {_display_path(start.path)}" if start is not None else ""),
+        + (f" --start {_display_path(start.path)}" if start is not None else "")
+        + (" --hard-limits" if cascade.hard_limits else ""),
         "problem": problem_record(problem),
         "versions": versions(),
         "solver": problem.solver,
@@ -1084,7 +1096,7 @@ def problem_files(paths: list[str]) -> list[Path]:
 
 def solve_file(path: Path, out: Path, verbose: bool = False, tol_abs: float | None = None,
                max_iter: int = MAX_ITER, log=print, rho_starts: tuple[float, ...] = RHO_STARTS,
-               start: Start | None = None) -> dict:
+               start: Start | None = None, hard_limits: bool = False) -> dict:
     """Solves one problem file (from the controls of ``start``, a loaded solution file, if
     given), checks the reference and writes it (atomically) to ``out``."""
     from .io import write_atomic
@@ -1093,7 +1105,7 @@ def solve_file(path: Path, out: Path, verbose: bool = False, tol_abs: float | No
     names = ", ".join(t.name for t in problem.tasks)
     log(f"{path.name}: {problem.robot}, N = {problem.horizon}, solver {problem.solver}, tasks: {names}"
         + (f", from the controls of {start.path}" if start is not None else ""))
-    reference = solve(problem, verbose, max_iter, log, rho_starts, start)
+    reference = solve(problem, verbose, max_iter, log, rho_starts, start, hard_limits)
     if Path(out).resolve().parent != REFERENCE_DIR.resolve():
         reference["made_by"] += f" --out-dir {_display_path(Path(out).parent)}"
     faults = check(reference)
@@ -1111,11 +1123,11 @@ def summary(reference: dict) -> str:
 
 
 def _worker(job: tuple) -> tuple[str, dict | None, str | None, float]:
-    path, out, verbose, tol_abs, max_iter, rho_starts, initial = job
+    path, out, verbose, tol_abs, max_iter, rho_starts, initial, hard_limits = job
     t0 = time.perf_counter()
     try:
         ref = solve_file(path, out, verbose, tol_abs, max_iter, lambda m: print(f"  [{path.name}] {m}", flush=True), rho_starts,
-                         initial)
+                         initial, hard_limits)
         return str(path), ref, None, time.perf_counter() - t0
     except ProblemError as e:
         return str(path), None, f"{path}: {e}", time.perf_counter() - t0
@@ -1125,11 +1137,11 @@ def _worker(job: tuple) -> tuple[str, dict | None, str | None, float]:
 
 def run_batch(paths: list[str], out_dir: str | None = None, verbose: bool = False, tol_abs: float | None = None,
               max_iter: int = MAX_ITER, jobs: int = 1, log=print, rho_starts: tuple[float, ...] = RHO_STARTS,
-              start: str | None = None) -> int:
+              start: str | None = None, hard_limits: bool = False) -> int:
     """Solves every problem named (files or folders of ``*.toml``), ``jobs`` at a time, with a
     progress line and a running estimate of the time left after each; returns the number of
     problems that failed (each reported as one line). ``start``: a solution file whose controls
-    start the cascade (one problem only)."""
+    start the cascade (one problem only). ``hard_limits``: see :func:`solve`."""
     files = problem_files(paths)
     if start is not None and len(files) != 1:
         raise ProblemError("--start", f"starts one problem, not {len(files)}; give a single problem file")
@@ -1147,7 +1159,7 @@ def run_batch(paths: list[str], out_dir: str | None = None, verbose: bool = Fals
         if o in seen:
             raise ProblemError(str(f), f"writes the same output {o} as {seen[o]}; give problems distinct file names")
         seen[o] = f
-    todo = [(f, o, verbose, tol_abs, max_iter, tuple(rho_starts), initial) for f, o in zip(files, outs)]
+    todo = [(f, o, verbose, tol_abs, max_iter, tuple(rho_starts), initial, hard_limits) for f, o in zip(files, outs)]
     start, failed = time.perf_counter(), 0
 
     def report(i: int, result: tuple) -> None:

@@ -24,7 +24,7 @@ FROM_HDDP = ROOT / "tests" / "reference" / "from_hddp"
 COMMITTED = (sorted((ROOT / "tests" / "reference").glob("*.json")) + sorted(TABLES.glob("*.json"))
              + sorted(FROM_HDDP.glob("*.json")))
 EXPECTED = {"test1", "test2", "test3", "test1_at_rest", "test2_at_rest", "test3_at_rest", "test3_bounded",
-            "test1_limits", "test2_limits", "test3_limits"}
+            "test1_limits", "test2_limits", "test3_limits", "test1_velocity", "test2_velocity", "test3_velocity"}
 
 SMALL = """
 robot = "coman"
@@ -197,6 +197,23 @@ def test_joint_limits_first_keep_the_solution_within_them(tmp_path):
     assert result["costs"][0] <= 1e-8 and violation(result) <= 1e-4
     assert result["problem"]["tasks"][0] == {"kind": "joint_limits", "name": "joint limits", "timing": "both", "weight": 1.0,
                                              "velocity": False, "margin": 0.0}
+
+
+def test_hard_limits_bound_every_state_and_say_so(tmp_path):
+    # The reach of the test above, with the velocity limits too (4 rad/s; 10 steps of 5 ms leave
+    # the elbow no time to stay within them and meet the target): the hinge lets each coordinate
+    # past its bound by up to sqrt(tol_abs), the hard bounds let none past.
+    text = SMALL.replace("target = [0.25, 0.20, 0.10]", "target = [0.0, 0.45, 0.20]")
+    path = tmp_path / "limited.toml"
+    path.write_text(text.replace("[[tasks]]", "[[tasks]]\nkind = \"joint_limits\"\nvelocity = true\n\n[[tasks]]", 1))
+    urdf = ref._robot_dir("coman") / "model.urdf"
+    lower, upper = ref.joint_limit_bounds(urdf, velocity=True, margin=0.0)
+    result = ref.solve(ref.load_problem(path), log=lambda m: None, rho_starts=(1e4,), hard_limits=True)
+    assert ref.check(result) == []
+    x = np.asarray(result["states"])
+    assert float(np.max(np.maximum(x - upper, lower - x))) <= 1e-7
+    assert np.any(np.abs(x[:, 11:]) >= 4.0 * (1 - 1e-6)), "no velocity limit is active"
+    assert result["costs"][0] <= 1e-14 and result["made_by"].endswith("--hard-limits")
 
 
 def test_limits_urdf_is_the_torque_limits_and_a_joint_limits_task_first(tmp_path):
