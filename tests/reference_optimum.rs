@@ -789,34 +789,84 @@ fn under_joint_limits_on_top_the_physical_tests_converge_near_their_references()
     // the references' on Tests 1 and 2, 96 times on Test 3). Held one-sidedly, against the
     // tasks below pushing them out (`Task::hold_against`), all three converge within 0.8%, 3.3%
     // and 0.02% of the references' efforts; with the target's descent repairing a round whose
-    // pull ended lower just above a reach's level (`FinalOptimum::repair`), Test 2 within 2.1%.
+    // pull ended lower just above a reach's level (`FinalOptimum::repair`), Test 2 within 2.1%;
+    // with a convergence verdict checked against the pushes its pass recorded, within 1.8%
+    // (Test 1 0.76%, Test 3 0.02%): the 2%.
     for name in ["test1_limits", "test2_limits", "test3_limits"] {
-        let (spec, reference) = load(name);
-        let solution = spec.solve().unwrap();
-        assert_eq!(solution.status.to_string(), "converged", "{name}: {:?}", solution.costs);
-        assert!(solution.iterations <= 150, "{name}: {} iterations", solution.iterations);
-        if name != "test3_limits" {
-            assert!(solution.log[1].pulled, "{name}: the pull did not begin after the first iteration");
-        }
-        // Met tasks met; the unmet reaches within 0.2% of the references' stage optima (the
-        // static optimum gives the torso reach only what the right wrist's leaves flat,
-        // `the_target_descent_ends_the_conflicting_tests_at_a_lexicographic_optimum`).
-        let (tol_abs, stages) = (spec.settings.tol_abs, reference["stages"].as_array().unwrap());
-        let last = solution.costs.len() - 1;
-        for k in 0..last {
-            let (ours, theirs) = (solution.costs[k], stages[k]["optimum"].as_f64().unwrap());
-            let fine = if theirs < 1.01 * tol_abs { ours < tol_abs } else { (ours - theirs).abs() <= 2e-3 * theirs };
-            assert!(fine, "{name}: task {} at {ours:e}, the reference's {theirs:e}", k + 1);
-        }
+        assert_physical_near_reference(name, name, name != "test3_limits", Some(1.02), false);
+    }
+}
+
+#[test]
+fn under_velocity_limits_too_the_physical_tests_converge_with_the_reaches_at_their_optima() {
+    // The physical Tests 1-3 with the URDF's velocity limits (4 rad/s) in the limits task too
+    // (`problems/test{1,2,3}_velocity.toml`), where the position-limited optima move at up to
+    // 12-34 rad/s. Before the pull's target lay within the limits, velocity limits stalled every
+    // test (reaches at 5e-2 to 3e-1 m^2). Their references (`test{1,2,3}_velocity.json`, the
+    // limits as hard state bounds: at least the hinge problem's optimum) have the reaches of
+    // the position-limited tests and efforts 0.6448, 0.6453 and 0.2615; HDDP's efforts are
+    // 5.7%, 8.4% and 12.8% above them (IPOPT from HDDP's Test 3 solution ends at the
+    // reference's: HDDP stops short; docs/results.md, "Velocity limits").
+    for n in 1..=3 {
+        let name = format!("test{n}_velocity");
+        assert_physical_near_reference(&name, &name, false, Some(1.15), true);
+    }
+}
+
+/// The physical test of `problem` (`tests/reference/problems/{problem}.toml`) from the paper's
+/// start, against the IPOPT reference `tests/reference/{reference}.json`: converged within 150
+/// iterations (`pulled_early`: the pull began after the first one), met tasks met, the unmet
+/// reaches within 0.2% of the reference's stage optima, the effort at most `effort_factor` times
+/// the reference's (unless `None`), every torque within its limit, every position (and with
+/// `velocity` every velocity) within `sqrt(tol_abs)` of its limits.
+fn assert_physical_near_reference(
+    problem: &str,
+    reference: &str,
+    pulled_early: bool,
+    effort_factor: Option<f64>,
+    velocity: bool,
+) {
+    let name = problem;
+    let (_, reference) = load(reference);
+    let path = root().join(format!("tests/reference/problems/{problem}.toml"));
+    let spec = parse(&std::fs::read_to_string(path).unwrap()).unwrap().resolve(Overrides::default()).unwrap();
+    let solution = spec.solve().unwrap();
+    assert_eq!(solution.status.to_string(), "converged", "{name}: {:?}", solution.costs);
+    assert!(solution.iterations <= 150, "{name}: {} iterations", solution.iterations);
+    if pulled_early {
+        assert!(solution.log[1].pulled, "{name}: the pull did not begin after the first iteration");
+    }
+    // Met tasks met; the unmet reaches within 0.2% of the references' stage optima (the
+    // static optimum gives the torso reach only what the right wrist's leaves flat,
+    // `the_target_descent_ends_the_conflicting_tests_at_a_lexicographic_optimum`).
+    let (tol_abs, stages) = (spec.settings.tol_abs, reference["stages"].as_array().unwrap());
+    let last = solution.costs.len() - 1;
+    for k in 0..last {
+        let (ours, theirs) = (solution.costs[k], stages[k]["optimum"].as_f64().unwrap());
+        let fine = if theirs < 1.01 * tol_abs { ours < tol_abs } else { (ours - theirs).abs() <= 2e-3 * theirs };
+        assert!(fine, "{name}: task {} at {ours:e}, the reference's {theirs:e}", k + 1);
+    }
+    if let Some(factor) = effort_factor {
         let effort = reference["costs"][last].as_f64().unwrap();
         assert!(
-            solution.costs[last] <= 1.025 * effort,
+            solution.costs[last] <= factor * effort,
             "{name}: effort {}, the reference's {effort}",
             solution.costs[last]
         );
-        let limits: Vec<f64> = spec.robot.native_model().unwrap().joints().iter().map(|j| j.limits.effort).collect();
-        for u in &solution.trajectory.controls {
-            assert!(u.iter().zip(&limits).all(|(v, l)| v.abs() <= *l), "{name}: a torque beyond its limit: {u}");
+    }
+    let model = spec.robot.native_model().unwrap();
+    let limits: Vec<f64> = model.joints().iter().map(|j| j.limits.effort).collect();
+    for u in &solution.trajectory.controls {
+        assert!(u.iter().zip(&limits).all(|(v, l)| v.abs() <= *l), "{name}: a torque beyond its limit: {u}");
+    }
+    // The limits task (weight 1) within tol_abs: no coordinate beyond its bound by more than
+    // sqrt(tol_abs); the velocities too where the task holds them.
+    let (beyond, nv) = (tol_abs.sqrt(), model.joints().len());
+    for x in &solution.trajectory.states {
+        for (k, j) in model.joints().iter().enumerate() {
+            let (q, v) = (x[k], x[nv + k]);
+            assert!(q <= j.limits.upper + beyond && q >= j.limits.lower - beyond, "{name}: {} at {q}", j.name);
+            assert!(!velocity || v.abs() <= j.limits.velocity + beyond, "{name}: {} moving at {v}", j.name);
         }
     }
 }

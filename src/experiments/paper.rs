@@ -177,13 +177,18 @@ pub fn problem_with_horizon(robot: Robot, tasks: Vec<Box<dyn Task>>, horizon: us
 /// motions need joint speeds well beyond CoMan's URDF limits.
 pub const PHYSICAL_HORIZON: usize = 100;
 
-/// The physical variant of a test: the URDF's position limits as a first task
-/// ([`crate::tasks::JointLimits`]), then the paper's hierarchy, over `horizon` steps, with
-/// every torque bounded by the URDF's effort limit.
-pub fn physical_problem(robot: Robot, test: &PaperTest, horizon: usize) -> Result<Problem<RobotDynamics>> {
+/// The physical variant of a test: the URDF's position limits (with `velocity`, its velocity
+/// limits too) as a first task ([`crate::tasks::JointLimits`]), then the paper's hierarchy,
+/// over `horizon` steps, with every torque bounded by the URDF's effort limit.
+pub fn physical_problem(
+    robot: Robot,
+    test: &PaperTest,
+    horizon: usize,
+    velocity: bool,
+) -> Result<Problem<RobotDynamics>> {
     let model = robot.native_model()?;
     let mut tasks: Vec<Box<dyn Task>> =
-        vec![Box::new(crate::tasks::JointLimits::from_model(&model, Timing::Both, 1.0, false, 0.0)?)];
+        vec![Box::new(crate::tasks::JointLimits::from_model(&model, Timing::Both, 1.0, velocity, 0.0)?)];
     tasks.extend(hierarchy(robot, test, &[], Ending::Paper)?);
     let bounds = crate::problem::ControlBounds::from_effort_limits(&model)?;
     problem_with_horizon(robot, tasks, horizon)?.with_control_bounds(bounds)

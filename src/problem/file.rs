@@ -618,9 +618,10 @@ impl ProblemFile {
     /// `limits = "urdf"`: the robot's URDF limits in one switch, the physical variant of
     /// `hddp reproduce --limits`: every torque within its effort limit (as `torque_limits =
     /// "urdf"`) and the position limits as a first task (a `joint_limits` task with its
-    /// defaults) above the file's tasks. The velocity limits are left out: as a task at its
-    /// tolerance they stall the reaches (docs/results.md, "Torque limits"); a `joint_limits`
-    /// task with `velocity = true` adds them. `false` without the field.
+    /// defaults) above the file's tasks. The velocity limits are left out (a `joint_limits`
+    /// task with `velocity = true` adds them): with them the physical tests converge 6-13%
+    /// above their references' efforts, against 2% without (docs/results.md, "Velocity
+    /// limits"). `false` without the field.
     fn urdf_limits(&self) -> Result<bool, SpecError> {
         match self.limits.as_deref() {
             None => Ok(false),

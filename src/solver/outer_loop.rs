@@ -815,10 +815,13 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
         entry.rollouts = 0;
         entry.phases = times;
         entry.holds_again = holds_again;
-        let status = match outcome {
+        let mut status = match outcome {
             BackwardOutcome::NotPositive { .. } => self.raise_all().then_some(Status::NoProgress),
             BackwardOutcome::Solved => self.after_backward(&mut entry)?,
         };
+        if status == Some(Status::Converged) && entry.rollouts == 0 && !self.converged_with_its_pushes()? {
+            status = None;
+        }
         if let Some((t, _)) = self.backward.pushes().filter(|_| self.linearized && outcome == BackwardOutcome::Solved) {
             // Rejected: the next pass reuses this linearization, whose joint-limit models then
             // follow the pushes just given.
@@ -901,6 +904,31 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             }
         }
         Ok((BackwardOutcome::Solved, HOLD_ROUNDS))
+    }
+
+    /// Whether a pass that predicts no progress for any task (the solve converges without a
+    /// trial) still does with the one-sided hold's pushes it recorded: it held each band
+    /// coordinate by the pushes of the pass before, and a coordinate that entered the band
+    /// since, or that the tasks below now push inward, would be free. Its models follow the new
+    /// pushes and the pass is solved again; the verdict stands unless that pass predicts a
+    /// decrease beyond the relative tolerance (the iteration then ends without a step, and the
+    /// next one searches along it). Measured on the physical Test 3 with velocity limits: the
+    /// effort fell by 1.3% in the step before such a verdict, with steps of 1/2 and 1.
+    /// Without a one-sided task, or when the pass fails, the verdict stands.
+    fn converged_with_its_pushes(&mut self) -> Result<bool> {
+        let Some((t, _)) = self.backward.pushes() else { return Ok(true) };
+        self.lin.recompute_running(&mut self.problem, t, &self.nominal)?;
+        let (outcome, _) = match self.backward_pass()? {
+            BackwardOutcome::Solved => self.hold_consistently()?,
+            failed => (failed, 0),
+        };
+        if outcome != BackwardOutcome::Solved {
+            return Ok(true);
+        }
+        self.give_pushes();
+        let stats = self.backward.stats();
+        Ok((0..self.costs.len())
+            .all(|k| satisfied(&self.settings, &self.reg[k], self.costs[k], 0.0, predicted_decrease(&stats[k], 1.0))))
     }
 
     /// Gives the one-sided task (joint limits) the pushes of the pass just solved, for its next

@@ -273,6 +273,8 @@ pub fn loglog_slope(points: &[(f64, f64)]) -> f64 {
 pub struct PhysicalResult {
     pub test: u8,
     pub horizon: usize,
+    /// Whether the first task holds the velocity limits too (`--velocity`).
+    pub velocity_limits: bool,
     pub status: String,
     pub iterations: usize,
     pub time_s: f64,
@@ -288,16 +290,20 @@ pub struct PhysicalResult {
     /// Largest joint speed along the motion, rad/s, and the URDF's (smallest) limit.
     pub max_speed: f64,
     pub speed_limit: f64,
+    /// Largest amount by which a joint speed exceeds that joint's URDF limit, rad/s (0: within).
+    pub speed_violation: f64,
 }
 
-/// HDDP on the physical variant of `test` over `horizon` steps.
+/// HDDP on the physical variant of `test` over `horizon` steps (`velocity`: with the velocity
+/// limits in its first task).
 pub fn physical_run(
     robot: Robot,
     test: &PaperTest,
     horizon: usize,
+    velocity: bool,
     settings: &Settings,
 ) -> Result<(PhysicalResult, Solution)> {
-    let problem = paper::physical_problem(robot, test, horizon)?;
+    let problem = paper::physical_problem(robot, test, horizon, velocity)?;
     let bounds = problem.control_bounds().cloned().expect("the physical problem has torque bounds");
     let solution = Hddp::new(problem, settings.clone())?.solve()?;
     let model = robot.native_model()?;
@@ -306,17 +312,19 @@ pub fn physical_run(
     let torque_limit = bounds.upper.min();
     let max_torque = solution.trajectory.controls.iter().map(|u| u.amax()).fold(0.0, f64::max);
     let at_limit = bounds.active_counts(&solution.trajectory.controls).iter().sum();
-    let (mut position_violation, mut max_speed) = (0.0f64, 0.0f64);
+    let (mut position_violation, mut max_speed, mut speed_violation) = (0.0f64, 0.0f64, 0.0f64);
     for x in &solution.trajectory.states {
         for (k, j) in joints.iter().enumerate() {
             position_violation = position_violation.max(x[k] - j.limits.upper).max(j.limits.lower - x[k]);
             max_speed = max_speed.max(x[nv + k].abs());
+            speed_violation = speed_violation.max(x[nv + k].abs() - j.limits.velocity);
         }
     }
     let speed_limit = joints.iter().map(|j| j.limits.velocity).fold(f64::INFINITY, f64::min);
     let result = PhysicalResult {
         test: test.number,
         horizon,
+        velocity_limits: velocity,
         status: solution.status.to_string(),
         iterations: solution.iterations,
         time_s: solution.solve_time.as_secs_f64(),
@@ -328,6 +336,7 @@ pub fn physical_run(
         position_violation,
         max_speed,
         speed_limit,
+        speed_violation,
     };
     Ok((result, solution))
 }

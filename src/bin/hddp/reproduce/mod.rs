@@ -91,6 +91,9 @@ pub struct Args {
     /// --limits-horizon steps; alone unless --table or --test ask for more.
     #[arg(long)]
     limits: bool,
+    /// With --limits: the joint velocity limits too, in the same first task.
+    #[arg(long, requires = "limits")]
+    velocity: bool,
     /// Horizon of the physical variant (steps of 5 ms).
     #[arg(long, default_value_t = paper::PHYSICAL_HORIZON, allow_negative_numbers = true)]
     limits_horizon: usize,
@@ -289,7 +292,8 @@ fn physical(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut F
     for &n in &plan.tests {
         bar.set_message(format!("limits: Test {n}, N = {}", plan.args.limits_horizon));
         let test = paper::test(n)?;
-        let (result, solution) = experiments::physical_run(plan.robot, &test, plan.args.limits_horizon, settings)?;
+        let (result, solution) =
+            experiments::physical_run(plan.robot, &test, plan.args.limits_horizon, plan.args.velocity, settings)?;
         if plan.args.plots.is_some() {
             let mut solved = motion_of(plan.robot, &test, &[], &solution);
             solved.title = format!("hddp reproduce --limits: Test {n} ({}), N = {}", test.description, result.horizon);
@@ -506,8 +510,10 @@ fn outputs(a: &Args, report: &Report, figures: &FigureData) -> Result<()> {
             crate::view::write(&dir.join(&name), solved)?;
             written.push(name);
         }
+        // `--velocity`'s figures apart from those of the position limits alone.
+        let variant = if report.limits.first().is_some_and(|l| l.velocity_limits) { "velocity" } else { "limits" };
         for (n, solved) in &figures.limit_motions {
-            let name = format!("test{n}_limits_motion.html");
+            let name = format!("test{n}_{variant}_motion.html");
             crate::view::write(&dir.join(&name), solved)?;
             written.push(name);
             let model = solved.robot.native_model()?;
@@ -515,7 +521,7 @@ fn outputs(a: &Args, report: &Report, figures: &FigureData) -> Result<()> {
             let limits: Vec<f64> = model.joints().iter().map(|j| j.limits.effort).collect();
             let title = format!("Test {n} with the URDF's limits: torques (limits dashed)");
             let svg = plots::torques(&title, &joints, &solved.controls, &limits, solved.robot.dt())?;
-            let name = format!("test{n}_limits_torques.svg");
+            let name = format!("test{n}_{variant}_torques.svg");
             write_atomic(&dir.join(&name), svg.as_bytes())?;
             written.push(name);
         }
@@ -733,11 +739,12 @@ fn render(r: &Report) -> String {
     if !r.limits.is_empty() {
         let _ = writeln!(
             out,
-            "\nPhysical variant: |tau| <= the URDF's effort limits, joint position limits as task 1, nominal targets, default settings"
+            "\nPhysical variant: |tau| <= the URDF's effort limits, joint position {}limits as task 1, nominal targets, default settings",
+            if r.limits[0].velocity_limits { "and velocity " } else { "" }
         );
         let _ = writeln!(
             out,
-            "{:<7} {:>4} {:>16} {:>6} {:>8}  {:<44} {:>14} {:>9} {:>10} {:>12}",
+            "{:<7} {:>4} {:>16} {:>6} {:>8}  {:<44} {:>14} {:>9} {:>10} {:>12} {:>10}",
             "test",
             "N",
             "status",
@@ -747,13 +754,14 @@ fn render(r: &Report) -> String {
             "|tau| max",
             "at limit",
             "q outside",
-            "|v| max"
+            "|v| max",
+            "v outside"
         );
         for l in &r.limits {
             let costs = l.costs.iter().map(|c| format!("{c:.2e}")).collect::<Vec<_>>().join(" ");
             let _ = writeln!(
                 out,
-                "{:<7} {:>4} {:>16} {:>6} {:>8.2}  {:<44} {:>7.1}/{:<4.0}N m {:>9} {:>8.1e} r {:>5.1}/{:<4.0}r/s",
+                "{:<7} {:>4} {:>16} {:>6} {:>8.2}  {:<44} {:>7.1}/{:<4.0}N m {:>9} {:>8.1e} r {:>5.1}/{:<4.0}r/s {:>6.1e} r/s",
                 format!("Test {}", l.test),
                 l.horizon,
                 l.status,
@@ -765,7 +773,8 @@ fn render(r: &Report) -> String {
                 l.at_limit,
                 l.position_violation.max(0.0),
                 l.max_speed,
-                l.speed_limit
+                l.speed_limit,
+                l.speed_violation.max(0.0)
             );
         }
     }
