@@ -332,17 +332,7 @@ impl FinalOptimum {
         tol_abs: f64,
         out: &mut DVector<f64>,
     ) -> Result<f64> {
-        self.levels.copy_from_slice(levels);
-        for p in 0..self.met.len() {
-            self.met[p] = levels[p] < tol_abs;
-        }
-        self.x.copy_from(x_star);
-        // The met tasks keep their residuals at x_star (a target residual that moved with the
-        // iterate would move the corrections with it).
-        self.evaluate(tasks)?;
-        for p in 0..self.met.len() {
-            self.targets[p].copy_from(&self.residuals[p]);
-        }
+        self.keep_levels_of(tasks, x_star, levels, tol_abs)?;
         let nx = self.x.len();
         let mut remaining = radius;
         let mut sub = radius.min(DESCENT_STEP);
@@ -381,6 +371,29 @@ impl FinalOptimum {
         Ok(if predicted.is_finite() { predicted } else { 0.0 })
     }
 
+    /// The corrections' goals for a move from `x_star`, where the block's costs are `levels`:
+    /// the tasks within `tol_abs` there are met and keep their residuals at `x_star` (a target
+    /// residual that moved with the iterate would move the corrections with it), the others
+    /// their levels. Leaves `x` at `x_star`, evaluated.
+    fn keep_levels_of(
+        &mut self,
+        tasks: &mut [Box<dyn Task>],
+        x_star: &DVector<f64>,
+        levels: &[f64],
+        tol_abs: f64,
+    ) -> Result<()> {
+        self.levels.copy_from_slice(levels);
+        for p in 0..self.met.len() {
+            self.met[p] = levels[p] < tol_abs;
+        }
+        self.x.copy_from(x_star);
+        self.evaluate(tasks)?;
+        for p in 0..self.met.len() {
+            self.targets[p].copy_from(&self.residuals[p]);
+        }
+        Ok(())
+    }
+
     /// The repair of a round whose pull ended with a task of the block just above its level
     /// (`docs/hddp-derivation.md` 6.7): the pull's final state `x_end` corrected back onto the
     /// block, the met tasks to their residuals at the round's target `x_star`, each unmet task
@@ -396,15 +409,7 @@ impl FinalOptimum {
         tol_abs: f64,
         out: &mut DVector<f64>,
     ) -> Result<bool> {
-        self.levels.copy_from_slice(levels);
-        for p in 0..self.met.len() {
-            self.met[p] = levels[p] < tol_abs;
-        }
-        self.x.copy_from(x_star);
-        self.evaluate(tasks)?;
-        for p in 0..self.met.len() {
-            self.targets[p].copy_from(&self.residuals[p]);
-        }
+        self.keep_levels_of(tasks, x_star, levels, tol_abs)?;
         self.trial.copy_from(x_end);
         for _ in 0..CORRECTIONS {
             self.correct_to_levels(tasks, 0.0)?;
@@ -786,6 +791,24 @@ pub(crate) mod tests {
         reference["stages"].as_array().unwrap().iter().map(|s| s["optimum"].as_f64().unwrap()).collect()
     }
 
+    /// The tasks of an example, the static optimum of its block, the optimum, the block's costs
+    /// there and `tol_abs` ([`from_rest`]).
+    type FromRest = (Vec<Box<dyn Task>>, FinalOptimum, DVector<f64>, Vec<f64>, f64);
+
+    /// The tasks of `examples/{name}.toml`, the static optimum of its reaches from the arms
+    /// hanging (the block: every task above the effort), that optimum, the reaches' costs
+    /// there and `tol_abs`.
+    fn from_rest(name: &str) -> FromRest {
+        let spec = example(name);
+        let mut tasks = spec.build_tasks().unwrap();
+        let (tol_abs, nx, block) = (spec.settings.tol_abs, 22, 0..tasks.len() - 1);
+        let mut optimum = FinalOptimum::new(&tasks, block.clone(), nx);
+        let mut x_star = DVector::zeros(nx);
+        optimum.solve(&mut tasks, &DVector::zeros(nx), tol_abs, &mut x_star).unwrap();
+        let levels = block.map(|k| tasks[k].final_cost(x_star.as_slice()).unwrap()).collect();
+        (tasks, optimum, x_star, levels, tol_abs)
+    }
+
     #[test]
     fn a_descent_moves_along_the_static_optima_downhill_and_keeps_the_reaches() {
         // From the static optimum of Tests 1 and 2 (from the arms hanging), a descent of 1 rad
@@ -794,15 +817,8 @@ pub(crate) mod tests {
         // downhill as predicted, the velocities stay, and with a zero gradient nothing moves.
         use rand::{RngExt, SeedableRng};
         for name in ["test1", "test2"] {
-            let spec = example(name);
-            let mut tasks = spec.build_tasks().unwrap();
-            let tol_abs = spec.settings.tol_abs;
-            let nx = 22;
-            let block = 0..tasks.len() - 1;
-            let mut optimum = FinalOptimum::new(&tasks, block.clone(), nx);
-            let mut x_star = DVector::zeros(nx);
-            optimum.solve(&mut tasks, &DVector::zeros(nx), tol_abs, &mut x_star).unwrap();
-            let levels: Vec<f64> = block.clone().map(|k| tasks[k].final_cost(x_star.as_slice()).unwrap()).collect();
+            let (mut tasks, mut optimum, x_star, levels, tol_abs) = from_rest(name);
+            let (nx, block) = (x_star.len(), 0..tasks.len() - 1);
             let mut rng = rand::rngs::StdRng::seed_from_u64(7);
             let mut moved_far = 0;
             for _ in 0..3 {
@@ -847,15 +863,8 @@ pub(crate) mod tests {
         // its level (as a pull that spent its target's tolerance along it ends): the repair
         // brings every task back within its level (task 2 to it, no margin), moves the posture
         // by far less than the displacement's scale, and leaves the velocities alone.
-        let spec = example("test2");
-        let mut tasks = spec.build_tasks().unwrap();
-        let tol_abs = spec.settings.tol_abs;
-        let nx = 22;
-        let block = 0..tasks.len() - 1;
-        let mut optimum = FinalOptimum::new(&tasks, block.clone(), nx);
-        let mut x_star = DVector::zeros(nx);
-        optimum.solve(&mut tasks, &DVector::zeros(nx), tol_abs, &mut x_star).unwrap();
-        let levels: Vec<f64> = block.clone().map(|k| tasks[k].final_cost(x_star.as_slice()).unwrap()).collect();
+        let (mut tasks, mut optimum, x_star, levels, tol_abs) = from_rest("test2");
+        let (nx, block) = (x_star.len(), 0..tasks.len() - 1);
         assert!(levels[0] < tol_abs && levels[1] > tol_abs, "levels {levels:?}");
         let (mut r, mut jac) = (DVector::zeros(3), DMatrix::zeros(3, nx));
         tasks[1].final_constraint(x_star.as_slice(), &mut r, &mut jac).unwrap();
