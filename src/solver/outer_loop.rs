@@ -912,9 +912,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
     /// since, or that the tasks below now push inward, would be free. Its models follow the new
     /// pushes and the pass is solved again; the verdict stands unless that pass predicts a
     /// decrease beyond the relative tolerance (the iteration then ends without a step, and the
-    /// next one searches along it). Measured on the physical Test 3 with velocity limits: the
-    /// effort fell by 1.3% in the step before such a verdict, with steps of 1/2 and 1.
-    /// Without a one-sided task, or when the pass fails, the verdict stands.
+    /// next one searches along it). Measured on the physical Tests 1 and 2: one verdict each
+    /// overturned (iterations 79 and 56), Test 2's effort then 1.017 times its reference's
+    /// instead of 1.020. Without a one-sided task, or when the pass fails, the verdict stands.
     fn converged_with_its_pushes(&mut self) -> Result<bool> {
         let Some((t, _)) = self.backward.pushes() else { return Ok(true) };
         self.lin.recompute_running(&mut self.problem, t, &self.nominal)?;
