@@ -306,26 +306,18 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
             let costate = self.lin.lagrangian.as_ref().filter(|l| l.active).map(|l| &l.final_costate);
             let tasks = &mut self.problem.tasks;
             let round = pull.descent_round(tasks, &mut self.nominal, &mut self.costs, &mut self.gains, costate, tol)?;
-            if round == Round::Repaired {
-                if self.settings.verbose {
-                    eprintln!(
-                        "target's descent, round {}: the pull ended lower with a task of the block just above its level; the target is its final posture corrected back onto the levels",
-                        pull.rounds
-                    );
-                }
-                task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
-                self.settled = false;
-                self.restart();
-                // As after a move: the target is met to within its tolerance.
-                self.lambda.iter_mut().for_each(|l| l.value = 0.0);
-                return Ok(Some(None));
-            }
+            let repaired = round == Round::Repaired;
             let mut moved = round == Round::Moved;
             while moved && !pull.shift(&mut self.problem, self.workers.caller_ws(), &mut self.nominal, tol)? {
                 moved = pull.shorter_move(&mut self.problem.tasks, tol)?;
             }
-            if moved {
-                if self.settings.verbose {
+            if moved || repaired {
+                if self.settings.verbose && repaired {
+                    eprintln!(
+                        "target's descent, round {}: the pull ended lower with a task of the block just above its level; the target is its final posture corrected back onto the levels",
+                        pull.rounds
+                    );
+                } else if self.settings.verbose {
                     let (length, predicted) = pull.last_move();
                     eprintln!(
                         "target's descent, round {}: best effort so far {:.6e}; the target moved by {length:.3} (state norm) along the static optima, predicted decrease {predicted:.3e}",
@@ -336,7 +328,8 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
                 self.settled = false;
                 self.restart();
-                // As from the interpolated start: the target is met exactly.
+                // As from the interpolated start: the target is met exactly (after a move) or
+                // to within its tolerance (after a repair, from the pull's own nominal).
                 self.lambda.iter_mut().for_each(|l| l.value = 0.0);
                 return Ok(Some(None));
             }
