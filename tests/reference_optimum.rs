@@ -793,7 +793,7 @@ fn under_joint_limits_on_top_the_physical_tests_converge_near_their_references()
     // with a convergence verdict checked against the pushes its pass recorded, within 1.8%
     // (Test 1 0.76%, Test 3 0.02%): the 2%.
     for name in ["test1_limits", "test2_limits", "test3_limits"] {
-        assert_physical_near_reference(name, name, name != "test3_limits", Some(1.02), false);
+        assert_physical_near_reference(name, name, name != "test3_limits", 150, Some(1.02), false);
     }
 }
 
@@ -804,18 +804,21 @@ fn under_velocity_limits_too_the_physical_tests_converge_with_the_reaches_at_the
     // 12-34 rad/s. Before the pull's target lay within the limits, velocity limits stalled every
     // test (reaches at 5e-2 to 3e-1 m^2). Their references (`test{1,2,3}_velocity.json`, the
     // limits as hard state bounds: at least the hinge problem's optimum) have the reaches of
-    // the position-limited tests and efforts 0.6448, 0.6453 and 0.2615; HDDP's efforts are
-    // 5.7%, 8.4% and 12.8% above them (IPOPT from HDDP's Test 3 solution ends at the
-    // reference's: HDDP stops short; docs/results.md, "Velocity limits").
-    for n in 1..=3 {
+    // the position-limited tests and efforts 0.6448, 0.6453 and 0.2615. HDDP's efforts were
+    // 5.7%, 8.4% and 12.8% above them while the target's descent could not move (its shifted
+    // paths broke the velocity limits, and Test 3's moves pushed joints past their position
+    // limits); with the shift within the velocity limits and the box pinned where the descent
+    // pushes outwards, 0.7%, 5.9% and 0.7% (191, 222 and 337 iterations; Test 2 ends with the
+    // left shoulder's yaw 1.5 rad from the reference's; docs/results.md, "Velocity limits").
+    for (n, effort_factor) in [(1, 1.02), (2, 1.07), (3, 1.02)] {
         let name = format!("test{n}_velocity");
-        assert_physical_near_reference(&name, &name, false, Some(1.15), true);
+        assert_physical_near_reference(&name, &name, false, 400, Some(effort_factor), true);
     }
 }
 
 /// The physical test of `problem` (`tests/reference/problems/{problem}.toml`) from the paper's
-/// start, against the IPOPT reference `tests/reference/{reference}.json`: converged within 150
-/// iterations (`pulled_early`: the pull began after the first one), met tasks met, the unmet
+/// start, against the IPOPT reference `tests/reference/{reference}.json`: converged within
+/// `max_iterations` (`pulled_early`: the pull began after the first one), met tasks met, the unmet
 /// reaches within 0.2% of the reference's stage optima, the effort at most `effort_factor` times
 /// the reference's (unless `None`), every torque within its limit, every position (and with
 /// `velocity` every velocity) within `sqrt(tol_abs)` of its limits.
@@ -823,6 +826,7 @@ fn assert_physical_near_reference(
     problem: &str,
     reference: &str,
     pulled_early: bool,
+    max_iterations: usize,
     effort_factor: Option<f64>,
     velocity: bool,
 ) {
@@ -832,7 +836,7 @@ fn assert_physical_near_reference(
     let spec = parse(&std::fs::read_to_string(path).unwrap()).unwrap().resolve(Overrides::default()).unwrap();
     let solution = spec.solve().unwrap();
     assert_eq!(solution.status.to_string(), "converged", "{name}: {:?}", solution.costs);
-    assert!(solution.iterations <= 150, "{name}: {} iterations", solution.iterations);
+    assert!(solution.iterations <= max_iterations, "{name}: {} iterations", solution.iterations);
     if pulled_early {
         assert!(solution.log[1].pulled, "{name}: the pull did not begin after the first iteration");
     }

@@ -619,9 +619,9 @@ impl ProblemFile {
     /// `hddp reproduce --limits`: every torque within its effort limit (as `torque_limits =
     /// "urdf"`) and the position limits as a first task (a `joint_limits` task with its
     /// defaults) above the file's tasks. The velocity limits are left out (a `joint_limits`
-    /// task with `velocity = true` adds them): with them the physical tests converge 6-13%
-    /// above their references' efforts, against 2% without (docs/results.md, "Velocity
-    /// limits"). `false` without the field.
+    /// task with `velocity = true` adds them): with them the physical tests converge 0.7%,
+    /// 5.9% and 0.7% above their references' efforts in 191-337 iterations, against at most
+    /// 1.7% in 81-100 without (docs/results.md, "Velocity limits"). `false` without the field.
     fn urdf_limits(&self) -> Result<bool, SpecError> {
         match self.limits.as_deref() {
             None => Ok(false),

@@ -30,7 +30,7 @@ use super::linalg::{
 };
 use super::line_search::higher_bound;
 use crate::error::Result;
-use crate::tasks::Task;
+use crate::tasks::{Task, HOLD_ZONE};
 use nalgebra::{DMatrix, DVector};
 use std::ops::Range;
 
@@ -162,6 +162,10 @@ pub(crate) struct FinalOptimum {
     /// How many columns of `free` the last hierarchical step left (the directions no task of
     /// the block pins: at the optimum, the tangent of the set of static optima).
     free_dims: usize,
+    /// The descent's direction over the free directions, and the coordinates it pins at a bound
+    /// ([`Self::pin_outward`]).
+    direction: DVector<f64>,
+    pinned: Vec<bool>,
     /// Per block task: its cost at the static optimum a descent starts from
     /// ([`Self::descend`]), the level it is held to.
     levels: Vec<f64>,
@@ -217,6 +221,8 @@ impl FinalOptimum {
             basis: square(),
             range: RangeWorkspace::new(nx),
             free_dims: 0,
+            direction: DVector::zeros(nx),
+            pinned: vec![false; nx],
             levels: vec![0.0; lens.len()],
             iterations: 0,
             first: DVector::zeros(nx),
@@ -319,8 +325,11 @@ impl FinalOptimum {
     /// ([`Self::newton_step`] at `DESCENT_PIN`), and is corrected back onto the block
     /// ([`Self::correct_to_levels`]); it is kept if then every met task is within `tol_abs`
     /// and every unmet one at most `tol_abs` above its level, and it went downhill, else it is
-    /// halved. The end goes into `out`; returns the decrease `-gradient . (out - x_star)` that
-    /// the gradient predicts (zero, `out = x_star`, where no sub-step was kept).
+    /// halved. With `bounds` (the state box `(lower, upper)` the tasks above keep), a
+    /// coordinate within [`HOLD_ZONE`] of a bound that a sub-step's direction takes outwards is
+    /// pinned too ([`Self::pin_outward`]: the projected gradient of the box). The end goes into
+    /// `out`; returns the decrease `-gradient . (out - x_star)` that the gradient predicts
+    /// (zero, `out = x_star`, where no sub-step was kept).
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn descend(
         &mut self,
@@ -330,6 +339,7 @@ impl FinalOptimum {
         levels: &[f64],
         radius: f64,
         tol_abs: f64,
+        bounds: Option<(&[f64], &[f64])>,
         out: &mut DVector<f64>,
     ) -> Result<f64> {
         self.keep_levels_of(tasks, x_star, levels, tol_abs)?;
@@ -340,6 +350,9 @@ impl FinalOptimum {
             sub = sub.min(remaining);
             self.evaluate(tasks)?;
             self.newton_step(tasks, DESCENT_PIN)?;
+            if let Some((lower, upper)) = bounds {
+                self.pin_outward(gradient, lower, upper);
+            }
             let free = self.free_dims;
             if free == 0 {
                 break;
@@ -369,6 +382,57 @@ impl FinalOptimum {
         out.copy_from(&self.x);
         let predicted: f64 = (0..nx).map(|i| -gradient[i] * (out[i] - x_star[i])).sum();
         Ok(if predicted.is_finite() { predicted } else { 0.0 })
+    }
+
+    /// Removes from the free directions `Z` every coordinate `j` within [`HOLD_ZONE`] of its
+    /// bound in `lower`/`upper` that the descent's direction `-Z Z^T gradient` takes outwards,
+    /// and again for the direction that is left, until it takes none outwards. A coordinate on
+    /// its bound whose move the corrections would only undo then does not take the sub-step's
+    /// length from the others (the physical Test 3 with velocity limits: every sub-step down to
+    /// 2^-9 of the radius was refused with joints pushed past their position limits).
+    /// Allocates nothing.
+    fn pin_outward(&mut self, gradient: &DVector<f64>, lower: &[f64], upper: &[f64]) {
+        let nx = self.x.len().min(lower.len());
+        self.pinned.fill(false);
+        loop {
+            let free = self.free_dims;
+            if free == 0 {
+                return;
+            }
+            let z = self.free.columns(0, free);
+            gemm_tr(1.0, &z, gradient, 0.0, &mut self.solution.rows_mut(0, free));
+            self.direction.gemv(-1.0, &z, &self.solution.column(0).rows(0, free), 0.0);
+            // A component below round-off of the largest is no move.
+            let noise = 1e-12 * self.direction.amax();
+            let mut reduced = self.reduced.view_mut((0, 0), (free, free));
+            reduced.fill(0.0);
+            let mut any = false;
+            for j in 0..nx {
+                let (s, d) = (self.x[j], self.direction[j]);
+                let outwards = (s > upper[j] - HOLD_ZONE && d > noise) || (s < lower[j] + HOLD_ZONE && d < -noise);
+                if outwards && !self.pinned[j] {
+                    self.pinned[j] = true;
+                    any = true;
+                    // Z^T e_j e_j^T Z: the pinned coordinate's row of Z, squared.
+                    for a in 0..free {
+                        for b in 0..free {
+                            reduced[(a, b)] += z[(j, a)] * z[(j, b)];
+                        }
+                    }
+                }
+            }
+            if !any {
+                return;
+            }
+            // Z becomes Z times the null space of the pinned rows (their Gram matrix has
+            // entries of order 1: `PIN` relative to it separates range from null space).
+            let rank = range_basis(&self.reduced, free, PIN, &mut self.range, &mut self.basis);
+            let rest = free - rank;
+            let z = self.free.columns(0, free);
+            matmul(1.0, &z, &self.basis.view((0, rank), (free, rest)), 0.0, &mut self.scratch.columns_mut(0, rest));
+            self.free.columns_mut(0, rest).copy_from(&self.scratch.columns(0, rest));
+            self.free_dims = rest;
+        }
     }
 
     /// The corrections' goals for a move from `x_star`, where the block's costs are `levels`:
@@ -828,7 +892,7 @@ pub(crate) mod tests {
                 }
                 let mut out = DVector::zeros(nx);
                 let predicted =
-                    optimum.descend(&mut tasks, &x_star, &gradient, &levels, 1.0, tol_abs, &mut out).unwrap();
+                    optimum.descend(&mut tasks, &x_star, &gradient, &levels, 1.0, tol_abs, None, &mut out).unwrap();
                 let along = -gradient.dot(&(&out - &x_star));
                 assert!(
                     predicted > 0.0 && (predicted - along).abs() <= 1e-12 * along.abs(),
@@ -851,9 +915,37 @@ pub(crate) mod tests {
             assert!(moved_far >= 2, "{name}: only {moved_far} of 3 descents moved more than 0.1 rad");
             let mut out = DVector::zeros(nx);
             let zero = DVector::zeros(nx);
-            assert_eq!(optimum.descend(&mut tasks, &x_star, &zero, &levels, 1.0, tol_abs, &mut out).unwrap(), 0.0);
+            assert_eq!(
+                optimum.descend(&mut tasks, &x_star, &zero, &levels, 1.0, tol_abs, None, &mut out).unwrap(),
+                0.0
+            );
             assert_eq!(out, x_star, "{name}: a zero gradient moved the target");
         }
+    }
+
+    #[test]
+    fn in_a_box_a_descent_pins_the_coordinates_it_would_push_out_and_moves_the_others() {
+        // A met task holds x_0 at 0.5; the gradient pulls x_1 and x_2 up. x_1 is 0.005 below
+        // its upper bound, x_2 0.005 above its lower one (up is inwards for it). Without the
+        // box, the path of length 1 goes diagonally and takes x_1 0.7 past its bound; with it,
+        // x_1 is pinned and x_2 takes the whole path, as predicted.
+        use crate::tasks::{StatePosture, Timing};
+        let held = StatePosture::new("p", Timing::Final, vec![0.5, 0.0, 0.0], vec![1.0, 0.0, 0.0]).unwrap();
+        let mut tasks: Vec<Box<dyn Task>> = vec![Box::new(held)];
+        let tol_abs = 1e-8;
+        let x_star = DVector::from_vec(vec![0.5, 0.295, -0.295]);
+        let levels = [tasks[0].final_cost(x_star.as_slice()).unwrap()];
+        let gradient = DVector::from_vec(vec![0.0, -1.0, -1.0]);
+        let (lower, upper) = ([f64::NEG_INFINITY, f64::NEG_INFINITY, -0.3], [f64::INFINITY, 0.3, f64::INFINITY]);
+        let mut optimum = FinalOptimum::new(&tasks, 0..1, 3);
+        let mut out = DVector::zeros(3);
+        optimum.descend(&mut tasks, &x_star, &gradient, &levels, 1.0, tol_abs, None, &mut out).unwrap();
+        assert!(out[1] > 0.3 + 0.6, "unboxed, x_1 only at {}", out[1]);
+        let bounds = Some((&lower[..], &upper[..]));
+        let predicted =
+            optimum.descend(&mut tasks, &x_star, &gradient, &levels, 1.0, tol_abs, bounds, &mut out).unwrap();
+        assert_eq!((out[0], out[1]), (0.5, 0.295), "boxed: {out:?}");
+        assert!((out[2] - 0.705).abs() < 1e-12 && (predicted - 1.0).abs() < 1e-12, "boxed: {out:?}, {predicted}");
     }
 
     #[test]

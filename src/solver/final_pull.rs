@@ -318,8 +318,9 @@ impl FinalPull {
     /// `s(t) = (3 t^2 - t^3) / 2`, the cubic of least squared acceleration from rest that ends
     /// with zero acceleration and a free velocity, and the controls that realise it exactly
     /// with semi-implicit Euler (`v_{i+1} = (q_{i+1} - q_i) / dt`), by Newton steps on `dv'/du`
-    /// (exact after one for dynamics affine in the controls). The target is then met exactly.
-    /// `false`, nothing changed, unless the dynamics are semi-implicit Euler, fully actuated,
+    /// (exact after one for dynamics affine in the controls), each step's velocity clamped into
+    /// the state box's velocity bounds (the shortfall left to the steps after it). The target
+    /// is then met exactly where the box allows. `false`, nothing changed, unless the dynamics are semi-implicit Euler, fully actuated,
     /// the motion starts at rest, the target leaves the final velocities free (a target at
     /// rest, measured with a smoothstep to rest, converged in 4 and 2 of 10 Table I trials),
     /// and the controls stay finite and within the problem's bounds. Must follow
@@ -337,14 +338,15 @@ impl FinalPull {
     /// The nominal moved smoothly onto a moved target (the target's descent): per joint
     /// `q_i = q_i^best + (q* - q_N^best) s(i / N)`, the best pull's path plus the interpolated
     /// start's cubic of the target's move, kept inside the state box of the tasks above the
-    /// block (joint limits) wherever the best pull's path and the target are, with the
-    /// controls that realise it, as [`Self::interpolate`] and under its conditions; the target
-    /// is met exactly and the lowest task starts near the best pull's. `false` leaves the
+    /// block (joint limits) wherever the best pull's path and the target are, its velocities
+    /// inside the box's velocity bounds wherever the best pull's are, with the controls that
+    /// realise it, as [`Self::interpolate`] and under its conditions; the target is met where
+    /// the box allows and the lowest task starts near the best pull's. `false` leaves the
     /// nominal the best pull's: also when the moved path puts a task above the block outside
-    /// `tol_abs` and above its cost at the best pull (a bound the box does not hold, such as
-    /// a velocity limit). (Unclamped, the physical Test 2's first move of 0.97 rad took
-    /// joints that rode their limits 1.6 rad past them, and HDDP did not bring them back in
-    /// 450 iterations.)
+    /// `tol_abs` and above its cost at the best pull (a bound the box does not hold). (Unclamped,
+    /// the physical Test 2's first move of 0.97 rad took joints that rode their limits 1.6 rad
+    /// past them, and HDDP did not bring them back in 450 iterations; with its velocities
+    /// unclamped, every move of the velocity-limited physical Test 3 was refused.)
     pub(crate) fn shift<D: crate::dynamics::DiscreteDynamics>(
         &mut self,
         problem: &mut crate::problem::Problem<D>,
@@ -415,6 +417,20 @@ impl FinalPull {
             ..
         } = self;
         let restore = if shifted { &*best } else { &*before };
+        // The velocity that reaches the path's next position, within the box's velocity
+        // bounds (for a shift, as far as the best pull's own velocity allows), the shortfall
+        // left to the steps after it. (Unclamped, every move of the physical Test 3 with
+        // velocity limits was refused: the moved path took joints that ride their 4 rad/s
+        // past them.)
+        let reachable = |i: usize, j: usize, v: f64| {
+            let (lo, hi) = (lower[n + j], upper[n + j]);
+            if shifted {
+                let b = best.states[i + 1][n + j];
+                v.clamp(lo.min(b), hi.max(b))
+            } else {
+                v.clamp(lo, hi)
+            }
+        };
         let q = |i: usize, j: usize| {
             let t = i as f64 / horizon as f64;
             if shifted {
@@ -432,7 +448,7 @@ impl FinalPull {
                 dynamics.derivatives(ws, x, u, start_next, start_fx, start_fu)?;
                 // The velocity that reaches q_{i+1} from the step's position q_i + dt v'.
                 for j in 0..n {
-                    let v_next = (q(i + 1, j) - nominal.states[i][j]) / dt;
+                    let v_next = reachable(i, j, (q(i + 1, j) - nominal.states[i][j]) / dt);
                     start_rhs[(j, 0)] = v_next - start_next[n + j];
                 }
                 start_factor.copy_from(&start_fu.rows(n, n));
@@ -565,7 +581,9 @@ impl FinalPull {
     }
 
     /// The target moved from the best pull's by the trust region's radius along the static
-    /// optima ([`FinalOptimum::descend`]); false (the target the best's) if the radius is below
+    /// optima ([`FinalOptimum::descend`]; where that move predicts less than `DESCENT_STOP` and
+    /// the tasks above keep a state box, the move again with the box's bounds pinned where it
+    /// pushes outwards); false (the target the best's) if the radius is below
     /// `DESCENT_MIN_RADIUS` or the move predicts less than `DESCENT_STOP`.
     fn next_move(&mut self, tasks: &mut [Box<dyn Task>], tol_abs: f64) -> Result<bool> {
         let low = self.best_costs.len() - 1;
@@ -575,15 +593,16 @@ impl FinalPull {
         }
         self.stand_out(tasks);
         let levels = &self.first_costs[self.static_block.clone()];
-        let moved = self.optimum.descend(
-            tasks,
-            &self.best_target,
-            &self.best_gradient,
-            levels,
-            self.radius,
-            tol_abs,
-            &mut self.target,
-        );
+        let (target, gradient, radius) = (&self.best_target, &self.best_gradient, self.radius);
+        let mut moved = self.optimum.descend(tasks, target, gradient, levels, radius, tol_abs, None, &mut self.target);
+        // Where that finds no move and the tasks above keep a state box: the descent with the
+        // box's bounds pinned where it pushes outwards (FinalOptimum::descend).
+        let bounds = (&self.lower[..], &self.upper[..]);
+        let boxed = bounds.0.iter().chain(bounds.1).any(|b| b.is_finite());
+        if boxed && matches!(moved, Ok(p) if !(p > DESCENT_STOP * self.best_costs[low])) {
+            moved =
+                self.optimum.descend(tasks, target, gradient, levels, radius, tol_abs, Some(bounds), &mut self.target);
+        }
         self.stand_in(tasks);
         self.predicted = moved?;
         if !(self.predicted > DESCENT_STOP * self.best_costs[low]) {

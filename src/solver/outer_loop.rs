@@ -328,8 +328,9 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
                 task_costs(&mut self.problem.tasks, &self.nominal, &mut self.costs)?;
                 self.settled = false;
                 self.restart();
-                // As from the interpolated start: the target is met exactly (after a move) or
-                // to within its tolerance (after a repair, from the pull's own nominal).
+                // As from the interpolated start: the target is met exactly (after a move, as
+                // far as the state box allows) or to within its tolerance (after a repair, from
+                // the pull's own nominal).
                 self.lambda.iter_mut().for_each(|l| l.value = 0.0);
                 return Ok(Some(None));
             }
