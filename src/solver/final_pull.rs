@@ -320,10 +320,11 @@ impl FinalPull {
     /// with semi-implicit Euler (`v_{i+1} = (q_{i+1} - q_i) / dt`), by Newton steps on `dv'/du`
     /// (exact after one for dynamics affine in the controls), each step's velocity clamped into
     /// the state box's velocity bounds (the shortfall left to the steps after it). The target
-    /// is then met exactly where the box allows. `false`, nothing changed, unless the dynamics are semi-implicit Euler, fully actuated,
-    /// the motion starts at rest, the target leaves the final velocities free (a target at
-    /// rest, measured with a smoothstep to rest, converged in 4 and 2 of 10 Table I trials),
-    /// and the controls stay finite and within the problem's bounds. Must follow
+    /// is then met exactly where the box allows. `false`, nothing changed, unless the dynamics
+    /// are semi-implicit Euler, fully actuated, the motion starts at rest, the target leaves
+    /// the final velocities free (a target at rest, measured with a smoothstep to rest,
+    /// converged in 4 and 2 of 10 Table I trials), and the controls stay finite and within the
+    /// problem's bounds. Must follow
     /// [`Self::begin`], whose copy of the nominal it restores when it refuses half-way (on an
     /// error of the dynamics the solve ends with it). Allocates nothing.
     pub(crate) fn interpolate<D: crate::dynamics::DiscreteDynamics>(
