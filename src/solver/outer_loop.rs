@@ -1031,10 +1031,13 @@ impl<D: DiscreteDynamics, B: BackwardPass> Solver<D, B> {
 /// Whether a task of cost `cost`, solved with `reg`, is done: below its absolute tolerance, or
 /// neither the last change (`change`) nor the model's prediction (`predicted`, trusted only
 /// with negligible regularization, which would otherwise shrink it) reaches the relative
-/// tolerance.
+/// tolerance, either way: a model that predicts an increase of its own cost (the forced
+/// moves of clamps onto the control bounds can do that) says the pass failed, not that the
+/// task is done.
 fn satisfied(settings: &Settings, reg: &TaskPass, cost: f64, change: f64, predicted: f64) -> bool {
     let undamped = reg.lambda <= TRUSTED_REGULARIZATION && reg.mu <= TRUSTED_REGULARIZATION;
-    cost < settings.tol_abs || (undamped && change <= settings.tol_rel * cost && predicted <= settings.tol_rel * cost)
+    cost < settings.tol_abs
+        || (undamped && change <= settings.tol_rel * cost && predicted.abs() <= settings.tol_rel * cost)
 }
 
 /// Outside the final pull, the lowest task gets its Lagrangian curvature only while its last
@@ -1100,4 +1103,30 @@ fn report(settings: &Settings, e: &IterationLog) {
         e.rollouts,
         e.time.as_secs_f64() * 1e3
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The relative branch of the stopping rule (`docs/hddp-derivation.md` 7) holds for a
+    /// prediction within `tol_rel` of the cost on either side, and not for a predicted
+    /// increase: the bounded Test 3 without the final pull and with `release_clamps` had been
+    /// "converged" with its second reach 8 cm short, its model predicting an increase 10^6
+    /// times its cost.
+    #[test]
+    fn a_task_whose_model_predicts_an_increase_is_not_done() {
+        let settings = Settings::default();
+        let (cost, tol_rel) = (6.8e-3, settings.tol_rel);
+        let undamped = TaskPass::default();
+        assert!(satisfied(&settings, &undamped, cost, 0.0, 0.5 * tol_rel * cost));
+        assert!(satisfied(&settings, &undamped, cost, 0.0, -0.5 * tol_rel * cost));
+        assert!(!satisfied(&settings, &undamped, cost, 0.0, -2.0 * tol_rel * cost));
+        assert!(!satisfied(&settings, &undamped, cost, 0.0, 2.0 * tol_rel * cost));
+        // Below the absolute tolerance a task is done whatever its model says.
+        assert!(satisfied(&settings, &undamped, 0.5 * settings.tol_abs, 0.0, -1.0));
+        // A damped model is not trusted to say the task is done.
+        let damped = TaskPass { lambda: 1.0, ..undamped };
+        assert!(!satisfied(&settings, &damped, cost, 0.0, 0.0));
+    }
 }
