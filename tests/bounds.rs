@@ -103,10 +103,10 @@ fn bad_torque_limits_are_one_line_errors_naming_the_field() {
 
 #[test]
 fn limits_urdf_is_the_torque_limits_and_a_joint_limits_task_first() {
-    // tests/reference/problems/test3_limits.toml spells the physical limits out; the switch
+    // tests/reference/problems/test3_velocity.toml spells the physical limits out; the switch
     // must give the same problem, and its resolved file (which spells them out too) reads back.
     let explicit =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reference/problems/test3_limits.toml"))
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/reference/problems/test3_velocity.toml"))
             .unwrap();
     let (head, tasks) = explicit.split_once("[[tasks]]").unwrap();
     let (_, reaches) = tasks.split_once("[[tasks]]").unwrap();

@@ -390,7 +390,7 @@ fn torque_limits_clamp_the_initial_controls_with_a_warning_and_the_solution_repo
 }
 
 #[test]
-fn limits_urdf_solves_with_both_limits_and_reports_the_joint_limits_in_use() {
+fn limits_urdf_solves_with_every_limit_and_reports_the_joint_limits_in_use() {
     let dir = scratch("limits_urdf");
     let file = dir.join("problem.toml");
     std::fs::write(&file, example(3).replace("solver = \"hddp\"", "solver = \"hddp\"\nlimits = \"urdf\"")).unwrap();
@@ -403,8 +403,9 @@ fn limits_urdf_solves_with_both_limits_and_reports_the_joint_limits_in_use() {
     let json: Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
     assert_eq!(json["task_names"][0], "joint limits", "the limits come first");
     assert_eq!(json["problem"]["torque_limits"].as_array().unwrap().len(), 11);
-    // The counts, recomputed from the states and the URDF's position limits.
+    // The counts, recomputed from the states and the URDF's position and velocity limits.
     let model = hddp::robots::robot("coman").unwrap().native_model().unwrap();
+    let nv = model.joints().len();
     let states: Vec<Vec<f64>> = json["states"]
         .as_array()
         .unwrap()
@@ -418,6 +419,9 @@ fn limits_urdf_solves_with_both_limits_and_reports_the_joint_limits_in_use() {
             let (lo, up) = (joint.limits.lower, joint.limits.upper);
             expected[j] += u64::from(x[j] > up - band || x[j] < lo + band);
             outside = outside.max(x[j] - up).max(lo - x[j]);
+            let speed = joint.limits.velocity;
+            expected[nv + j] += u64::from(x[nv + j].abs() > speed - band);
+            outside = outside.max(x[nv + j].abs() - speed);
         }
     }
     let counts: Vec<u64> =
@@ -428,7 +432,7 @@ fn limits_urdf_solves_with_both_limits_and_reports_the_joint_limits_in_use() {
     assert!((violation - outside.max(0.0)).abs() <= 1e-15, "{violation} vs {outside}");
     let held = expected.iter().filter(|&&c| c > 0).count();
     assert!(
-        line.contains(&format!("joint limits: {held} of 11 bounded coordinates")) && line.contains("LElbj"),
+        line.contains(&format!("joint limits: {held} of 22 bounded coordinates")) && line.contains("LElbj"),
         "{line}"
     );
 }

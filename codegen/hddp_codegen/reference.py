@@ -301,18 +301,18 @@ def load_problem(path: Path, tol_abs: float | None = None) -> Problem:
         raise ProblemError("tasks", "give [[tasks]] tables")
     tasks = [_task(i, t, robot, nv, frames, x0, g0, urdf) for i, t in enumerate(tables)]
     if urdf_limits:
-        tasks.insert(0, _task(0, {"kind": "joint_limits"}, robot, nv, frames, x0, g0, urdf, where="limits"))
+        tasks.insert(0, _task(0, {"kind": "joint_limits", "velocity": True}, robot, nv, frames, x0, g0, urdf, where="limits"))
     return Problem(path, robot, urdf, nv, horizon, float(dt), x0, np.asarray(u_init, float),
                    solver, float(tol), tasks, frames, tol_abs, limits)
 
 
 def _urdf_limits(doc: dict) -> bool:
     """``limits = "urdf"``, as ``hddp solve`` reads it: ``torque_limits = "urdf"`` and a
-    ``joint_limits`` task with its defaults above the file's tasks (velocity limits left out)."""
+    ``joint_limits`` task with ``velocity = true`` above the file's tasks."""
     if "limits" not in doc:
         return False
     if doc["limits"] != "urdf":
-        raise ProblemError("limits", f"{doc['limits']!r}; give \"urdf\" (the robot's effort and position limits), or torque_limits and a joint_limits task")
+        raise ProblemError("limits", f"{doc['limits']!r}; give \"urdf\" (the robot's effort, position and velocity limits), or torque_limits and a joint_limits task")
     if "torque_limits" in doc:
         raise ProblemError("limits", "\"urdf\" sets the torque limits too; give either limits or torque_limits")
     tables = doc.get("tasks") or []

@@ -218,13 +218,14 @@ def test_hard_limits_bound_every_state_and_say_so(tmp_path):
 
 def test_limits_urdf_is_the_torque_limits_and_a_joint_limits_task_first(tmp_path):
     # As hddp solve reads the switch (tests/bounds.rs): the same problem as the explicit file.
-    explicit = ROOT / "tests" / "reference" / "problems" / "test3_limits.toml"
+    explicit = ROOT / "tests" / "reference" / "problems" / "test3_velocity.toml"
     head, tasks = explicit.read_text().split("[[tasks]]", 1)
     reaches = tasks.split("[[tasks]]", 1)[1]
     switched = tmp_path / "switched.toml"
     switched.write_text(head.replace('torque_limits = "urdf"', "") + '\nlimits = "urdf"\n[[tasks]]' + reaches)
     a, b = ref.load_problem(explicit), ref.load_problem(switched)
     assert a.tasks == b.tasks and [t.kind for t in b.tasks] == ["joint_limits", "reach", "reach", "effort"]
+    assert b.tasks[0].velocity and np.all(np.isfinite(b.tasks[0].upper[11:])), "the velocity limits too"
     assert np.array_equal(a.torque_limits, b.torque_limits) and np.all(b.torque_limits == 50.0)
 
 

@@ -19,7 +19,7 @@
 //!                                # robot's URDF) or nv numbers > 0 (N m or N); default none
 //! limits = "urdf"                # optional: the robot's physical limits in one switch, HDDP
 //!                                # only: torque_limits = "urdf" and a joint_limits task (position
-//!                                # limits, its defaults) above the tasks below; not with either
+//!                                # and velocity limits) above the tasks below; not with either
 //!
 //! [settings]                     # optional, any subset; defaults are the library's
 //! max_iterations = 500           # 1..=100000
@@ -579,7 +579,7 @@ impl ProblemFile {
         let mut tasks = Vec::with_capacity(files.len() + 1);
         let mut resolved_tasks = Vec::with_capacity(files.len() + 1);
         if urdf_limits {
-            let first = TaskFile { kind: Some(TaskKind::JointLimits), ..TaskFile::default() };
+            let first = TaskFile { kind: Some(TaskKind::JointLimits), velocity: Some(true), ..TaskFile::default() };
             let (spec, resolved) = resolve_task(robot, &x0, &gravity, "limits", &first, true)?;
             tasks.push(spec);
             resolved_tasks.push(resolved);
@@ -616,12 +616,15 @@ impl ProblemFile {
     }
 
     /// `limits = "urdf"`: the robot's URDF limits in one switch, the physical variant of
-    /// `hddp reproduce --limits`: every torque within its effort limit (as `torque_limits =
-    /// "urdf"`) and the position limits as a first task (a `joint_limits` task with its
-    /// defaults) above the file's tasks. The velocity limits are left out (a `joint_limits`
-    /// task with `velocity = true` adds them): with them the physical tests converge 0.7%,
-    /// 5.9% and 0.7% above their references' efforts in 191-337 iterations, against at most
-    /// 1.7% in 81-100 without (docs/results.md, "Velocity limits"). `false` without the field.
+    /// `hddp reproduce --limits --velocity`: every torque within its effort limit (as
+    /// `torque_limits = "urdf"`) and the position and velocity limits as a first task (a
+    /// `joint_limits` task with `velocity = true`; a joint without a velocity limit keeps
+    /// its speed free) above the file's tasks. With them the physical tests converge 0.7%,
+    /// 5.9% and 0.7% above their references' efforts in 191-337 iterations; the position
+    /// limits alone (`torque_limits = "urdf"` and a `joint_limits` task with its defaults,
+    /// `reproduce --limits`) converge within 1.7% in 81-100 iterations, but with speeds up
+    /// to 29 rad/s against the URDF's 4 (docs/results.md, "Velocity limits"). `false`
+    /// without the field.
     fn urdf_limits(&self) -> Result<bool, SpecError> {
         match self.limits.as_deref() {
             None => Ok(false),
@@ -643,7 +646,7 @@ impl ProblemFile {
             }
             Some(other) => Err(SpecError::new(
                 "limits",
-                format!("'{other}'; give \"urdf\" (the robot's effort and position limits), or torque_limits and a joint_limits task"),
+                format!("'{other}'; give \"urdf\" (the robot's effort, position and velocity limits), or torque_limits and a joint_limits task"),
             )),
         }
     }
