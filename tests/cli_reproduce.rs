@@ -196,7 +196,7 @@ fn tempdir(name: &str) -> std::path::PathBuf {
 }
 
 #[test]
-fn the_physical_variant_keeps_torques_and_positions_within_the_urdf_limits() {
+fn the_physical_variant_keeps_torques_positions_and_speeds_within_the_urdf_limits() {
     let dir = tempdir("limits");
     let (out, plots) = (dir.join("r.json"), dir.join("plots"));
     std::fs::create_dir_all(&plots).unwrap();
@@ -225,6 +225,8 @@ fn the_physical_variant_keeps_torques_and_positions_within_the_urdf_limits() {
     let tol = r["config"]["tol_abs"].as_f64().unwrap();
     assert!(numbers(&l["costs"])[0] <= tol, "the limits task above its tolerance: {l}");
     assert!(l["position_violation"].as_f64().unwrap() <= (tol).sqrt(), "{l}");
+    assert_eq!(l["velocity_limits"], true, "--limits holds the velocity limits too");
+    assert!(l["speed_violation"].as_f64().unwrap() <= (tol).sqrt(), "{l}");
     assert!(plots.join("test3_limits_motion.html").exists());
     // The torque figure: a legend entry and a line per joint.
     let svg = std::fs::read_to_string(plots.join("test3_limits_torques.svg")).unwrap();
@@ -232,6 +234,9 @@ fn the_physical_variant_keeps_torques_and_positions_within_the_urdf_limits() {
         assert!(svg.contains(&format!("\n{joint}\n")), "{joint} missing from the torque figure");
     }
     assert!(svg.contains("torque [N m]") && svg.matches("<polyline").count() >= 11, "one line per joint");
+    // The position limits alone are a variant of --limits only.
+    let alone = reproduce(&["--positions-only"]);
+    assert!(!alone.status.success() && String::from_utf8_lossy(&alone.stderr).contains("--limits"));
 }
 
 #[test]

@@ -616,13 +616,13 @@ impl ProblemFile {
     }
 
     /// `limits = "urdf"`: the robot's URDF limits in one switch, the physical variant of
-    /// `hddp reproduce --limits --velocity`: every torque within its effort limit (as
+    /// `hddp reproduce --limits`: every torque within its effort limit (as
     /// `torque_limits = "urdf"`) and the position and velocity limits as a first task (a
     /// `joint_limits` task with `velocity = true`; a joint without a velocity limit keeps
     /// its speed free) above the file's tasks. With them the physical tests converge 0.7%,
     /// 5.9% and 0.7% above their references' efforts in 191-337 iterations; the position
     /// limits alone (`torque_limits = "urdf"` and a `joint_limits` task with its defaults,
-    /// `reproduce --limits`) converge within 1.7% in 81-100 iterations, but with speeds up
+    /// `reproduce --limits --positions-only`) converge within 1.7% in 81-100 iterations, but with speeds up
     /// to 29 rad/s against the URDF's 4 (docs/results.md, "Velocity limits"). `false`
     /// without the field.
     fn urdf_limits(&self) -> Result<bool, SpecError> {

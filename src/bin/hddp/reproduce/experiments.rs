@@ -273,7 +273,7 @@ pub fn loglog_slope(points: &[(f64, f64)]) -> f64 {
 pub struct PhysicalResult {
     pub test: u8,
     pub horizon: usize,
-    /// Whether the first task holds the velocity limits too (`--velocity`).
+    /// Whether the first task holds the velocity limits too (false with `--positions-only`).
     pub velocity_limits: bool,
     pub status: String,
     pub iterations: usize,

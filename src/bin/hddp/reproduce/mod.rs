@@ -3,7 +3,7 @@
 //! Table I (HDDP against dense POC on Tests 1-3 over random target offsets), Table II (one
 //! weighted cost, weighted HDDP and weighted iLQR, against strict HDDP), and the scaling of
 //! the time per iteration with the horizon; with `--limits`, the physical variant of the tests
-//! (the URDF's torque and joint position limits, a longer horizon). Same seed, same numbers
+//! (the URDF's torque, joint position and velocity limits, a longer horizon). Same seed, same numbers
 //! (times aside).
 
 mod experiments;
@@ -87,13 +87,15 @@ pub struct Args {
     #[arg(long)]
     plots: Option<PathBuf>,
     /// The physical variant of the tests (nominal targets): every torque bounded by the URDF's
-    /// effort limit, the joint position limits as a first task, a horizon of
-    /// --limits-horizon steps; alone unless --table or --test ask for more.
+    /// effort limit, the joint position and velocity limits as a first task (a problem file's
+    /// `limits = "urdf"`), a horizon of --limits-horizon steps; alone unless --table or --test
+    /// ask for more.
     #[arg(long)]
     limits: bool,
-    /// With --limits: the joint velocity limits too, in the same first task.
+    /// With --limits: the joint position limits alone in the first task, the velocities free
+    /// (faster to solve, but the motions exceed the URDF's velocity limits).
     #[arg(long, requires = "limits")]
-    velocity: bool,
+    positions_only: bool,
     /// Horizon of the physical variant (steps of 5 ms).
     #[arg(long, default_value_t = paper::PHYSICAL_HORIZON, allow_negative_numbers = true)]
     limits_horizon: usize,
@@ -292,8 +294,13 @@ fn physical(plan: &Plan, bar: &ProgressBar, report: &mut Report, figures: &mut F
     for &n in &plan.tests {
         bar.set_message(format!("limits: Test {n}, N = {}", plan.args.limits_horizon));
         let test = paper::test(n)?;
-        let (result, solution) =
-            experiments::physical_run(plan.robot, &test, plan.args.limits_horizon, plan.args.velocity, settings)?;
+        let (result, solution) = experiments::physical_run(
+            plan.robot,
+            &test,
+            plan.args.limits_horizon,
+            !plan.args.positions_only,
+            settings,
+        )?;
         if plan.args.plots.is_some() {
             let mut solved = motion_of(plan.robot, &test, &[], &solution);
             solved.title = format!("hddp reproduce --limits: Test {n} ({}), N = {}", test.description, result.horizon);
@@ -510,8 +517,8 @@ fn outputs(a: &Args, report: &Report, figures: &FigureData) -> Result<()> {
             crate::view::write(&dir.join(&name), solved)?;
             written.push(name);
         }
-        // `--velocity`'s figures apart from those of the position limits alone.
-        let variant = if report.limits.first().is_some_and(|l| l.velocity_limits) { "velocity" } else { "limits" };
+        // `--positions-only`'s figures apart from those of every limit.
+        let variant = if report.limits.first().is_some_and(|l| l.velocity_limits) { "limits" } else { "positions" };
         for (n, solved) in &figures.limit_motions {
             let name = format!("test{n}_{variant}_motion.html");
             crate::view::write(&dir.join(&name), solved)?;
@@ -740,7 +747,7 @@ fn render(r: &Report) -> String {
         let _ = writeln!(
             out,
             "\nPhysical variant: |tau| <= the URDF's effort limits, joint position {}limits as task 1, nominal targets, default settings",
-            if r.limits[0].velocity_limits { "and velocity " } else { "" }
+            if r.limits[0].velocity_limits { "and velocity " } else { "(--positions-only) " }
         );
         let _ = writeln!(
             out,
