@@ -622,9 +622,9 @@ impl ProblemFile {
     /// its speed free) above the file's tasks. With them the physical tests converge 0.7%,
     /// 5.9% and 0.7% above their references' efforts in 191-337 iterations; the position
     /// limits alone (`torque_limits = "urdf"` and a `joint_limits` task with its defaults,
-    /// `reproduce --limits --positions-only`) converge within 1.7% in 81-100 iterations, but with speeds up
-    /// to 29 rad/s against the URDF's 4 (docs/results.md, "Velocity limits"). `false`
-    /// without the field.
+    /// `reproduce --limits --positions-only`) converge within 1.7% in 81-100 iterations,
+    /// but with speeds up to 29 rad/s against the URDF's 4 (docs/results.md, "Velocity
+    /// limits"). `false` without the field.
     fn urdf_limits(&self) -> Result<bool, SpecError> {
         match self.limits.as_deref() {
             None => Ok(false),

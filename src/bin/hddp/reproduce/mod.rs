@@ -746,8 +746,8 @@ fn render(r: &Report) -> String {
     if !r.limits.is_empty() {
         let _ = writeln!(
             out,
-            "\nPhysical variant: |tau| <= the URDF's effort limits, joint position {}limits as task 1, nominal targets, default settings",
-            if r.limits[0].velocity_limits { "and velocity " } else { "(--positions-only) " }
+            "\nPhysical variant: |tau| <= the URDF's effort limits, joint position {} as task 1, nominal targets, default settings",
+            if r.limits[0].velocity_limits { "and velocity limits" } else { "limits (--positions-only)" }
         );
         let _ = writeln!(
             out,
