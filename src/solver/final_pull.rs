@@ -587,7 +587,8 @@ impl FinalPull {
     /// pushes outwards); false (the target the best's) if the radius is below
     /// `DESCENT_MIN_RADIUS` or the move predicts less than `DESCENT_STOP`.
     fn next_move(&mut self, tasks: &mut [Box<dyn Task>], tol_abs: f64) -> Result<bool> {
-        let low = self.best_costs.len() - 1;
+        // A move pays if it predicts more than DESCENT_STOP of the lowest task's cost.
+        let stop = DESCENT_STOP * self.best_costs[self.best_costs.len() - 1];
         if self.radius < DESCENT_MIN_RADIUS {
             self.set_target_from_best();
             return Ok(false);
@@ -600,13 +601,13 @@ impl FinalPull {
         // box's bounds pinned where it pushes outwards (FinalOptimum::descend).
         let bounds = (&self.lower[..], &self.upper[..]);
         let boxed = bounds.0.iter().chain(bounds.1).any(|b| b.is_finite());
-        if boxed && matches!(moved, Ok(p) if !(p > DESCENT_STOP * self.best_costs[low])) {
+        if boxed && matches!(moved, Ok(p) if !(p > stop)) {
             moved =
                 self.optimum.descend(tasks, target, gradient, levels, radius, tol_abs, Some(bounds), &mut self.target);
         }
         self.stand_in(tasks);
         self.predicted = moved?;
-        if !(self.predicted > DESCENT_STOP * self.best_costs[low]) {
+        if !(self.predicted > stop) {
             self.set_target_from_best();
             return Ok(false);
         }
